@@ -1,0 +1,28 @@
+"""One error hierarchy; every message is one line that names the valid choices."""
+
+
+class GrareSimError(Exception):
+    """Base class of every error grare-sim raises on purpose."""
+
+
+class ConfigError(GrareSimError):
+    """Bad user input: unknown name, malformed file, impossible request."""
+
+
+class AssetError(GrareSimError):
+    """A robot, cell or object asset is missing or cannot be built."""
+
+
+class DetectorError(GrareSimError):
+    """A detector cannot run (missing extra) or returned unusable output."""
+
+
+class CheckpointError(GrareSimError):
+    """A checkpoint is corrupt, of another format version, or mismatched."""
+
+
+def unknown(kind: str, name: object, choices) -> ConfigError:
+    """Build the standard 'unknown X' error listing the valid choices."""
+    choices = sorted(str(c) for c in choices)
+    shown = ", ".join(choices[:30]) + (f", ... ({len(choices)} in all)" if len(choices) > 30 else "")
+    return ConfigError(f"unknown {kind} {name!r}; valid choices: {shown}")
