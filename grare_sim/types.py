@@ -198,3 +198,19 @@ class GraspLabels:
         """Official evaluator's per-grasp score: mu, or -1 if invalid."""
         s = np.where(np.isfinite(self.mu), self.mu, -1.0)
         return np.where(self.collision | self.empty, -1.0, s)
+
+
+@dataclass
+class SceneGeometry:
+    """Exact scene geometry for ground-truth labelling (world frame).
+
+    Attributes:
+        object_meshes: object id -> trimesh.Trimesh of the object's collision
+            geometry (the union of the convex parts MuJoCo simulates), posed
+            in the world frame.
+        boxes: static cell geometry as (T_world_box (4, 4), half_extents (3,))
+            pairs: table top, bin floors and walls.
+    """
+
+    object_meshes: dict
+    boxes: list

@@ -1,0 +1,32 @@
+"""The static cell (table, bins) with the robot attached, as an MjSpec."""
+
+from __future__ import annotations
+
+from grare_sim.paths import ASSETS
+from grare_sim.sim import robot
+
+CELL_XML = ASSETS / "cell" / "cell.xml"
+
+# Interiors of the two bins in the world frame [m]: (x_min, x_max, y_min, y_max, floor_z).
+# Must agree with assets/cell/cell.xml.
+GRASP_BIN = (0.27 - 0.100, 0.27 + 0.100, -0.120, 0.120, 0.010)
+PLACE_BIN = (-0.02 - 0.090, -0.02 + 0.090, 0.30 - 0.090, 0.30 + 0.090, 0.010)
+GRASP_BIN_WALL_TOP = 0.09
+PLACE_BIN_WALL_TOP = 0.07
+# Static collision geoms that make up the cell (for labels and planning margins).
+STATIC_BODIES = ("table", "grasp_bin", "place_bin")
+
+
+def cell_spec():
+    """MjSpec of the cell with the UR3 + 2F-85 mounted at the world origin."""
+    import mujoco
+
+    cell = mujoco.MjSpec.from_file(str(CELL_XML))
+    cell.attach(robot.robot_spec(), prefix=robot.ROBOT_PREFIX, site=cell.site("robot_mount"))
+    return cell
+
+
+def in_region(p, region, z_max: float = 1.0) -> bool:
+    """Whether world point p lies inside a bin interior column."""
+    x0, x1, y0, y1, z0 = region
+    return bool(x0 <= p[0] <= x1 and y0 <= p[1] <= y1 and z0 - 0.02 <= p[2] <= z_max)
