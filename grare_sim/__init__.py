@@ -1,0 +1,28 @@
+"""grare-sim: the GraRe grasp re-ranking experiment as a MuJoCo benchmark."""
+
+from __future__ import annotations
+
+import ctypes.util
+import os
+
+__version__ = "0.1.0"
+
+
+def _select_gl_backend() -> None:
+    """Pick a headless MuJoCo GL backend before anything imports mujoco.
+
+    Respects a user's MUJOCO_GL; otherwise EGL where libEGL exists, else OSMesa.
+    """
+    if "MUJOCO_GL" in os.environ:
+        return
+    if ctypes.util.find_library("EGL"):
+        backend = "egl"
+    elif ctypes.util.find_library("OSMesa"):
+        backend = "osmesa"
+    else:
+        return  # leave MuJoCo's default (GLFW); rendering will say what is missing
+    os.environ["MUJOCO_GL"] = backend
+    os.environ.setdefault("PYOPENGL_PLATFORM", backend)
+
+
+_select_gl_backend()

@@ -1,0 +1,240 @@
+"""Execute joint paths and gripper commands in MuJoCo physics.
+
+The arm's position servos track a time-parameterised reference (rest to rest
+at every waypoint, trapezoidal velocity within the UR3's velocity and
+acceleration limits). The gripper's target is ramped at the 2F-85 closing
+speed until the fingers stall on the object; the grip is then held by the
+actuator's bounded force. Objects move only through contact: there is no
+kinematic attachment anywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from grare_sim import gripper as gspec
+from grare_sim.sim import robot
+
+SETTLE_TOL = 1e-3  # rad: a joint target counts as reached (at rest) within 1 mrad
+SETTLE_TIMEOUT = 1.0  # s
+CLOSE_SPEED = 0.10  # m/s of total finger travel (2F-85 datasheet: 20-150 mm/s)
+STALL_SPEED = 0.002  # m/s: fingers slower than this ...
+STALL_TIME = 0.06  # s: ... for this long have stalled
+
+
+class PhysicsError(RuntimeError):
+    """The simulation blew up (NaN state or MuJoCo instability warning)."""
+
+
+@dataclass
+class MoveResult:
+    duration: float  # simulated seconds
+    tracking_error: float  # max |q - q_ref| during the move [rad]
+    final_error: float  # max |q - q_goal| at the end [rad]
+    contacts: set  # geom pairs (robot geom, other geom) touched during the move
+
+
+def trapezoid_profile(t: np.ndarray, T: float) -> np.ndarray:
+    """Normalised position s(t) in [0, 1] for a symmetric trapezoid of duration T.
+
+    Uses a quarter of T for acceleration and deceleration each (peak speed
+    4/3 of the mean), which stays within the limits used to compute T by
+    :func:`segment_duration`.
+    """
+    if T <= 0:
+        return np.ones_like(t)
+    ta = T / 4.0
+    v = 1.0 / (T - ta)
+    a = v / ta
+    t = np.clip(t, 0.0, T)
+    s = np.where(t < ta, 0.5 * a * t**2,
+                 np.where(t < T - ta, 0.5 * a * ta**2 + v * (t - ta), 1.0 - 0.5 * a * (T - t) ** 2))
+    return s
+
+
+def segment_duration(dq: np.ndarray, vmax: np.ndarray = robot.VELOCITY_LIMITS,
+                     amax: np.ndarray = robot.ACCELERATION_LIMITS, scale: float = 1.0) -> float:
+    """Duration of a quarter-accel trapezoid that keeps every joint within vmax and amax.
+
+    Peak speed is (4/3) |dq| / T and peak acceleration (16/3) |dq| / T^2.
+    """
+    dq = np.abs(dq)
+    t_v = 4.0 / 3.0 * dq / (vmax * scale)
+    t_a = np.sqrt(16.0 / 3.0 * dq / (amax * scale))
+    return float(max(np.max(t_v, initial=0.0), np.max(t_a, initial=0.0), 0.05))
+
+
+class Executor:
+    """Drive the arm and the gripper of a scene's MjData in physics.
+
+    Args:
+        model, data: the scene's MjModel and MjData (stepped in place).
+        speed_scale: fraction of the UR3's velocity/acceleration limits used.
+        on_step: optional callback(data) every ``callback_every`` steps
+            (e.g. a Rerun logger).
+    """
+
+    def __init__(self, model, data, speed_scale: float = 0.5, on_step=None, callback_every: int = 25):
+        import mujoco
+
+        self._mj = mujoco
+        self.model, self.data = model, data
+        self.speed_scale = speed_scale
+        self.on_step, self.callback_every = on_step, callback_every
+        self.arm_qadr = np.array([model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
+        self.arm_dadr = np.array([model.joint(j).dofadr[0] for j in robot.ARM_JOINTS])
+        self.arm_act = np.array([model.actuator(a).id for a in robot.ARM_ACTUATORS])
+        self.grip_act = model.actuator(robot.GRIPPER_ACTUATOR).id
+        self.finger_qadr = np.array([model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS])
+        self.finger_dadr = np.array([model.joint(j).dofadr[0] for j in robot.FINGER_JOINTS])
+        self.robot_geoms = self._robot_geoms()
+        self.sim_time = 0.0
+        self.steps = 0
+
+    def _robot_geoms(self) -> np.ndarray:
+        m = self.model
+        root = m.body(robot.ROBOT_PREFIX + "base").id
+        mask = np.zeros(m.ngeom, dtype=bool)
+        for g in range(m.ngeom):
+            b = m.geom_bodyid[g]
+            while b not in (0, root):
+                b = m.body_parentid[b]
+            mask[g] = b == root
+        return mask
+
+    # --- state ----------------------------------------------------------
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos[self.arm_qadr].copy()
+
+    def gap(self) -> float:
+        """Current jaw opening between the pads [m]."""
+        return float(gspec.MAX_WIDTH - self.data.qpos[self.finger_qadr].sum())
+
+    def step(self, n: int = 1) -> None:
+        mj = self._mj
+        for _ in range(n):
+            mj.mj_step(self.model, self.data)
+            self.steps += 1
+            if self.on_step is not None and self.steps % self.callback_every == 0:
+                self.on_step(self.data)
+        self.sim_time += n * self.model.opt.timestep
+        self.check_stable()
+
+    def check_stable(self) -> None:
+        d = self.data
+        bad = d.warning[self._mj.mjtWarning.mjWARN_BADQACC].number
+        if bad or not np.all(np.isfinite(d.qpos)) or np.abs(d.qvel).max(initial=0.0) > 1e3:
+            raise PhysicsError("physics instability (NaN state or bad acceleration)")
+
+    def _contacts(self) -> set:
+        d, n = self.data, self.data.ncon
+        out = set()
+        if n:
+            g1, g2 = d.contact.geom1[:n], d.contact.geom2[:n]
+            for a, b in zip(g1, g2):
+                ra, rb = self.robot_geoms[a], self.robot_geoms[b]
+                if ra != rb:
+                    out.add((int(a), int(b)) if ra else (int(b), int(a)))
+        return out
+
+    # --- arm ------------------------------------------------------------
+    def move_path(self, path, settle: bool = True) -> MoveResult:
+        """Track a joint path (list of (6,) waypoints), rest to rest at each waypoint."""
+        dt = self.model.opt.timestep
+        t_start = self.sim_time
+        track = 0.0
+        contacts = set()
+        q_prev = self.q
+        for q_next in map(np.asarray, path):
+            dq = q_next - q_prev
+            T = segment_duration(dq, scale=self.speed_scale)
+            n = max(1, int(np.ceil(T / dt)))
+            s = trapezoid_profile(np.arange(1, n + 1) * dt, n * dt)
+            for k in range(n):
+                ref = q_prev + s[k] * dq
+                self.data.ctrl[self.arm_act] = ref
+                self.step()
+                track = max(track, float(np.abs(self.q - ref).max()))
+                if k % 10 == 0:
+                    contacts |= self._contacts()
+            q_prev = q_next
+        if settle:
+            self.settle_arm(q_prev)
+        contacts |= self._contacts()
+        return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - q_prev).max()), contacts)
+
+    def move_polyline(self, path, settle: bool = True) -> MoveResult:
+        """Track a dense, nearly straight joint path (e.g. IK points of a Cartesian line)
+        with one trapezoid over its whole length, without stopping at the waypoints."""
+        dt = self.model.opt.timestep
+        t_start = self.sim_time
+        pts = np.vstack([self.q[None], np.asarray(path, float)])
+        seg = np.abs(np.diff(pts, axis=0))
+        arc = np.concatenate([[0.0], np.cumsum(seg.max(axis=1))])
+        if arc[-1] <= 0:
+            return MoveResult(0.0, 0.0, 0.0, set())
+        T = segment_duration(seg.sum(axis=0), scale=self.speed_scale)
+        n = max(1, int(np.ceil(T / dt)))
+        s = trapezoid_profile(np.arange(1, n + 1) * dt, n * dt) * arc[-1]
+        refs = np.stack([np.interp(s, arc, pts[:, j]) for j in range(6)], axis=1)
+        track, contacts = 0.0, set()
+        for k, ref in enumerate(refs):
+            self.data.ctrl[self.arm_act] = ref
+            self.step()
+            track = max(track, float(np.abs(self.q - ref).max()))
+            if k % 10 == 0:
+                contacts |= self._contacts()
+        if settle:
+            self.settle_arm(pts[-1])
+        contacts |= self._contacts()
+        return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - pts[-1]).max()), contacts)
+
+    def settle_arm(self, q_goal: np.ndarray, tol: float = SETTLE_TOL, timeout: float = SETTLE_TIMEOUT) -> float:
+        """Hold ``q_goal`` until every joint is within ``tol`` and at rest (or timeout)."""
+        self.data.ctrl[self.arm_act] = q_goal
+        t0 = self.sim_time
+        while self.sim_time - t0 < timeout:
+            self.step(10)
+            err = np.abs(self.q - q_goal).max()
+            if err < tol and np.abs(self.data.qvel[self.arm_dadr]).max() < 0.01:
+                break
+        return float(np.abs(self.q - q_goal).max())
+
+    def hold(self, seconds: float) -> None:
+        self.step(max(1, int(round(seconds / self.model.opt.timestep))))
+
+    # --- gripper --------------------------------------------------------
+    def close_gripper(self, speed: float = CLOSE_SPEED, timeout: float = 1.5) -> float:
+        """Ramp the jaws closed until they stall (on an object or fully closed).
+
+        Returns:
+            the jaw gap at the stall [m].
+        """
+        dt = self.model.opt.timestep
+        target = float(self.data.ctrl[self.grip_act])
+        still, t0 = 0.0, self.sim_time
+        while self.sim_time - t0 < timeout:
+            target = min(gspec.MAX_WIDTH, target + speed * dt)
+            self.data.ctrl[self.grip_act] = target
+            self.step()
+            v = float(np.abs(self.data.qvel[self.finger_dadr]).sum())
+            still = still + dt if v < STALL_SPEED and self.sim_time - t0 > 0.05 else 0.0
+            if still >= STALL_TIME:
+                break
+        # Command full closure: the bounded actuator force is the grip force.
+        self.data.ctrl[self.grip_act] = gspec.MAX_WIDTH
+        self.step(int(0.1 / dt))
+        return self.gap()
+
+    def open_gripper(self, speed: float = 0.15, settle: float = 0.2) -> float:
+        dt = self.model.opt.timestep
+        target = float(self.data.ctrl[self.grip_act])
+        while target > 0:
+            target = max(0.0, target - speed * dt)
+            self.data.ctrl[self.grip_act] = target
+            self.step()
+        self.step(int(settle / dt))
+        return self.gap()

@@ -1,0 +1,361 @@
+"""Build a cluttered bin scene: cell + robot + objects, dropped and settled in physics.
+
+``build_scene(recipe)`` compiles the model and returns a :class:`Scene` whose
+``qpos0`` holds the settled object poses with the arm at the observation
+pose. Settled poses are cached on disk (keyed by the recipe and this module's
+settling version), so a scene settles once per machine.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from grare_sim.errors import ConfigError
+from grare_sim.paths import cache_dir
+from grare_sim.sim import cell as cellmod
+from grare_sim.sim import robot
+from grare_sim.sim.suites import SceneRecipe, scene_rng
+from grare_sim.types import SceneGeometry
+
+SETTLE_VERSION = 1
+DROP_INTERVAL = 0.25  # s between releases in a pile
+SETTLE_MAX_TIME = 4.0  # s after the last release
+SETTLE_LIN_SPEED = 0.01  # m/s: all objects slower than this ...
+SETTLE_ANG_SPEED = 0.1  # rad/s: ... and this counts as settled
+MAX_PENETRATION = 0.001  # m allowed at the end
+OBJECT_FRICTION = (0.8, 0.005, 0.0001)
+PALETTE = np.array([
+    [0.90, 0.30, 0.25], [0.95, 0.75, 0.20], [0.35, 0.70, 0.35], [0.60, 0.40, 0.80], [0.95, 0.55, 0.20],
+    [0.30, 0.75, 0.80], [0.85, 0.45, 0.65], [0.55, 0.55, 0.30], [0.80, 0.80, 0.75], [0.45, 0.30, 0.20],
+])
+
+
+def object_body(i: int) -> str:
+    return f"obj{i}"
+
+
+@dataclass
+class Scene:
+    """A compiled scene: model, settled initial state and object bookkeeping.
+
+    Attributes:
+        recipe: what the scene was built from.
+        model: compiled MjModel.
+        qpos0: (nq,) settled state with the arm at the observe pose.
+        assets: one ObjectAsset per object, in scene order (object id = index).
+        body_ids: (n,) MuJoCo body id per object.
+        geom_to_object: geom id -> object index, for every object geom.
+        info: settling figures (time, max penetration, objects left outside).
+    """
+
+    recipe: SceneRecipe
+    model: object
+    qpos0: np.ndarray
+    assets: list
+    body_ids: np.ndarray
+    geom_to_object: dict
+    info: dict = field(default_factory=dict)
+
+    @property
+    def num_objects(self) -> int:
+        return len(self.assets)
+
+    def make_data(self):
+        """Fresh MjData at the settled state, arm at observe, gripper open."""
+        import mujoco
+
+        data = mujoco.MjData(self.model)
+        data.qpos[:] = self.qpos0
+        set_arm_ctrl(self.model, data, robot.OBSERVE_Q, gripper=0.0)
+        mujoco.mj_forward(self.model, data)
+        return data
+
+    def object_poses(self, data) -> np.ndarray:
+        """(n, 4, 4) world poses of the objects."""
+        T = np.tile(np.eye(4), (self.num_objects, 1, 1))
+        T[:, :3, :3] = data.xmat[self.body_ids].reshape(-1, 3, 3)
+        T[:, :3, 3] = data.xpos[self.body_ids]
+        return T
+
+    def geometry(self, data, objects: np.ndarray | None = None) -> SceneGeometry:
+        """Exact world-frame geometry for labelling (objects in ``objects``, default all)."""
+        poses = self.object_poses(data)
+        meshes = {}
+        for i in range(self.num_objects) if objects is None else objects:
+            mesh = _collision_mesh(self.assets[i]).copy()
+            mesh.apply_transform(poses[i])
+            meshes[int(i)] = mesh
+        return SceneGeometry(object_meshes=meshes, boxes=static_boxes(self.model, data))
+
+
+_MESH_CACHE: dict = {}
+
+
+def _collision_mesh(asset):
+    key = asset.object_id
+    if key not in _MESH_CACHE:
+        _MESH_CACHE[key] = asset.collision_mesh()
+    return _MESH_CACHE[key]
+
+
+def static_boxes(model, data) -> list:
+    """(T_world_box, half_extents) of every collision box of the cell bodies."""
+    import mujoco
+
+    out = []
+    bodies = {model.body(n).id for n in cellmod.STATIC_BODIES}
+    for g in range(model.ngeom):
+        if model.geom_bodyid[g] in bodies and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and model.geom_contype[g]:
+            T = np.eye(4)
+            T[:3, :3] = data.geom_xmat[g].reshape(3, 3)
+            T[:3, 3] = data.geom_xpos[g]
+            out.append((T, model.geom_size[g].copy()))
+    return out
+
+
+def set_arm_ctrl(model, data, q_arm, gripper: float | None = None) -> None:
+    """Set the arm (and optionally the gripper) position targets."""
+    for name, q in zip(robot.ARM_ACTUATORS, q_arm):
+        data.ctrl[model.actuator(name).id] = q
+    if gripper is not None:
+        data.ctrl[model.actuator(robot.GRIPPER_ACTUATOR).id] = gripper
+
+
+def scene_spec(assets):
+    """MjSpec of the cell with one free body per object (collision parts + visual mesh)."""
+    import mujoco
+
+    spec = cellmod.cell_spec()
+    for i, asset in enumerate(assets):
+        parts = [_load_part(p) for p in asset.collision_paths]
+        volume = sum(max(p.volume, 1e-9) for p in parts)
+        density = asset.mass / volume  # mass from the object library, spread over the parts
+        body = spec.worldbody.add_body(name=object_body(i), pos=[2.0 + 0.3 * i, 2.0, 0.5])
+        body.add_freejoint(name=f"{object_body(i)}_free")
+        vis = f"{object_body(i)}_visual"
+        spec.add_mesh(name=vis, file=str(asset.visual_path))
+        rgba = list(PALETTE[i % len(PALETTE)]) + [1.0]
+        body.add_geom(name=vis, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=vis, group=2, contype=0,
+                      conaffinity=0, density=0, rgba=rgba)
+        for j, path in enumerate(asset.collision_paths):
+            name = f"{object_body(i)}_col{j}"
+            spec.add_mesh(name=name, file=str(path))
+            body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, group=3,
+                          density=density, friction=list(OBJECT_FRICTION), condim=3, rgba=rgba[:3] + [0.5])
+    # The robot's keyframes do not cover the object joints; scenes use Scene.qpos0 instead.
+    for key in list(spec.keys):
+        spec.delete(key)
+    return spec
+
+
+def _load_part(path):
+    import trimesh
+
+    return trimesh.load(path, force="mesh", process=False)
+
+
+def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool = False) -> Scene:
+    """Compile the scene of ``recipe`` and settle its objects in physics."""
+    from grare_sim.sim import objects
+
+    assets = [objects.get_object(o, progress=progress) for o in recipe.object_ids]
+    spec = scene_spec(assets)
+    model = spec.compile()
+    body_ids = np.array([model.body(object_body(i)).id for i in range(len(assets))], dtype=np.int64)
+    geom_to_object = {g: int(np.flatnonzero(body_ids == model.geom_bodyid[g])[0])
+                      for g in range(model.ngeom) if model.geom_bodyid[g] in set(body_ids.tolist())}
+    scene = Scene(recipe=recipe, model=model, qpos0=model.qpos0.copy(), assets=assets,
+                  body_ids=body_ids, geom_to_object=geom_to_object)
+    path = cache_dir() / "scenes" / f"{_cache_key(recipe, assets)}.json"
+    if use_cache and path.is_file():
+        cached = json.loads(path.read_text())
+        scene.qpos0 = np.array(cached["qpos0"])
+        scene.info = cached["info"]
+        return scene
+    scene.qpos0, scene.info = settle(scene)
+    if use_cache:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps({"qpos0": scene.qpos0.tolist(), "info": scene.info}))
+        tmp.replace(path)
+    return scene
+
+
+def _cache_key(recipe: SceneRecipe, assets) -> str:
+    import mujoco
+
+    blob = json.dumps([SETTLE_VERSION, mujoco.__version__, recipe.suite, recipe.index, recipe.seed, recipe.mode,
+                       list(recipe.object_ids), [a.mass for a in assets]])
+    return f"{recipe.suite}-{recipe.index}-{recipe.seed}-" + hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+
+def _free_qpos_adr(model, body_id: int) -> int:
+    return int(model.jnt_qposadr[model.body_jntadr[body_id]])
+
+
+def _free_dof_adr(model, body_id: int) -> int:
+    return int(model.jnt_dofadr[model.body_jntadr[body_id]])
+
+
+def _lowest_offset(asset, R: np.ndarray) -> float:
+    """Distance from the body origin down to the lowest point of the rotated collision mesh."""
+    v = _collision_mesh(asset).vertices @ R.T
+    return float(-v[:, 2].min())
+
+
+def _radius_xy(asset, R: np.ndarray) -> float:
+    v = _collision_mesh(asset).vertices @ R.T
+    return float(np.sqrt((v[:, :2] ** 2).sum(1)).max())
+
+
+def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
+    import mujoco
+
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, R.reshape(-1))
+    return q
+
+
+def _packed_layout(scene: Scene, rng: np.random.Generator):
+    """Upright objects at random yaw, footprints disjoint with a 5 mm gap; None if they cannot fit."""
+    x0, x1, y0, y1, floor = cellmod.GRASP_BIN
+    placed = []  # (x, y, r) footprint circles
+    poses = []
+    for i in np.argsort([-a.extents[0] * a.extents[1] for a in scene.assets], kind="stable"):
+        yaw = rng.uniform(-np.pi, np.pi)
+        c, s = np.cos(yaw), np.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        r = _radius_xy(scene.assets[i], R) + 0.003
+        if 2 * r >= min(x1 - x0, y1 - y0):
+            return None
+        for _ in range(400):
+            x, y = rng.uniform(x0 + r, x1 - r), rng.uniform(y0 + r, y1 - r)
+            if all((x - px) ** 2 + (y - py) ** 2 > (r + pr + 0.005) ** 2 for px, py, pr in placed):
+                placed.append((x, y, r))
+                poses.append((int(i), np.array([x, y, floor + _lowest_offset(scene.assets[i], R) + 0.002]), R))
+                break
+        else:
+            return None
+    return poses
+
+
+def _random_rotation(rng: np.random.Generator) -> np.ndarray:
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.random(random_state=rng).as_matrix()
+
+
+def settle(scene: Scene) -> tuple[np.ndarray, dict]:
+    """Drop (pile) or place (packed) the objects and simulate until they rest.
+
+    Pile: objects are released one at a time over a random point of the bin,
+    just above the current top of the pile, in a random orientation. Packed:
+    all upright at random yaw with disjoint footprints, 2 mm above the floor.
+    Objects not yet released float still at a parking spot (gravity
+    compensated), far from the cell.
+    """
+    import mujoco
+
+    model, recipe = scene.model, scene.recipe
+    rng = scene_rng(recipe.suite + "/settle", recipe.index, recipe.seed)
+    data = mujoco.MjData(model)
+    arm_q = [model.joint(j).qposadr[0] for j in robot.ARM_JOINTS]
+    data.qpos[arm_q] = robot.HOME_Q
+    set_arm_ctrl(model, data, robot.HOME_Q, gripper=0.0)
+    n = scene.num_objects
+    x0, x1, y0, y1, floor = cellmod.GRASP_BIN
+    gravcomp0 = model.body_gravcomp.copy()
+    model.body_gravcomp[scene.body_ids] = 1.0
+    steps_between = int(round(DROP_INTERVAL / model.opt.timestep))
+    t0 = data.time
+
+    def place(i, pos, R):
+        adr = _free_qpos_adr(model, scene.body_ids[i])
+        data.qpos[adr:adr + 3] = pos
+        data.qpos[adr + 3:adr + 7] = _quat_from_matrix(R)
+        dof = _free_dof_adr(model, scene.body_ids[i])
+        data.qvel[dof:dof + 6] = 0.0
+        model.body_gravcomp[scene.body_ids[i]] = 0.0
+
+    try:
+        if recipe.mode == "packed":
+            layout = _packed_layout(scene, rng)
+            if layout is None:
+                raise ConfigError(
+                    f"scene {recipe.suite}/{recipe.index}: {n} objects do not fit upright in the "
+                    f"{x1 - x0:.2f} x {y1 - y0:.2f} m grasping bin; use mode 'pile' or fewer objects")
+            for i, pos, R in layout:
+                place(i, pos, R)
+            mujoco.mj_forward(model, data)
+        else:
+            for i in range(n):
+                R = _random_rotation(rng)
+                r = _radius_xy(scene.assets[i], R)
+                margin = min(r, 0.06)
+                x = rng.uniform(x0 + margin, x1 - margin)
+                y = rng.uniform(y0 + margin, y1 - margin)
+                top = _pile_top(model, data, scene, i, x, y)
+                place(i, np.array([x, y, top + _lowest_offset(scene.assets[i], R) + 0.01]), R)
+                mujoco.mj_forward(model, data)
+                for _ in range(steps_between):
+                    mujoco.mj_step(model, data)
+        settle_start = data.time
+        check = int(round(0.05 / model.opt.timestep))
+        while data.time - settle_start < SETTLE_MAX_TIME:
+            for _ in range(check):
+                mujoco.mj_step(model, data)
+            if _max_speeds(model, data, scene) < (SETTLE_LIN_SPEED, SETTLE_ANG_SPEED):
+                break
+    finally:
+        model.body_gravcomp[:] = gravcomp0
+    lin, ang = _max_speeds(model, data, scene)
+    inside = [cellmod.in_region(data.xpos[b], cellmod.GRASP_BIN) for b in scene.body_ids]
+    info = {
+        "settle_time": float(data.time - t0),
+        "max_penetration": float(max_penetration(model, data, scene)),
+        "max_speed": [float(lin), float(ang)],
+        "outside_bin": [i for i, ok in enumerate(inside) if not ok],
+        "warnings": int(sum(w.number for w in data.warning)),
+    }
+    qpos = data.qpos.copy()
+    qpos[arm_q] = robot.OBSERVE_Q
+    for j in robot.FINGER_JOINTS:
+        qpos[model.joint(j).qposadr[0]] = 0.0
+    return qpos, info
+
+
+def _pile_top(model, data, scene: Scene, i: int, x: float, y: float) -> float:
+    """Height of the highest released object near (x, y), or the bin floor."""
+    top = cellmod.GRASP_BIN[4]
+    for j in range(i):
+        b = scene.body_ids[j]
+        p = data.xpos[b]
+        r = float(np.linalg.norm(scene.assets[j].extents)) / 2
+        if (p[0] - x) ** 2 + (p[1] - y) ** 2 < (r + 0.06) ** 2:
+            top = max(top, p[2] + r)
+    return top
+
+
+def _max_speeds(model, data, scene: Scene) -> tuple[float, float]:
+    lin = ang = 0.0
+    for b in scene.body_ids:
+        dof = _free_dof_adr(model, b)
+        lin = max(lin, float(np.linalg.norm(data.qvel[dof:dof + 3])))
+        ang = max(ang, float(np.linalg.norm(data.qvel[dof + 3:dof + 6])))
+    return lin, ang
+
+
+def max_penetration(model, data, scene: Scene) -> float:
+    """Deepest contact penetration [m] involving an object geom (0 if none)."""
+    n = data.ncon
+    if n == 0:
+        return 0.0
+    is_obj = np.zeros(model.ngeom, dtype=bool)
+    is_obj[list(scene.geom_to_object)] = True
+    g1, g2 = data.contact.geom1[:n], data.contact.geom2[:n]
+    dist = data.contact.dist[:n][is_obj[g1] | is_obj[g2]]
+    return float(max(0.0, -dist.min())) if len(dist) else 0.0

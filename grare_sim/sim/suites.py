@@ -1,0 +1,173 @@
+"""Scene suites: TOML presets in envs/ that turn (suite, index, seed) into a scene recipe.
+
+A suite file::
+
+    name = "paper10"
+    description = "..."
+    split = "mixed"            # seen | similar | novel | mixed (similar + novel) | all
+    sources = ["ycb", "proc"]  # object sources to draw from
+
+    [[groups]]
+    difficulty = "easy"
+    scenes = [1, 2]            # first and last 1-based scene index, inclusive
+    count = [3, 4]             # object count range, inclusive
+    mode = "packed"            # pile | packed | mixed (either, 50/50)
+
+Every random choice of a scene comes from ``scene_rng(suite, index, seed)``.
+"""
+
+from __future__ import annotations
+
+import tomllib
+import zlib
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from grare_sim.errors import ConfigError, unknown
+from grare_sim.paths import SUITES
+
+SPLIT_CHOICES = ("seen", "similar", "novel", "mixed", "all")
+MODE_CHOICES = ("pile", "packed", "mixed")
+SOURCE_CHOICES = ("ycb", "proc")
+DIFFICULTIES = ("easy", "medium", "hard")
+
+
+@dataclass(frozen=True)
+class Group:
+    difficulty: str
+    first: int
+    last: int
+    count: tuple[int, int]
+    mode: str
+
+
+@dataclass(frozen=True)
+class Suite:
+    name: str
+    description: str
+    split: str
+    sources: tuple[str, ...]
+    groups: tuple[Group, ...]
+    path: Path
+
+    @property
+    def num_scenes(self) -> int:
+        return max(g.last for g in self.groups)
+
+    def group(self, index: int) -> Group:
+        for g in self.groups:
+            if g.first <= index <= g.last:
+                return g
+        raise ConfigError(f"suite {self.name!r} has no scene {index}; valid scene indices: 1-{self.num_scenes}")
+
+
+@dataclass(frozen=True)
+class SceneRecipe:
+    """What one scene holds, before any physics."""
+
+    suite: str
+    index: int
+    seed: int
+    difficulty: str
+    mode: str
+    split: str
+    object_ids: tuple[str, ...]
+
+
+def list_suites() -> list[str]:
+    return sorted(p.stem for p in SUITES.glob("*.toml"))
+
+
+@lru_cache(maxsize=None)
+def load_suite(name: str) -> Suite:
+    """Load envs/<name>.toml (or a path to a .toml file) and validate it."""
+    path = Path(name) if name.endswith(".toml") else SUITES / f"{name}.toml"
+    if not path.is_file():
+        raise unknown("suite", name, list_suites())
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"malformed suite file {path}: {exc}") from None
+    return _parse(raw, path)
+
+
+def _field(raw: dict, key: str, path: Path, kind=None):
+    if key not in raw:
+        raise ConfigError(f"suite file {path} lacks the required key {key!r}")
+    value = raw[key]
+    if kind is not None and not isinstance(value, kind):
+        raise ConfigError(f"suite file {path}: {key!r} must be {kind.__name__}, got {value!r}")
+    return value
+
+
+def _choice(value, choices, what: str, path: Path):
+    if value not in choices:
+        raise ConfigError(f"suite file {path}: unknown {what} {value!r}; valid choices: {', '.join(choices)}")
+    return value
+
+
+def _parse(raw: dict, path: Path) -> Suite:
+    split = _choice(_field(raw, "split", path, str), SPLIT_CHOICES, "split", path)
+    sources = tuple(raw.get("sources", list(SOURCE_CHOICES)))
+    for s in sources:
+        _choice(s, SOURCE_CHOICES, "source", path)
+    groups = []
+    for g in _field(raw, "groups", path, list):
+        first, last = _field(g, "scenes", path, list)
+        lo, hi = _field(g, "count", path, list)
+        if not (1 <= first <= last and 1 <= lo <= hi):
+            raise ConfigError(f"suite file {path}: bad group ranges scenes={[first, last]} count={[lo, hi]}")
+        groups.append(Group(
+            difficulty=_choice(_field(g, "difficulty", path, str), DIFFICULTIES, "difficulty", path),
+            first=int(first), last=int(last), count=(int(lo), int(hi)),
+            mode=_choice(_field(g, "mode", path, str), MODE_CHOICES, "mode", path),
+        ))
+    groups.sort(key=lambda g: g.first)
+    expected = 1
+    for g in groups:
+        if g.first != expected:
+            raise ConfigError(f"suite file {path}: scene indices must run 1..N without gaps or overlaps (group at {g.first})")
+        expected = g.last + 1
+    return Suite(
+        name=str(raw.get("name", path.stem)), description=str(raw.get("description", "")),
+        split=split, sources=sources,
+        groups=tuple(groups), path=path,
+    )
+
+
+def scene_rng(suite: str, index: int, seed: int) -> np.random.Generator:
+    """The one generator every random choice of a scene flows from."""
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(index), zlib.crc32(suite.encode())])
+
+
+def object_pool(suite: Suite) -> list[str]:
+    """Object ids a suite draws from (split and source filters applied, sorted)."""
+    from grare_sim.sim import objects
+
+    splits = {"mixed": ("similar", "novel"), "all": ("seen", "similar", "novel")}.get(suite.split, (suite.split,))
+    pool = []
+    for s in splits:
+        pool += [o for o in objects.list_objects(s) if o.split("/")[0] in suite.sources]
+    return sorted(set(pool))
+
+
+def recipe(suite_name: str, index: int, seed: int = 0) -> SceneRecipe:
+    """Draw the scene recipe for (suite, 1-based index, seed)."""
+    suite = load_suite(suite_name)
+    if not isinstance(index, (int, np.integer)) or not 1 <= index <= suite.num_scenes:
+        raise ConfigError(f"suite {suite.name!r} has no scene {index!r}; valid scene indices: 1-{suite.num_scenes}")
+    group = suite.group(int(index))
+    rng = scene_rng(suite.name, int(index), seed)
+    count = int(rng.integers(group.count[0], group.count[1] + 1))
+    mode = group.mode if group.mode != "mixed" else ("pile" if rng.random() < 0.5 else "packed")
+    pool = object_pool(suite)
+    if count > len(pool):
+        raise ConfigError(f"suite {suite.name!r} asks for {count} objects but its pool holds {len(pool)}")
+    chosen = rng.choice(len(pool), size=count, replace=False)
+    return SceneRecipe(
+        suite=suite.name, index=int(index), seed=int(seed), difficulty=group.difficulty, mode=mode,
+        split=suite.split, object_ids=tuple(pool[i] for i in chosen),
+    )
