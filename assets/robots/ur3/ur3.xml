@@ -20,7 +20,6 @@
       </default>
       <default class="size3">
         <!-- UR3 base/shoulder joints: 56 N m rated (UR3 datasheet, size 2 joints) -->
-        <joint/>
         <position forcerange="-56 56"/>
       </default>
       <default class="size2">
@@ -87,6 +86,11 @@
       </body>
     </body>
   </worldbody>
+
+  <contact>
+    <!-- the base is welded to the world, so MuJoCo's parent-child filter does not cover this pair -->
+    <exclude body1="base" body2="shoulder_link"/>
+  </contact>
 
   <actuator>
     <position name="shoulder_pan" joint="shoulder_pan_joint" class="size3"/>

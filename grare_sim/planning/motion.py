@@ -1,0 +1,209 @@
+"""Joint-space motion planning with OMPL, MuJoCo collision checking as validity.
+
+A private copy of the scene model carries a safety margin on every robot geom,
+so a state is valid only when the robot stays ``margin`` away from the cell,
+the objects and itself. Paths are simplified, then re-validated densely
+(OMPL's own checks are discrete); failures are retried over planner seeds.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from grare_sim.sim import robot
+
+PLANNERS = ("rrtstar", "rrtconnect")
+SEEDS = (0, 1, 2, 3, 4, 5)  # the paper's planning trace shows seeds 0-5
+
+
+@dataclass
+class PlanResult:
+    path: list  # (6,) waypoints, start first; empty when failed
+    success: bool
+    reason: str = ""
+    attempts: int = 0  # planner runs (1 + retries)
+    seconds: float = 0.0
+    seeds: list = field(default_factory=list)
+
+
+def _robot_geom_mask(model) -> np.ndarray:
+    root = model.body(robot.ROBOT_PREFIX + "base").id
+    mask = np.zeros(model.ngeom, dtype=bool)
+    for g in range(model.ngeom):
+        b = model.geom_bodyid[g]
+        while b not in (0, root):
+            b = model.body_parentid[b]
+        mask[g] = b == root
+    return mask
+
+
+class CollisionChecker:
+    """MuJoCo collision queries for arm configurations in the current scene.
+
+    Args:
+        model: the scene model (copied; the original is not modified).
+        data: the scene's MjData, whose object poses are used.
+        margin: safety margin of every robot geom [m].
+        ignore_objects: object body ids whose contacts with the gripper are
+            allowed (the object being grasped, during the final approach).
+    """
+
+    def __init__(self, model, data, margin: float = 0.01):
+        import mujoco
+
+        self._mj = mujoco
+        self.model = copy.copy(model)
+        self.robot_geoms = _robot_geom_mask(self.model)
+        self.model.geom_margin[self.robot_geoms] = margin
+        self.data = mujoco.MjData(self.model)
+        self.arm_qadr = np.array([self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
+        self.sync(data)
+        self.allowed_bodies: set = set()
+        self.attached = None  # (body id, qpos adr, T_tcp_obj)
+        self.tcp = self.model.site(robot.TCP_SITE).id
+        self.checks = 0
+
+    def sync(self, data) -> None:
+        """Copy the scene state (objects, fingers) from the physics data."""
+        self.data.qpos[:] = data.qpos
+        self._mj.mj_kinematics(self.model, self.data)
+
+    def attach(self, body_id: int) -> None:
+        """Carry ``body_id`` rigidly with the TCP *in planning only* (physics holds it by friction)."""
+        T_w_tcp = self._tcp_pose()
+        T_w_obj = np.eye(4)
+        T_w_obj[:3, :3] = self.data.xmat[body_id].reshape(3, 3)
+        T_w_obj[:3, 3] = self.data.xpos[body_id]
+        adr = self.model.jnt_qposadr[self.model.body_jntadr[body_id]]
+        self.attached = (body_id, adr, np.linalg.inv(T_w_tcp) @ T_w_obj)
+        self.allowed_bodies = {body_id}
+
+    def detach(self) -> None:
+        self.attached = None
+        self.allowed_bodies = set()
+
+    def _tcp_pose(self) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.data.site_xmat[self.tcp].reshape(3, 3)
+        T[:3, 3] = self.data.site_xpos[self.tcp]
+        return T
+
+    def valid(self, q: np.ndarray) -> bool:
+        mj, m, d = self._mj, self.model, self.data
+        self.checks += 1
+        d.qpos[self.arm_qadr] = q
+        mj.mj_kinematics(m, d)
+        if self.attached is not None:
+            body, adr, T_tcp_obj = self.attached
+            T = self._tcp_pose() @ T_tcp_obj
+            d.qpos[adr:adr + 3] = T[:3, 3]
+            quat = np.zeros(4)
+            mj.mju_mat2Quat(quat, T[:3, :3].reshape(-1))
+            d.qpos[adr + 3:adr + 7] = quat
+            mj.mj_kinematics(m, d)
+        mj.mj_collision(m, d)
+        n = d.ncon
+        if n == 0:
+            return True
+        g1, g2 = d.contact.geom1[:n], d.contact.geom2[:n]
+        r1, r2 = self.robot_geoms[g1], self.robot_geoms[g2]
+        involved = r1 | r2
+        if self.attached is not None:
+            body = self.attached[0]
+            held = (m.geom_bodyid[g1] == body) | (m.geom_bodyid[g2] == body)
+            # the held object may touch the gripper, nothing else
+            involved = involved | held
+            grip_hold = held & (r1 | r2)
+            involved = involved & ~grip_hold
+        elif self.allowed_bodies:
+            allowed = np.isin(m.geom_bodyid[g1], list(self.allowed_bodies)) | np.isin(
+                m.geom_bodyid[g2], list(self.allowed_bodies))
+            involved = involved & ~allowed
+        return not bool(involved.any())
+
+    def first_invalid(self, path, resolution: float = 0.01):
+        """Index of the first invalid interpolated state along ``path`` (None if all valid)."""
+        k = 0
+        for a, b in zip(path[:-1], path[1:]):
+            n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
+            for s in np.linspace(0.0, 1.0, n):
+                if not self.valid(a + s * (b - a)):
+                    return k
+            k += 1
+        return None
+
+
+class MotionPlanner:
+    """OMPL planner in the UR3's 6-D joint space.
+
+    Args:
+        checker: the collision checker (its state is the planning scene).
+        planner: 'rrtstar' (the paper's) or 'rrtconnect'.
+        time_limit: seconds per planner run.
+        resolution: validity-checking resolution [rad] along edges and in
+            the dense re-validation of the final path.
+    """
+
+    def __init__(self, checker: CollisionChecker, planner: str = "rrtstar", time_limit: float = 0.25,
+                 resolution: float = 0.01):
+        if planner not in PLANNERS:
+            from grare_sim.errors import unknown
+
+            raise unknown("planner", planner, PLANNERS)
+        self.checker = checker
+        self.planner = planner
+        self.time_limit = time_limit
+        self.resolution = resolution
+
+    def plan(self, q_start: np.ndarray, q_goal: np.ndarray, seeds=SEEDS) -> PlanResult:
+        """Plan from ``q_start`` to ``q_goal``, retrying over ``seeds``."""
+        t0 = time.perf_counter()
+        q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
+        if not self.checker.valid(q_start):
+            return PlanResult([], False, "start in collision", 0, time.perf_counter() - t0)
+        if not self.checker.valid(q_goal):
+            return PlanResult([], False, "goal in collision", 0, time.perf_counter() - t0)
+        # A straight joint-space segment that is valid needs no sampling.
+        if self.checker.first_invalid([q_start, q_goal], self.resolution) is None:
+            return PlanResult([q_start, q_goal], True, "", 0, time.perf_counter() - t0)
+        tried = []
+        for seed in seeds:
+            tried.append(seed)
+            path = self._run(q_start, q_goal, seed)
+            if path is not None and self.checker.first_invalid(path, self.resolution / 2) is None:
+                return PlanResult(path, True, "", len(tried), time.perf_counter() - t0, tried)
+        return PlanResult([], False, "planning failed", len(tried), time.perf_counter() - t0, tried)
+
+    def _run(self, q_start, q_goal, seed: int):
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+
+        ou.setLogLevel(ou.LOG_NONE)
+        ou.RNG.setSeed(int(seed) + 1)  # OMPL rejects seed 0
+        space = ob.RealVectorStateSpace(6)
+        bounds = ob.RealVectorBounds(6)
+        for j, (lo, hi) in enumerate(robot.JOINT_LIMITS):
+            # plan within +-pi of the start: the UR3's +-2 pi range only adds wrap-around detours
+            bounds.setLow(j, max(lo, q_start[j] - np.pi))
+            bounds.setHigh(j, min(hi, q_start[j] + np.pi))
+        space.setBounds(bounds)
+        ss = og.SimpleSetup(space)
+        ss.setStateValidityChecker(lambda s: self.checker.valid(np.array([s[i] for i in range(6)])))
+        si = ss.getSpaceInformation()
+        si.setStateValidityCheckingResolution(self.resolution / space.getMaximumExtent())
+        start, goal = space.allocState(), space.allocState()
+        for j in range(6):
+            start[j], goal[j] = float(q_start[j]), float(q_goal[j])
+        ss.setStartAndGoalStates(start, goal)
+        ss.setPlanner(og.RRTstar(si) if self.planner == "rrtstar" else og.RRTConnect(si))
+        ss.solve(self.time_limit)
+        if not ss.haveExactSolutionPath():
+            return None
+        ss.simplifySolution(0.05)
+        p = ss.getSolutionPath()
+        return [np.array([p.getState(i)[j] for j in range(6)]) for i in range(p.getStateCount())]
