@@ -1,0 +1,357 @@
+"""The closed loop of the paper's robot: observe, detect, order, filter, plan, grasp,
+transfer, release, repeat.
+
+``PickLoop`` owns one scene's physics. ``observe()`` renders the wrist camera
+at the observation pose and runs the detector; ``attempt(scores)`` tries the
+candidates in descending score until one is executed (IK and planning
+failures are skipped with their reason) and returns an :class:`AttemptRecord`.
+The Gymnasium env and the benchmark both drive this object.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from grare_sim import gripper as gspec
+from grare_sim.planning.executor import Executor, PhysicsError
+from grare_sim.sim import cell as cellmod
+from grare_sim.sim import robot
+from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame
+
+MAX_CYCLES = 30  # paper's stopping rule
+EMPTY_OBSERVATIONS_TO_STOP = 2  # paper: two consecutive observations with an empty bin
+MIN_OBJECT_PIXELS = 50  # an object counts as seen in the bin from this many pixels
+MAX_IK_TRIES = 40  # candidates examined per cycle
+MAX_PLAN_TRIES = 6  # candidates sent to the planner per cycle
+LIFT_HEIGHT = 0.15  # m, straight up after closing
+PLACE_HEIGHT = 0.22  # m, TCP above the placement-bin floor when releasing
+EMPTY_GAP = 0.002  # m: jaws closer than this hold nothing
+APPROACH_STEPS = 6  # IK points along the straight approach
+FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "physics")
+
+
+@dataclass
+class Observation:
+    frame: RGBDFrame
+    candidates: GraspCandidates
+    labels: GraspLabels | None  # privileged
+    objects_in_bin: list  # object indices segmented inside the grasping bin
+    timings: dict
+    detector_reasons: dict = field(default_factory=dict)
+
+
+@dataclass
+class AttemptRecord:
+    """One cycle of the loop (one executed grasp, or none if every candidate failed)."""
+
+    cycle: int
+    outcome: str  # 'success', one of FAILURES, or 'no_candidate'
+    executed_slot: int = -1  # row of the executed candidate (-1: none)
+    rank_detector: int = -1  # its rank under the detector order (0 = first)
+    rank_order: int = -1  # its rank under the order being evaluated
+    object: int = -1  # object index grasped (-1: none)
+    num_candidates: int = 0
+    num_filtered: int = 0  # removed by the observed-cloud collision filter
+    skipped: list = field(default_factory=list)  # (slot, reason) of candidates passed over
+    plans: int = 0  # planner queries
+    failed_plans: int = 0
+    retries: int = 0  # planner re-runs over seeds beyond the first
+    gap: float = float("nan")  # jaw gap after closing [m]
+    pushed_out: list = field(default_factory=list)  # objects that left the grasping bin unpicked
+    timings: dict = field(default_factory=dict)  # s: render, detect, order, filter, ik, plan, execute_wall, execute_sim
+    label: dict = field(default_factory=dict)  # privileged labels of the executed candidate
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def approach_axis_ok(R_world_grasp: np.ndarray, min_down: float = 0.2) -> bool:
+    """Approach must point downward (the camera looks down; grasps from below are unreachable)."""
+    return float(R_world_grasp[2, 0]) < -min_down
+
+
+class PickLoop:
+    """One scene's bin-picking loop in physics.
+
+    Args:
+        scene: a built :class:`grare_sim.sim.scene.Scene`.
+        detector: an object with ``detect(frame) -> GraspCandidates``.
+        planner: 'rrtstar' or 'rrtconnect'.
+        seed: seeds the depth noise and anything else random in the loop.
+        depth_noise: apply the D435-like noise model.
+        label: compute privileged ground-truth labels for each observation.
+        on_step: physics callback (e.g. Rerun logging of poses).
+    """
+
+    def __init__(self, scene, detector, *, planner: str = "rrtstar", seed: int = 0, depth_noise: bool = True,
+                 label: bool = True, plan_time: float = 0.25, speed_scale: float = 0.6, on_step=None):
+        from grare_sim.planning.ik import IKSolver
+        from grare_sim.sim.camera import DepthNoise, WristCamera
+
+        self.scene = scene
+        self.model = scene.model
+        self.data = scene.make_data()
+        self.detector = detector
+        self.rng = np.random.default_rng(seed)
+        self.camera = WristCamera(self.model, robot.CAMERA, scene.geom_to_object,
+                                  noise=DepthNoise() if depth_noise else None)
+        self.ik = IKSolver()
+        self.executor = Executor(self.model, self.data, speed_scale=speed_scale, on_step=on_step)
+        self.planner_name = planner
+        self.plan_time = plan_time
+        self.label = label
+        self.cycle = 0
+        self.empty_streak = 0
+        self.done = False
+        self.end_reason = ""
+        self.pad_geoms = {self.model.geom(n).id for n in robot.PAD_GEOMS}
+        self.static_geoms = self._static_geoms()
+        self.q_place = self._solve_place()
+
+    # --- helpers ----------------------------------------------------------
+    def _static_geoms(self) -> set:
+        bodies = {self.model.body(n).id for n in cellmod.STATIC_BODIES}
+        return {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in bodies}
+
+    def _solve_place(self) -> np.ndarray:
+        x0, x1, y0, y1, floor = cellmod.PLACE_BIN
+        T = np.eye(4)
+        T[:3, :3] = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]).T  # approach down
+        T[:3, 3] = [(x0 + x1) / 2, (y0 + y1) / 2, floor + PLACE_HEIGHT]
+        res = self.ik.solve(T, robot.OBSERVE_Q, symmetric=True, extra_seeds=(robot.HOME_Q,))
+        if not res.success:
+            raise RuntimeError("placement pose unreachable: check the cell layout")
+        return res.q
+
+    def object_positions(self) -> np.ndarray:
+        return self.data.xpos[self.scene.body_ids].copy()
+
+    def objects_in(self, region) -> list:
+        return [i for i, p in enumerate(self.object_positions()) if cellmod.in_region(p, region)]
+
+    def remaining(self) -> list:
+        """Objects still in the grasping bin (ground truth)."""
+        return self.objects_in(cellmod.GRASP_BIN)
+
+    def _held_object(self) -> int:
+        """Object touched by both pads (-1 if none)."""
+        d, n = self.data, self.data.ncon
+        touch: dict = {}
+        for a, b in zip(d.contact.geom1[:n], d.contact.geom2[:n]):
+            for pad, other in ((a, b), (b, a)):
+                if pad in self.pad_geoms and other in self.scene.geom_to_object:
+                    touch.setdefault(self.scene.geom_to_object[other], set()).add(pad)
+        both = [o for o, pads in touch.items() if len(pads) == 2]
+        return both[0] if both else -1
+
+    # --- observe ----------------------------------------------------------
+    def observe(self) -> Observation:
+        """Render at the observation pose, detect, and label (privileged)."""
+        timings = {}
+        t = time.perf_counter()
+        frame = self.camera.render(self.data, rng=self.rng)
+        timings["render"] = time.perf_counter() - t
+        seg = frame.segmentation
+        ids, counts = np.unique(seg[seg >= 0], return_counts=True)
+        inside = set(self.remaining())
+        visible = [int(i) for i, c in zip(ids, counts) if c >= MIN_OBJECT_PIXELS and int(i) in inside]
+        from grare_sim.detectors.base import detect_checked
+
+        cands, reasons, seconds = detect_checked(self.detector, frame)
+        timings["detect"] = seconds
+        labels = None
+        if self.label and len(cands):
+            from grare_sim.labels.labeler import label_grasps
+
+            t = time.perf_counter()
+            labels = label_grasps(cands, frame.T_world_cam, self.scene.geometry(self.data, objects=sorted(inside)))
+            timings["label"] = time.perf_counter() - t
+        return Observation(frame, cands, labels, visible, timings, reasons)
+
+    # --- one cycle --------------------------------------------------------
+    def attempt(self, obs: Observation, scores: np.ndarray, order_seconds: float = 0.0) -> AttemptRecord:
+        """Try candidates in descending ``scores`` until one is executed."""
+        from grare_sim.planning.cloud_filter import gripper_collides
+        from grare_sim.planning.motion import CollisionChecker, MotionPlanner
+
+        self.cycle += 1
+        cands = obs.candidates
+        rec = AttemptRecord(cycle=self.cycle, outcome="no_candidate", num_candidates=len(cands))
+        rec.timings = dict(obs.timings, order=order_seconds)
+        if obs.objects_in_bin:
+            self.empty_streak = 0
+        else:
+            self.empty_streak += 1
+        before = set(self.remaining())
+        if len(cands) == 0:
+            self._after_cycle(rec, before)
+            return rec
+        scores = np.asarray(scores, dtype=np.float64)
+        order = np.argsort(-scores, kind="stable")
+        rank_order = np.empty(len(cands), dtype=np.int64)
+        rank_order[order] = np.arange(len(cands))
+
+        t = time.perf_counter()
+        points, _ = obs.frame.point_cloud(stride=2)
+        colliding = gripper_collides(points, cands)
+        rec.num_filtered = int(colliding.sum())
+        rec.timings["filter"] = time.perf_counter() - t
+
+        checker = CollisionChecker(self.model, self.data, margin=0.01)
+        planner = MotionPlanner(checker, self.planner_name, time_limit=self.plan_time)
+        T_wc = obs.frame.T_world_cam
+        t_ik = t_plan = 0.0
+        ik_tries = plan_tries = 0
+        for slot in order:
+            if colliding[slot]:
+                continue
+            if ik_tries >= MAX_IK_TRIES or plan_tries >= MAX_PLAN_TRIES:
+                break
+            ik_tries += 1
+            R = T_wc[:3, :3] @ cands.rotations[slot]
+            tcp = T_wc[:3, :3] @ cands.tcp_positions()[slot] + T_wc[:3, 3]
+            if not approach_axis_ok(R):
+                rec.skipped.append((int(slot), "ik: approach from below"))
+                continue
+            t = time.perf_counter()
+            poses = self._grasp_poses(R, tcp)
+            t_ik += time.perf_counter() - t
+            if poses is None:
+                rec.skipped.append((int(slot), "ik"))
+                continue
+            q_pre, line, q_lift_line = poses
+            plan_tries += 1
+            t = time.perf_counter()
+            # the approach may touch the target object but nothing static
+            plan = planner.plan(self.executor.q, q_pre)
+            t_plan += time.perf_counter() - t
+            rec.plans += 1
+            rec.retries += max(0, plan.attempts - 1)
+            if not plan.success:
+                rec.failed_plans += 1
+                rec.skipped.append((int(slot), f"planning: {plan.reason}"))
+                continue
+            rec.executed_slot = int(slot)
+            rec.rank_detector = int(cands.detector_rank[slot])
+            rec.rank_order = int(rank_order[slot])
+            if obs.labels is not None:
+                lab = obs.labels
+                rec.label = {"mu": float(lab.mu[slot]), "collision": bool(lab.collision[slot]),
+                             "empty": bool(lab.empty[slot]), "object": int(lab.object_id[slot])}
+            rec.timings["ik"] = t_ik
+            rec.timings["plan"] = t_plan
+            t = time.perf_counter()
+            sim0 = self.executor.sim_time
+            try:
+                rec.outcome = self._execute(plan.path, line, q_lift_line, checker, planner, rec)
+            except PhysicsError:
+                rec.outcome = "physics"
+                self.done, self.end_reason = True, "physics instability"
+            rec.timings["execute_wall"] = time.perf_counter() - t
+            rec.timings["execute_sim"] = self.executor.sim_time - sim0
+            break
+        rec.timings.setdefault("ik", t_ik)
+        rec.timings.setdefault("plan", t_plan)
+        if rec.executed_slot < 0:
+            # every candidate was filtered or failed: the episode cannot go on
+            kinds = [r.split(":")[0] for _, r in rec.skipped]
+            rec.outcome = "planning" if "planning" in kinds else ("ik" if kinds else "no_candidate")
+        self._after_cycle(rec, before)
+        return rec
+
+    def _grasp_poses(self, R: np.ndarray, tcp: np.ndarray):
+        """IK for pre-grasp, the straight approach and the lift; None if any fails."""
+        approach = R[:, 0]
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = tcp - gspec.PREGRASP_OFFSET * approach
+        pre = self.ik.solve(T, robot.OBSERVE_Q, symmetric=True)
+        if not pre.success:
+            return None
+        R_used = self.ik.fk(pre.q)[:3, :3]
+        line, q = [], pre.q
+        for s in np.linspace(0.0, 1.0, APPROACH_STEPS + 1)[1:]:
+            T[:3, :3] = R_used
+            T[:3, 3] = tcp - (1.0 - s) * gspec.PREGRASP_OFFSET * approach
+            res = self.ik.solve(T, q)
+            if not res.success or np.abs(res.q - q).max() > 0.5:
+                return None
+            line.append(res.q)
+            q = res.q
+        lift = []
+        for s in np.linspace(0.0, 1.0, 5)[1:]:
+            T[:3, 3] = tcp + np.array([0.0, 0.0, s * LIFT_HEIGHT])
+            res = self.ik.solve(T, q)
+            if not res.success or np.abs(res.q - q).max() > 0.5:
+                return None
+            lift.append(res.q)
+            q = res.q
+        return pre.q, line, lift
+
+    def _execute(self, path, line, lift, checker, planner, rec: AttemptRecord) -> str:
+        ex = self.executor
+        ex.open_gripper()
+        ex.move_path(path[1:])
+        res = ex.move_polyline(line)
+        touched_static = any(b in self.static_geoms for _, b in res.contacts)
+        if touched_static:
+            self._retreat(line)
+            return "collision_approach"
+        rec.gap = ex.close_gripper()
+        obj = self._held_object()
+        if rec.gap < EMPTY_GAP or obj < 0:
+            self._retreat(line)
+            return "empty_grasp"
+        rec.object = obj
+        ex.move_polyline(lift)
+        if self._held_object() != obj:
+            self._return_home(checker, planner)
+            return "slip"
+        checker.sync(self.data)
+        checker.attach(int(self.scene.body_ids[obj]))
+        plan = planner.plan(ex.q, self.q_place)
+        rec.plans += 1
+        rec.retries += max(0, plan.attempts - 1)
+        checker.detach()
+        if not plan.success:
+            rec.failed_plans += 1
+            # fall back to a straight joint move high above the bins, still collision-checked
+            ex.move_path([self.q_place])
+        else:
+            ex.move_path(plan.path[1:])
+        ex.open_gripper()
+        ex.hold(0.5)
+        self._return_home(checker, planner)
+        # lost on the way, or bounced out of the placement bin on release
+        return "success" if obj in self.objects_in(cellmod.PLACE_BIN) else "slip"
+
+    def _retreat(self, line) -> None:
+        ex = self.executor
+        ex.open_gripper()
+        ex.move_polyline(line[::-1][1:] + [line[0]] if len(line) > 1 else line)
+        ex.move_path([robot.OBSERVE_Q])
+
+    def _return_home(self, checker, planner) -> None:
+        checker.sync(self.data)
+        plan = planner.plan(self.executor.q, robot.OBSERVE_Q)
+        self.executor.move_path(plan.path[1:] if plan.success else [robot.OBSERVE_Q])
+
+    def _after_cycle(self, rec: AttemptRecord, before: set) -> None:
+        after = set(self.remaining())
+        placed = set(self.objects_in(cellmod.PLACE_BIN))
+        rec.pushed_out = sorted(o for o in before - after if o not in placed and o != rec.object)
+        if self.done:
+            return
+        if self.cycle >= MAX_CYCLES:
+            self.done, self.end_reason = True, "max cycles"
+        elif self.empty_streak >= EMPTY_OBSERVATIONS_TO_STOP:
+            self.done, self.end_reason = True, "bin empty"
+        elif rec.executed_slot < 0 and self.empty_streak == 0:
+            # objects are still seen but no candidate could be executed
+            self.done, self.end_reason = True, "no candidate remains"
+
+    def close(self) -> None:
+        self.camera.close()

@@ -1,0 +1,96 @@
+"""Ordering policies: one score per candidate, tried in descending score.
+
+- ``detector``: the detector's own order (its confidence).
+- ``random``: a seeded random order (a floor for any ranking).
+- ``oracle``: analytic ground truth (privileged: not deployable).
+- ``grare``: the GraRe re-ranker from a checkpoint (z-score fusion with lambda).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from grare_sim.errors import ConfigError, unknown
+from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame
+
+ORDERS = ("detector", "grare", "oracle", "random")
+
+
+class DetectorOrder:
+    name = "detector"
+    privileged = False
+
+    def score(self, frame: RGBDFrame, cands: GraspCandidates, labels: GraspLabels | None = None) -> np.ndarray:
+        # Descending detector rank reproduces the detector's order exactly, ties included.
+        return -cands.detector_rank.astype(np.float64)
+
+
+class RandomOrder:
+    name = "random"
+    privileged = False
+
+    def __init__(self, seed: int = 0):
+        self.rng = np.random.default_rng(seed)
+
+    def score(self, frame, cands, labels=None) -> np.ndarray:
+        return self.rng.random(len(cands))
+
+
+class OracleOrder:
+    name = "oracle"
+    privileged = True
+
+    def score(self, frame, cands, labels=None) -> np.ndarray:
+        if labels is None:
+            raise ConfigError("the oracle order needs the privileged ground-truth labels")
+        from grare_sim.labels.metrics import oracle_scores
+
+        return oracle_scores(labels, cands.scores)
+
+
+class GraReOrder:
+    """GraRe quality fused with the detector confidence (paper's score fusion)."""
+
+    name = "grare"
+    privileged = False
+
+    def __init__(self, checkpoint=None, lam: float = 1.0, detector: str = "antipodal", device: str = "cpu"):
+        from grare_sim.rerank.checkpoint import default_checkpoint, load_checkpoint
+
+        path = checkpoint or default_checkpoint(detector)
+        self.model, self.cfg = load_checkpoint(path, device=device)
+        self.lam = float(lam)
+        self.device = device
+
+    def score(self, frame, cands, labels=None) -> np.ndarray:
+        from grare_sim.rerank.predict import predict_quality
+        from grare_sim.rerank.fusion import fuse_scores
+
+        if len(cands) == 0:
+            return np.zeros(0)
+        quality = predict_quality(self.model, self.cfg, frame, cands, device=self.device)
+        return fuse_scores(cands.scores, quality, self.lam)
+
+
+def make_order(name: str, *, seed: int = 0, detector: str = "antipodal", checkpoint=None, lam: float = 1.0):
+    """Build an ordering policy by name (one of :data:`ORDERS`)."""
+    if name == "detector":
+        return DetectorOrder()
+    if name == "random":
+        return RandomOrder(seed)
+    if name == "oracle":
+        return OracleOrder()
+    if name == "grare":
+        return GraReOrder(checkpoint, lam=lam, detector=detector)
+    raise unknown("order", name, ORDERS)
+
+
+def parse_orders(text: str) -> list[str]:
+    """'detector,grare' -> ['detector', 'grare'], validated."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise ConfigError(f"no order given; valid choices: {', '.join(ORDERS)}")
+    for n in names:
+        if n not in ORDERS:
+            raise unknown("order", n, ORDERS)
+    return names
