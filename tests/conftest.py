@@ -1,10 +1,9 @@
 """Shared fixtures: a cell with one primitive object, built without the object library."""
 
+import grare_sim  # noqa: F401  (first: selects a headless GL backend before mujoco loads)
 import mujoco
 import numpy as np
 import pytest
-
-import grare_sim  # noqa: F401  (selects a headless GL backend)
 from grare_sim.sim import robot
 from grare_sim.sim.cell import GRASP_BIN, cell_spec
 
