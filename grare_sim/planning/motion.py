@@ -48,8 +48,6 @@ class CollisionChecker:
         model: the scene model (copied; the original is not modified).
         data: the scene's MjData, whose object poses are used.
         margin: safety margin of every robot geom [m].
-        ignore_objects: object body ids whose contacts with the gripper are
-            allowed (the object being grasped, during the final approach).
     """
 
     def __init__(self, model, data, margin: float = 0.01):
@@ -59,10 +57,18 @@ class CollisionChecker:
         self.model = copy.copy(model)
         self.robot_geoms = _robot_geom_mask(self.model)
         self.model.geom_margin[self.robot_geoms] = margin
+        # Only robot-involved pairs matter here: objects and the cell stop colliding among
+        # themselves in this copy (a settled pile is full of contacts that cost time).
+        m = self.model
+        colliding = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        self._world_bits = (colliding & ~self.robot_geoms)
+        m.geom_contype[self.robot_geoms & colliding] = 1
+        m.geom_conaffinity[self.robot_geoms & colliding] = 3
+        m.geom_contype[self._world_bits] = 2
+        m.geom_conaffinity[self._world_bits] = 1
         self.data = mujoco.MjData(self.model)
         self.arm_qadr = np.array([self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
         self.sync(data)
-        self.allowed_bodies: set = set()
         self.attached = None  # (body id, qpos adr, T_tcp_obj)
         self.tcp = self.model.site(robot.TCP_SITE).id
         self.checks = 0
@@ -80,11 +86,14 @@ class CollisionChecker:
         T_w_obj[:3, 3] = self.data.xpos[body_id]
         adr = self.model.jnt_qposadr[self.model.body_jntadr[body_id]]
         self.attached = (body_id, adr, np.linalg.inv(T_w_tcp) @ T_w_obj)
-        self.allowed_bodies = {body_id}
+        held = (self.model.geom_bodyid == body_id) & self._world_bits
+        self.model.geom_contype[held], self.model.geom_conaffinity[held] = 1, 3
 
     def detach(self) -> None:
+        if self.attached is not None:
+            held = (self.model.geom_bodyid == self.attached[0]) & self._world_bits
+            self.model.geom_contype[held], self.model.geom_conaffinity[held] = 2, 1
         self.attached = None
-        self.allowed_bodies = set()
 
     def _tcp_pose(self) -> np.ndarray:
         T = np.eye(4)
@@ -119,10 +128,6 @@ class CollisionChecker:
             involved = involved | held
             grip_hold = held & (r1 | r2)
             involved = involved & ~grip_hold
-        elif self.allowed_bodies:
-            allowed = np.isin(m.geom_bodyid[g1], list(self.allowed_bodies)) | np.isin(
-                m.geom_bodyid[g2], list(self.allowed_bodies))
-            involved = involved & ~allowed
         return not bool(involved.any())
 
     def first_invalid(self, path, resolution: float = 0.01):

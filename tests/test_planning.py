@@ -1,0 +1,70 @@
+"""mink IK and OMPL planning with MuJoCo collision checking, executed in physics."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from conftest import R_DOWN, pose, primitive_cell
+from grare_sim.planning.executor import Executor
+from grare_sim.planning.ik import POS_TOL, ROT_TOL, rot_angle
+from grare_sim.planning.motion import CollisionChecker, MotionPlanner
+from grare_sim.sim import robot
+
+
+def test_ik_reaches_reachable_poses(ik_solver):
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        q_true = robot.OBSERVE_Q + rng.uniform(-0.4, 0.4, 6)
+        T = ik_solver.fk(q_true)
+        res = ik_solver.solve(T, robot.OBSERVE_Q)
+        assert res.success, res
+        T_got = ik_solver.fk(res.q)
+        assert np.linalg.norm(T_got[:3, 3] - T[:3, 3]) <= POS_TOL
+        assert rot_angle(T_got[:3, :3].T @ T[:3, :3]) <= ROT_TOL
+
+
+def test_ik_reports_unreachable_poses(ik_solver):
+    res = ik_solver.solve(pose(R_DOWN, [0.9, 0.0, 0.05]), robot.OBSERVE_Q)
+    assert not res.success and res.reason == "unreachable"
+    assert res.pos_err > 0.1
+
+
+def _pillar(spec):
+    body = spec.worldbody.add_body(name="pillar", pos=[0.30, 0.20, 0.15])
+    body.add_geom(name="pillar", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.03, 0.03, 0.15], group=3)
+
+
+@pytest.mark.parametrize("planner", ["rrtconnect", "rrtstar"])
+def test_ompl_plans_around_an_obstacle_and_execution_stays_clear(planner, ik_solver):
+    model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
+    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True)
+    assert goal.success
+    checker = CollisionChecker(model, data, margin=0.01)
+    assert checker.first_invalid([robot.OBSERVE_Q, goal.q]) is not None  # the straight move hits the pillar
+    mp = MotionPlanner(checker, planner, time_limit=1.0 if planner == "rrtstar" else 0.3)
+    plan = mp.plan(robot.OBSERVE_Q, goal.q)
+    assert plan.success, plan.reason
+    assert checker.first_invalid(plan.path, 0.005) is None
+    ex = Executor(model, data)
+    res = ex.move_path(plan.path[1:])
+    assert res.final_error < 2e-3
+    static = {model.geom("pillar").id} | {g for g in range(model.ngeom) if model.geom(g).name.startswith(
+        ("grasp_bin", "place_bin", "table"))}
+    assert not any(b in static for _, b in res.contacts)
+
+
+def test_planner_reports_a_goal_in_collision(ik_solver):
+    model, data, _, _ = primitive_cell()
+    # TCP below the bin floor
+    goal = ik_solver.solve(pose(R_DOWN, [0.27, 0.0, -0.02]), robot.OBSERVE_Q, symmetric=True)
+    checker = CollisionChecker(model, data)
+    plan = MotionPlanner(checker, "rrtconnect").plan(robot.OBSERVE_Q, goal.q)
+    assert not plan.success and plan.reason == "goal in collision"
+
+
+def test_unknown_planner_is_a_one_line_error():
+    model, data, _, _ = primitive_cell()
+    from grare_sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="valid choices: rrtconnect, rrtstar"):
+        MotionPlanner(CollisionChecker(model, data), "prm")
