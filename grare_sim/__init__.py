@@ -26,3 +26,16 @@ def _select_gl_backend() -> None:
 
 
 _select_gl_backend()
+
+
+def _register_envs() -> None:
+    try:
+        import gymnasium
+    except ImportError:  # gymnasium is a dependency; tolerate its absence at import time
+        return
+    if "GraRePick-v0" not in gymnasium.registry:
+        gymnasium.register(id="GraRePick-v0", entry_point="grare_sim.envs.pick_env:GraRePickEnv",
+                           max_episode_steps=30)
+
+
+_register_envs()

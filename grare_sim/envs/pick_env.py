@@ -1,0 +1,218 @@
+"""``GraRePick-v0``: the paper's bin-clearing loop as a Gymnasium environment."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from grare_sim.errors import ConfigError
+
+IMAGE_SHAPE = (480, 640)
+
+
+class GraRePickEnv(gym.Env):
+    """Clear a cluttered bin with a UR3 + Robotiq 2F-85, one grasp per step.
+
+    Description:
+        Each episode is one scene of a suite (``envs/<suite>.toml``) settled in
+        MuJoCo. At every step the wrist camera observes the grasping bin from
+        the observation pose, a frozen detector proposes grasp candidates, and
+        the action orders them. The robot then filters them against the
+        observed cloud, and tries them in that order: mink IK, OMPL planning,
+        a straight approach, closing until the jaws stall, lift, transfer to
+        the placement bin and release, all in physics.
+
+    Observation (Dict):
+        rgb (480, 640, 3) uint8; depth (480, 640) float32 [m];
+        rotations (N, 3, 3), translations (N, 3) [m] (camera frame, GraspNet
+        grasp convention), widths (N,) [m], depths (N,) [m], confidences (N,),
+        detector_rank (N,) int64, valid (N,) int8 mask; N = ``max_candidates``
+        (rows beyond the detector's set are zero and invalid).
+
+    Action:
+        Box(-1, 1, (N,)): one score per candidate slot; candidates are tried in
+        descending score (invalid slots are ignored).
+
+    Reward:
+        1 for an object transferred into the placement bin, else 0.
+
+    Episode End:
+        terminated when the grasping bin was seen empty in two consecutive
+        observations (the paper's rule), when no candidate can be executed,
+        or on a physics blow-up; truncated after 30 cycles.
+
+    Info:
+        ``attempt`` (the last :class:`AttemptRecord` as a dict), ``scene``,
+        ``remaining``, and under ``privileged_labels`` the ground-truth labels
+        of the current candidates (for the oracle and training only).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
+
+    def __init__(self, detector: str = "antipodal", suite: str = "paper10", scene_index: int | None = None,
+                 scene_seed: int | None = None, planner: str = "rrtstar", max_candidates: int = 300,
+                 depth_noise: bool = True, detector_kwargs: dict | None = None, render_mode: str | None = None,
+                 privileged_labels: bool = True):
+        from grare_sim.detectors.base import make_detector
+        from grare_sim.planning.motion import PLANNERS
+        from grare_sim.sim.suites import load_suite
+
+        if planner not in PLANNERS:
+            from grare_sim.errors import unknown
+
+            raise unknown("planner", planner, PLANNERS)
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError(f"unknown render_mode {render_mode!r}; valid choices: rgb_array, None")
+        if not 1 <= int(max_candidates) <= 1024:
+            raise ConfigError(f"max_candidates must be in 1-1024, got {max_candidates}")
+        self.suite = load_suite(suite)
+        if scene_index is not None and not 1 <= scene_index <= self.suite.num_scenes:
+            raise ConfigError(f"suite {suite!r} has no scene {scene_index}; valid: 1-{self.suite.num_scenes}")
+        self.detector_name = detector
+        self.detector = make_detector(detector, **(detector_kwargs or {}))
+        self.scene_index, self.scene_seed = scene_index, scene_seed
+        self.planner, self.depth_noise = planner, depth_noise
+        self.render_mode = render_mode
+        self.privileged = privileged_labels
+        self.n = int(max_candidates)
+        n = self.n
+        h, w = IMAGE_SHAPE
+        self.observation_space = spaces.Dict({
+            "rgb": spaces.Box(0, 255, (h, w, 3), np.uint8),
+            "depth": spaces.Box(0.0, 10.0, (h, w), np.float32),
+            "rotations": spaces.Box(-1.0, 1.0, (n, 3, 3), np.float64),
+            "translations": spaces.Box(-5.0, 5.0, (n, 3), np.float64),
+            "widths": spaces.Box(0.0, 0.1, (n,), np.float64),
+            "depths": spaces.Box(-0.1, 0.1, (n,), np.float64),
+            "confidences": spaces.Box(-np.inf, np.inf, (n,), np.float64),
+            "detector_rank": spaces.Box(0, 1024, (n,), np.int64),
+            "valid": spaces.MultiBinary(n),
+        })
+        self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
+        self.loop = None
+        self.obs_internal = None
+        self._scene_cache: dict = {}
+
+    # --- gym API ----------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        from grare_sim.episode import PickLoop
+        from grare_sim.sim.scene import build_scene
+        from grare_sim.sim.suites import recipe
+
+        options = options or {}
+        index = options.get("scene_index", self.scene_index)
+        if index is None:
+            index = int(self.np_random.integers(1, self.suite.num_scenes + 1))
+        scene_seed = options.get("scene_seed", self.scene_seed)
+        if scene_seed is None:
+            scene_seed = int(self.np_random.integers(0, 2**31 - 1))
+        loop_seed = int(self.np_random.integers(0, 2**31 - 1))
+        key = (int(index), int(scene_seed))
+        if key not in self._scene_cache:
+            self._scene_cache = {key: build_scene(recipe(self.suite.name, int(index), int(scene_seed)))}
+        if self.loop is not None:
+            self.loop.close()
+        self.loop = PickLoop(self._scene_cache[key], self.detector, planner=self.planner, seed=loop_seed,
+                             depth_noise=self.depth_noise, label=self.privileged)
+        self.obs_internal = self._observe()
+        return self._obs(), self._info(None)
+
+    def step(self, action):
+        if self.loop is None:
+            raise RuntimeError("call reset() before step()")
+        obs = self.obs_internal
+        scores = np.asarray(action, dtype=np.float64).reshape(-1)[: len(obs.candidates)]
+        rec = self.loop.attempt(obs, scores, order_seconds=self.order_seconds)
+        reward = 1.0 if rec.outcome == "success" else 0.0
+        if not self.loop.done:
+            self.obs_internal = self._observe()
+        terminated = self.loop.done and self.loop.end_reason != "max cycles"
+        truncated = self.loop.done and self.loop.end_reason == "max cycles"
+        return self._obs(), reward, terminated, truncated, self._info(rec)
+
+    def render(self):
+        if self.render_mode == "rgb_array" and self.obs_internal is not None:
+            return self.obs_internal.frame.rgb.copy()
+        return None
+
+    def close(self):
+        if self.loop is not None:
+            self.loop.close()
+            self.loop = None
+
+    # --- helpers ------------------------------------------------------------
+    def _observe(self):
+        """Observe, keeping the detector's first ``max_candidates`` rows (labels alike)."""
+        obs = self.loop.observe()
+        c = obs.candidates
+        if len(c) > self.n:
+            keep = np.sort(c.detector_order()[: self.n])
+            obs.candidates = c.subset(keep)
+            if obs.labels is not None:
+                lab = obs.labels
+                obs.labels = type(lab)(lab.mu[keep], lab.collision[keep], lab.empty[keep], lab.object_id[keep])
+        self.order_seconds = 0.0
+        return obs
+
+    def set_order_time(self, seconds: float) -> None:
+        """Record how long the caller's ordering policy took (reported as latency)."""
+        self.order_seconds = float(seconds)
+
+    @property
+    def frame(self):
+        """The current RGBDFrame (policies such as GraRe need intrinsics and pose)."""
+        return self.obs_internal.frame
+
+    @property
+    def candidates(self):
+        """The current candidates, row i = observation slot i."""
+        return self.obs_internal.candidates
+
+    @property
+    def labels(self):
+        """Privileged ground-truth labels of the current candidates (oracle / training only)."""
+        return self.obs_internal.labels
+
+    def _obs(self) -> dict:
+        o = self.obs_internal
+        c = self.candidates
+        n, k = self.n, len(c)
+        out = {
+            "rgb": o.frame.rgb,
+            "depth": o.frame.depth,
+            "rotations": np.zeros((n, 3, 3)),
+            "translations": np.zeros((n, 3)),
+            "widths": np.zeros(n),
+            "depths": np.zeros(n),
+            "confidences": np.zeros(n),
+            "detector_rank": np.zeros(n, dtype=np.int64),
+            "valid": np.zeros(n, dtype=np.int8),
+        }
+        out["rotations"][:k] = c.rotations
+        out["translations"][:k] = np.clip(c.translations, -5, 5)
+        out["widths"][:k] = np.clip(c.widths, 0, 0.1)
+        out["depths"][:k] = np.clip(c.depths, -0.1, 0.1)
+        out["confidences"][:k] = c.scores
+        out["detector_rank"][:k] = c.detector_rank
+        out["valid"][:k] = 1
+        return out
+
+    def _info(self, rec) -> dict:
+        loop = self.loop
+        info = {
+            "scene": {"suite": self.suite.name, "index": loop.scene.recipe.index, "seed": loop.scene.recipe.seed,
+                      "difficulty": loop.scene.recipe.difficulty, "objects": list(loop.scene.recipe.object_ids)},
+            "remaining": loop.remaining(),
+            "cycle": loop.cycle,
+            "end_reason": loop.end_reason,
+        }
+        if rec is not None:
+            info["attempt"] = rec.to_dict()
+        lab = self.obs_internal.labels if self.obs_internal is not None else None
+        if self.privileged and lab is not None:
+            k = min(len(lab.mu), self.n)
+            info["privileged_labels"] = {"mu": lab.mu[:k], "collision": lab.collision[:k], "empty": lab.empty[:k],
+                                         "object_id": lab.object_id[:k]}
+        return info
