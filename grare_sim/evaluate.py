@@ -1,0 +1,103 @@
+"""``grare-sim eval``: the paper's offline ranking metrics for orderings of frozen-detector candidates."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+
+from grare_sim.labels import metrics as M
+
+DS_KS = (1, 5, 10, 50)
+TOPK = (1, 50)
+
+
+def order_scores(name: str, policy, lf) -> np.ndarray:
+    if name == "oracle":
+        return M.oracle_scores(lf.labels, lf.candidates.scores)
+    return policy.score(lf.frame, lf.candidates, None)
+
+
+def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, progress: bool = True) -> dict:
+    """Per-order figures over ``frames`` frames of ``suite``.
+
+    Args:
+        orders: name -> ordering policy (``score(frame, cands, labels)``).
+    """
+    from tqdm import tqdm
+
+    from grare_sim.frames import FrameSource, frame_slots
+
+    src = FrameSource(suite, seed, detector)
+    slots = sorted(frame_slots(src.suite.num_scenes, frames))
+    prec = {o: [] for o in orders}
+    ranked_success = {o: [] for o in orders}
+    order_time = {o: [] for o in orders}
+    n_cands, t_label, t_detect = [], [], []
+    for index, view in tqdm(slots, desc=f"eval {suite}", disable=not progress, unit="frame"):
+        lf = src.get(index, view)
+        n_cands.append(len(lf.candidates))
+        t_label.append(lf.timings["label"])
+        t_detect.append(lf.timings["detect"])
+        for name, policy in orders.items():
+            t = time.perf_counter()
+            s = order_scores(name, policy, lf) if len(lf.candidates) else np.zeros(0)
+            order_time[name].append(time.perf_counter() - t)
+            res = M.graspnet_ap_frame(lf.candidates, s, lf.labels, object_points=lf.object_points)
+            prec[name].append(res["precision"])
+            ranked_success[name].append(M.success_in_order(lf.labels, s))
+    src.close()
+    out = {"suite": suite, "frames": len(slots), "candidates_per_frame": float(np.mean(n_cands)),
+           "label_seconds_per_frame": float(np.mean(t_label)), "detect_seconds_per_frame": float(np.mean(t_detect)),
+           "orders": {}}
+    for name in orders:
+        summ = M.ap_summary(prec[name])
+        fr = ranked_success[name]
+        row = {"AP": summ["AP"], "AP@0.4": summ["AP@0.4"], "AP@0.8": summ["AP@0.8"],
+               "AP@mu": {k: v for k, v in summ.items() if k.startswith("AP@")},
+               "order_seconds_per_frame": float(np.mean(order_time[name]))}
+        for k in DS_KS:
+            row[f"DS@{k}"] = float(np.mean([M.discounted_success_at_k(f, k) for f in fr]))
+        for k in TOPK:
+            row[f"Top{k}"] = M.topk_frame_success(fr, k)
+        out["orders"][name] = row
+        out["orders"][name]["_top1"] = np.array([bool(f[0]) if len(f) else False for f in fr])
+    base = out["orders"].get("detector")
+    for name, row in out["orders"].items():
+        if base is not None and name != "detector":
+            row["top1_vs_detector"] = M.top1_transitions(base["_top1"], row["_top1"])
+    for row in out["orders"].values():
+        row.pop("_top1")
+    if "detector" in orders and "oracle" in orders:
+        for name, row in out["orders"].items():
+            if name not in ("detector", "oracle"):
+                row["gap_closed"] = M.gap_closed(row["AP"], out["orders"]["detector"]["AP"],
+                                                 out["orders"]["oracle"]["AP"])
+    return out
+
+
+def format_table(result: dict) -> str:
+    cols = ["AP", "AP@0.4", "AP@0.8", "DS@1", "DS@5", "DS@10", "DS@50", "Top1", "Top50"]
+    head = f"{'order':<10}" + "".join(f"{c:>8}" for c in cols) + f"{'gap%':>8}{'F->S':>7}{'S->F':>7}"
+    lines = [f"suite {result['suite']}: {result['frames']} frames, {result['candidates_per_frame']:.0f} candidates"
+             f"/frame, label {result['label_seconds_per_frame'] * 1e3:.0f} ms/frame,"
+             f" detect {result['detect_seconds_per_frame'] * 1e3:.0f} ms/frame", head, "-" * len(head)]
+    for name, row in result["orders"].items():
+        gap = row.get("gap_closed")
+        tr = row.get("top1_vs_detector", {})
+        lines.append(f"{name:<10}" + "".join(f"{row[c]:8.2f}" for c in cols)
+                     + (f"{gap:8.1f}" if gap is not None else f"{'':>8}")
+                     + (f"{tr['failure_to_success']:7.1f}{tr['success_to_failure']:7.1f}" if tr else ""))
+    return "\n".join(lines)
+
+
+def average_over_splits(results: list) -> dict:
+    """Average AP over the suites evaluated (the paper's "Average" over Seen / Similar / Novel)."""
+    names = results[0]["orders"].keys()
+    return {n: {"AP": float(np.mean([r["orders"][n]["AP"] for r in results]))} for n in names}
+
+
+def write_json(path: str, payload: dict) -> None:
+    with open(path, "w") as fh:
+        json.dump(payload, fh, indent=2, default=float)

@@ -1,0 +1,114 @@
+"""Offline frames from a suite's scenes: render, detect, label (for eval and datasets).
+
+Frame f of a run over a suite uses scene ``1 + f % num_scenes`` (so every
+scene is visited before any is revisited) and view ``f // num_scenes``. View
+0 is the exact observation pose; later views jitter the arm joints a little
+(a few cm and degrees of camera motion), as GraspNet records many views per
+scene. Frames are rendered with the arm placed kinematically: no physics runs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from grare_sim.sim import robot
+
+# Per-joint view jitter [rad]: a few cm / degrees of camera motion at the observe pose.
+VIEW_JITTER = np.array([0.06, 0.05, 0.05, 0.08, 0.08, 0.4])
+
+
+@dataclass
+class LabelledFrame:
+    suite: str
+    scene_index: int
+    scene_seed: int
+    view: int
+    difficulty: str
+    frame: object  # RGBDFrame
+    candidates: object  # GraspCandidates
+    labels: object  # GraspLabels
+    object_points: tuple  # ((N, 3) points in the camera frame, (N,) object index)
+    class_index: np.ndarray  # (n_objects,) object-library class of each scene object
+    timings: dict
+
+
+def frame_slots(num_scenes: int, frames: int) -> list[tuple[int, int]]:
+    """(scene index, view) for frames 0..frames-1."""
+    return [(1 + f % num_scenes, f // num_scenes) for f in range(frames)]
+
+
+class FrameSource:
+    """Renders labelled frames of one suite, keeping the current scene built.
+
+    Args:
+        suite: suite name.
+        seed: base seed of the scenes and of the depth noise.
+        detector: detector object (``detect(frame)``).
+        depth_noise: apply the D435 noise model.
+    """
+
+    def __init__(self, suite: str, seed: int, detector, depth_noise: bool = True):
+        from grare_sim.sim.suites import load_suite
+
+        self.suite = load_suite(suite)
+        self.seed = int(seed)
+        self.detector = detector
+        self.depth_noise = depth_noise
+        self._scene = None
+        self._camera = None
+        self._data = None
+
+    def _load(self, index: int):
+        from grare_sim.sim.camera import DepthNoise, WristCamera
+        from grare_sim.sim.scene import build_scene
+        from grare_sim.sim.suites import recipe
+
+        if self._scene is not None and self._scene.recipe.index == index:
+            return
+        if self._camera is not None:
+            self._camera.close()
+        self._scene = build_scene(recipe(self.suite.name, index, self.seed))
+        self._data = self._scene.make_data()
+        self._camera = WristCamera(self._scene.model, robot.CAMERA, self._scene.geom_to_object,
+                                   noise=DepthNoise() if self.depth_noise else None)
+
+    def get(self, index: int, view: int) -> LabelledFrame:
+        import mujoco
+
+        from grare_sim.detectors.base import detect_checked
+        from grare_sim.labels.labeler import label_grasps
+
+        self._load(index)
+        scene, data = self._scene, self._data
+        rng = np.random.default_rng([self.seed, index, view, 17])
+        q = robot.OBSERVE_Q + (rng.uniform(-1, 1, 6) * VIEW_JITTER if view > 0 else 0.0)
+        model = scene.model
+        data.qpos[:] = scene.qpos0
+        for j, qj in zip(robot.ARM_JOINTS, q):
+            data.qpos[model.joint(j).qposadr[0]] = qj
+        mujoco.mj_forward(model, data)
+        timings = {}
+        t = time.perf_counter()
+        frame = self._camera.render(data, rng=rng)
+        timings["render"] = time.perf_counter() - t
+        cands, _, timings["detect"] = detect_checked(self.detector, frame)
+        geometry = scene.geometry(data)
+        t = time.perf_counter()
+        labels = label_grasps(cands, frame.T_world_cam, geometry)
+        timings["label"] = time.perf_counter() - t
+        T_cw = np.linalg.inv(frame.T_world_cam)
+        pts, ids = [], []
+        for i, mesh in geometry.object_meshes.items():
+            pts.append(mesh.vertices @ T_cw[:3, :3].T + T_cw[:3, 3])
+            ids.append(np.full(len(mesh.vertices), i))
+        object_points = (np.concatenate(pts), np.concatenate(ids)) if pts else (np.zeros((0, 3)), np.zeros(0, int))
+        classes = np.array([a.class_index for a in scene.assets], dtype=np.int64)
+        return LabelledFrame(self.suite.name, index, self.seed, view, scene.recipe.difficulty, frame, cands, labels,
+                             object_points, classes, timings)
+
+    def close(self):
+        if self._camera is not None:
+            self._camera.close()
