@@ -308,7 +308,8 @@ def settle(scene: Scene) -> tuple[np.ndarray, dict]:
         while data.time - settle_start < SETTLE_MAX_TIME:
             for _ in range(check):
                 mujoco.mj_step(model, data)
-            if _max_speeds(model, data, scene) < (SETTLE_LIN_SPEED, SETTLE_ANG_SPEED):
+            lin, ang = _max_speeds(model, data, scene)
+            if lin < SETTLE_LIN_SPEED and ang < SETTLE_ANG_SPEED:
                 break
     finally:
         model.body_gravcomp[:] = gravcomp0
