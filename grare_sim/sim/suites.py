@@ -6,6 +6,7 @@ A suite file::
     description = "..."
     split = "mixed"            # seen | similar | novel | mixed (similar + novel) | all
     sources = ["ycb", "proc"]  # object sources to draw from
+    ycb_fraction = 0.5         # chance that each object is drawn from YCB (when both sources are on)
 
     [[groups]]
     difficulty = "easy"
@@ -50,6 +51,7 @@ class Suite:
     description: str
     split: str
     sources: tuple[str, ...]
+    ycb_fraction: float
     groups: tuple[Group, ...]
     path: Path
 
@@ -133,9 +135,15 @@ def _parse(raw: dict, path: Path) -> Suite:
         expected = g.last + 1
     return Suite(
         name=str(raw.get("name", path.stem)), description=str(raw.get("description", "")),
-        split=split, sources=sources,
+        split=split, sources=sources, ycb_fraction=_fraction(raw.get("ycb_fraction", 0.5), path),
         groups=tuple(groups), path=path,
     )
+
+
+def _fraction(value, path: Path) -> float:
+    if not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+        raise ConfigError(f"suite file {path}: ycb_fraction must be a number in [0, 1], got {value!r}")
+    return float(value)
 
 
 def scene_rng(suite: str, index: int, seed: int) -> np.random.Generator:
@@ -166,8 +174,15 @@ def recipe(suite_name: str, index: int, seed: int = 0) -> SceneRecipe:
     pool = object_pool(suite)
     if count > len(pool):
         raise ConfigError(f"suite {suite.name!r} asks for {count} objects but its pool holds {len(pool)}")
-    chosen = rng.choice(len(pool), size=count, replace=False)
+    # Draw each object's source first, so the few YCB objects are not swamped by procedural ones.
+    by_source = {src: [o for o in pool if o.split("/")[0] == src] for src in suite.sources}
+    chosen: list[str] = []
+    for _ in range(count):
+        p_ycb = suite.ycb_fraction if by_source.get("ycb") and by_source.get("proc") else float(bool(by_source.get("ycb")))
+        src = "ycb" if rng.random() < p_ycb else "proc"
+        left = [o for o in by_source[src] if o not in chosen] or [o for o in pool if o not in chosen]
+        chosen.append(left[int(rng.integers(len(left)))])
     return SceneRecipe(
         suite=suite.name, index=int(index), seed=int(seed), difficulty=group.difficulty, mode=mode,
-        split=suite.split, object_ids=tuple(pool[i] for i in chosen),
+        split=suite.split, object_ids=tuple(chosen),
     )
