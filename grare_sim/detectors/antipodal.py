@@ -1,0 +1,601 @@
+"""Built-in ``antipodal`` detector: GPG-style grasp sampling on the observed cloud.
+
+No learned weights and no privileged input: only the depth image and the
+intrinsics of the frame are used (never segmentation or scene geometry).
+
+Pipeline, per frame:
+
+1. Back-project the depth image with a pixel stride and voxel-downsample it.
+2. Find the support: the dominant plane facing the camera (RANSAC), then a
+   higher parallel plane when one covers a large area (a bin floor above the
+   table). Points up to ``plane_clearance`` above the support, and every point
+   below it, are background; the rest is the *object cloud*. Large vertical
+   planes (bin walls) stay obstacles but give no seeds.
+3. PCA normals over k nearest object points, oriented towards the camera.
+4. Seeds are drawn from the object cloud. Each seed gets a set of hand
+   orientations (rows of ``R_cam_grasp``: approach a, closing y, height z):
+   top-down approaches along the support normal with the closing axis along
+   the projected surface normal (or the seed patch's narrow direction) and
+   rotated about the approach, the same tilted by 25 degrees, and Darboux
+   frames (closing along the normal, approach in the tangent plane, rotated
+   by 0 / +-45 degrees). Approaches more than 60 degrees off "down" are
+   dropped.
+5. Each hypothesis' neighbourhood is projected into its grasp frame and
+   reduced to two *profiles* over the closing axis (2.5 mm bins): the
+   smallest approach coordinate of the points in the finger-height slab and
+   in the palm-height slab. From them, per lateral hand offset (GPG's
+   sideways search, hand open at 85 mm): how far the fingers and the palm
+   can advance before touching the cloud (or the support plane), and the top
+   of what lies between the fingers. The middle collision-free offset wins;
+   the depth is the largest of (a seeded target in [15, 40] mm, 30, 20,
+   10 mm) that the collision limit allows and at which the points between
+   the jaws span at most 85 mm minus the margins; the hand is then
+   re-centred on that span, the width set to span + 2 * ``width_margin``, and
+   fingers and palm re-checked at the new place.
+6. Confidence from observed geometry only: antipodality of the normals near
+   the two jaws, number of points between the fingers, approach alignment
+   with "down", centredness of the enclosed points and depth. It is meant to
+   be informative but imperfect: it cannot see occluded sides, friction or
+   mass.
+7. Near-duplicates (same 1 cm TCP cell and 15-degree axes) are merged, and the
+   ``max_candidates`` best are returned sorted by confidence.
+
+All randomness comes from a Generator seeded with ``(seed, hash of the
+depth bytes)``: the same frame always gives the same candidates.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+
+import numpy as np
+
+from .. import gripper as G
+from ..errors import ConfigError
+from ..types import GraspCandidates, RGBDFrame
+
+#: GraspNet candidate height (graspnetAPI GraspGroup default) [m].
+GRASP_HEIGHT = 0.02
+#: GraspNet-1Billion depth range, grid {0.01, 0.02, 0.03, 0.04} m (Fang et al. 2020).
+DEPTH_MIN, DEPTH_MAX = 0.01, 0.04
+#: Fallback depths tried below the seeded target [m].
+_DEPTH_LEVELS = (0.03, 0.02, 0.01)
+#: Closing-axis profile resolution and half range [m] (covers the palm at any offset).
+_BIN = 0.0025
+_Y_HALF = 0.13
+_NBINS = int(round(2 * _Y_HALF / _BIN))
+_C0 = _NBINS // 2  # boundary index of the seed (Y = 0)
+
+#: Upper bound on max_candidates (GraspNet evaluation keeps at most 1024 per frame).
+MAX_CANDIDATES_LIMIT = 1024
+
+
+def _bins(length: float) -> int:
+    n = length / _BIN
+    if abs(n - round(n)) > 1e-6:
+        raise AssertionError(f"{length} m is not a multiple of the {_BIN} m profile bin")
+    return int(round(n))
+
+
+# Hand geometry in profile bins (gripper.py: 85 mm stroke, 10 mm fingers, 50 mm palm half-width).
+_HALF_OPEN = _bins(G.MAX_WIDTH / 2)  # 17
+_FINGER_T = _bins(G.FINGER_THICKNESS)  # 4
+_PALM_HALF = _bins(G.PALM_HALF_Y)  # 20
+_OFFSETS = np.arange(-14, 15, 2)  # lateral hand offsets tried, in bins (+-35 mm, 5 mm steps)
+
+
+def depth_hash(depth: np.ndarray) -> int:
+    """64-bit hash of a depth image's bytes (seeds the per-frame Generator)."""
+    buf = np.ascontiguousarray(depth).tobytes()
+    return int.from_bytes(hashlib.blake2b(buf, digest_size=8).digest(), "little")
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Centroid of the points in each occupied ``voxel``-sized cell, in cell order."""
+    if len(points) == 0:
+        return points.reshape(0, 3)
+    keys = np.floor(points / voxel).astype(np.int64)
+    keys -= keys.min(axis=0)
+    ext = keys.max(axis=0) + 1
+    flat = (keys[:, 0] * ext[1] + keys[:, 1]) * ext[2] + keys[:, 2]
+    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    out = np.empty((len(counts), 3))
+    for j in range(3):
+        out[:, j] = np.bincount(inv, weights=points[:, j], minlength=len(counts)) / counts
+    return out
+
+
+def ransac_plane(points: np.ndarray, rng: np.random.Generator, iters: int, thresh: float,
+                 normal_ok=None, sample: int = 2000):
+    """Largest plane by RANSAC, refined by iterated least squares.
+
+    Hypotheses are scored by inlier count (``|distance| < thresh``) on a
+    subsample; the winner is refitted three times on its inliers with a
+    shrinking band (thresh, 0.75 thresh, 0.6 thresh), which removes the tilt a
+    noisy 3-point sample leaves.
+
+    Returns ``(normal, offset, inlier_mask, noise)`` with ``normal . p + offset
+    = 0`` on the plane, ``offset >= 0`` (the camera origin on the positive
+    side) and ``noise`` a robust (MAD) standard deviation of the inlier
+    distances [m]; or None when no admissible plane exists.
+    """
+    n = len(points)
+    if n < 3:
+        return None
+    tri = rng.integers(0, n, size=(iters, 3))
+    a, b, c = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
+    nrm = np.cross(b - a, c - a)
+    length = np.linalg.norm(nrm, axis=1)
+    good = length > 1e-12
+    nrm = nrm / np.where(good, length, 1.0)[:, None]
+    if normal_ok is not None:
+        good &= normal_ok(nrm)
+    if not good.any():
+        return None
+    off = -(nrm * a).sum(axis=1)
+    sub = points if n <= sample else points[rng.choice(n, sample, replace=False)]
+    counts = (np.abs(sub @ nrm.T + off) < thresh).sum(axis=0)
+    counts[~good] = -1
+    j = int(np.argmax(counts))
+    normal, offset = nrm[j], float(off[j])
+    for band in (thresh, 0.75 * thresh, 0.6 * thresh):
+        inl = np.abs(points @ normal + offset) < band
+        if inl.sum() < 3:
+            break
+        centre = points[inl].mean(axis=0)
+        cand = np.linalg.svd(points[inl] - centre, full_matrices=False)[2][2]
+        if normal_ok is not None and not normal_ok(cand[None])[0]:
+            break
+        normal, offset = cand, -float(cand @ centre)
+    if offset < 0:
+        normal, offset = -normal, -offset
+    dist = points @ normal + offset
+    inl = np.abs(dist) < thresh
+    if inl.sum() < 3:
+        return None
+    noise = 1.4826 * float(np.median(np.abs(dist[inl])))
+    return normal, offset, inl, noise
+
+
+def pca_normals(points: np.ndarray, tree, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit normals (smallest PCA axis of the k nearest points), facing the camera.
+
+    Returns the (N, 3) normals and the (N, k) sorted neighbour distances.
+    """
+    if len(points) == 0:
+        return points.reshape(0, 3), np.zeros((0, k))
+    k = min(k, len(points))
+    dist, nb = tree.query(points, k=k)
+    nb = nb.reshape(len(points), k)
+    dist = dist.reshape(len(points), k)
+    q = points[nb]
+    q = q - q.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", q, q)
+    normals = np.linalg.eigh(cov)[1][:, :, 0]
+    flip = (normals * points).sum(axis=1) > 0  # camera at the origin
+    normals[flip] *= -1.0
+    return normals, dist
+
+
+#: Confidence weights over the observed-geometry features (sum 1).
+_WEIGHTS = {"jaws": 0.40, "occupancy": 0.15, "align": 0.10, "centred": 0.05, "depth": 0.10, "clear": 0.20}
+
+
+def occluded_fraction(frame: RGBDFrame, a: np.ndarray, y: np.ndarray, z: np.ndarray,
+                      tcp: np.ndarray, width: np.ndarray, behind: float = 0.005) -> np.ndarray:
+    """Share of sample points on the two fingers that lie in unseen space.
+
+    A point is unseen when it projects outside the image or lies more than
+    ``behind`` metres beyond the observed surface at its pixel: the observed
+    cloud cannot rule out a collision there (the occluded side of an object).
+    Inputs are camera-frame (K, 3) axes / TCPs and (K,) widths.
+    """
+    xs = np.array([0.0, -0.015, -0.03])
+    zs = np.array([-0.8, 0.0, 0.8]) * G.FINGER_HEIGHT / 2
+    off_y = (width / 2 + G.FINGER_THICKNESS / 2)[:, None] * np.array([1.0, -1.0])[None, :]
+    p = (tcp[:, None, None, None, :]
+         + xs[None, :, None, None, None] * a[:, None, None, None, :]
+         + off_y[:, None, :, None, None] * y[:, None, None, None, :]
+         + zs[None, None, None, :, None] * z[:, None, None, None, :]).reshape(len(tcp), -1, 3)
+    K = frame.intrinsics
+    h, w = frame.depth.shape
+    zc = np.maximum(p[..., 2], 1e-6)
+    col = np.round(K[0, 0] * p[..., 0] / zc + K[0, 2]).astype(np.int64)
+    row = np.round(K[1, 1] * p[..., 1] / zc + K[1, 2]).astype(np.int64)
+    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h) & (p[..., 2] > 0)
+    d = frame.depth[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)]
+    unseen = ~inside | ((d > 0) & (p[..., 2] > d + behind))
+    return unseen.mean(axis=1)
+
+
+def window_min(a: np.ndarray, widths) -> list[np.ndarray]:
+    """Sliding-window minima along axis 1: ``out[w][:, i] = a[:, i:i + w].min(1)``.
+
+    Doubling: minima over windows of 1, 2, 4, ... then two overlapping
+    power-of-two windows per requested width (log2(w) passes, not w).
+    """
+    pw = {1: a}
+    p = 1
+    while 2 * p <= max(widths):
+        m = pw[p]
+        pw[2 * p] = np.minimum(m[:, :-p], m[:, p:])
+        p *= 2
+    out = []
+    for w in widths:
+        q = 1 << (int(w).bit_length() - 1)
+        m = pw[q]
+        out.append(m if q == w else np.minimum(m[:, : m.shape[1] - (w - q)], m[:, w - q:]))
+    return out
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
+class AntipodalDetector:
+    """GPG-style antipodal sampler for the 2F-85 (see the module docstring).
+
+    Args:
+        seed: base seed; combined with a hash of each frame's depth bytes.
+        max_candidates: most candidates returned per frame (1..1024).
+        num_seeds: surface seeds per frame (default ``max(160, 0.9 * max_candidates)``).
+        voxel_size: cloud resolution [m] (3-5 mm is sensible).
+        stride: pixel stride of the back-projection.
+        max_depth: ignore depth beyond this range [m].
+        plane_clearance: points this close to the support count as support [m].
+        width_margin: free space left on each side of the enclosed points [m].
+        neighbours: nearest object points gathered per seed for collision checks.
+        normal_k: nearest points per PCA normal.
+    """
+
+    name = "antipodal"
+
+    def __init__(self, seed: int = 0, max_candidates: int = 300, *, num_seeds: int | None = None,
+                 voxel_size: float = 0.005, stride: int = 2, max_depth: float = 1.5,
+                 plane_clearance: float = 0.006, width_margin: float = 0.005,
+                 neighbours: int = 512, normal_k: int = 10):
+        if not (1 <= int(max_candidates) <= MAX_CANDIDATES_LIMIT):
+            raise ConfigError(f"max_candidates must be in [1, {MAX_CANDIDATES_LIMIT}], got {max_candidates!r}")
+        if not (0.001 <= voxel_size <= 0.02):
+            raise ConfigError(f"voxel_size must be in [0.001, 0.02] m, got {voxel_size!r}")
+        if abs(width_margin / _BIN - round(width_margin / _BIN)) > 1e-6 or not (0 <= width_margin <= 0.01):
+            raise ConfigError(f"width_margin must be a multiple of {_BIN} m in [0, 0.01], got {width_margin!r}")
+        self.seed = int(seed)
+        self.max_candidates = int(max_candidates)
+        self.num_seeds = int(num_seeds) if num_seeds is not None else max(160, math.ceil(0.9 * self.max_candidates))
+        self.voxel_size = float(voxel_size)
+        self.stride = int(stride)
+        self.max_depth = float(max_depth)
+        self.plane_clearance = float(plane_clearance)
+        self.width_margin = float(width_margin)
+        self.neighbours = int(neighbours)
+        self.normal_k = int(normal_k)
+
+    def __repr__(self) -> str:
+        return f"AntipodalDetector(seed={self.seed}, max_candidates={self.max_candidates})"
+
+    # ------------------------------------------------------------------
+    def detect(self, frame: RGBDFrame) -> GraspCandidates:
+        """Grasp candidates in the camera frame, sorted by descending confidence."""
+        from scipy.spatial import cKDTree
+
+        rng = np.random.default_rng([self.seed & 0xFFFFFFFF, depth_hash(frame.depth)])
+        pts, _ = frame.point_cloud(stride=self.stride, max_depth=self.max_depth)
+        if len(pts) < 50:
+            return GraspCandidates.empty()
+        cloud = voxel_downsample(pts, self.voxel_size)
+        scene = self._split_scene(cloud, rng)
+        obj = cloud[scene["object"]]
+        if len(obj) < 20:
+            return GraspCandidates.empty()
+        tree = cKDTree(obj)
+        normals, nn_dist = pca_normals(obj, tree, self.normal_k)
+        seedable = scene["seedable"][scene["object"]]
+        # Isolated points (flying pixels, specks) give no seeds.
+        seedable &= (nn_dist < 2.1 * self.voxel_size).sum(axis=1) >= min(5, self.normal_k)
+        cand = np.flatnonzero(seedable)
+        if len(cand) == 0:
+            return GraspCandidates.empty()
+        seeds = np.sort(rng.choice(cand, size=min(self.num_seeds, len(cand)), replace=False))
+        return self._grasps(obj, normals, tree, seeds, scene, rng, frame)
+
+    # ------------------------------------------------------------------
+    def _split_scene(self, cloud: np.ndarray, rng: np.random.Generator) -> dict:
+        """Support plane, object mask and seedable mask of the voxel cloud."""
+        n = len(cloud)
+        out = {"up": np.array([0.0, 0.0, -1.0]), "offset": None, "object": np.ones(n, bool)}
+        plane = ransac_plane(cloud, rng, 128, 0.008, normal_ok=lambda m: np.abs(m[:, 2]) > 0.5)
+        noise = 0.0
+        if plane is not None and plane[2].sum() >= max(100, 0.1 * n):
+            up, off, _, noise = plane
+            # Depth noise widens every band: support clearance, layers, walls.
+            clearance = max(self.plane_clearance, 3.0 * noise)
+            band = max(0.004, 2.5 * noise)
+            h = cloud @ up + off  # height above the plane, camera side positive
+            # A higher parallel layer covering a large area is the real support
+            # (bin floor above the table); object tops are smaller than 20 cm.
+            e1 = _unit(np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0]))
+            e2 = np.cross(up, e1)
+            for _ in range(2):
+                above = (h > clearance) & (h < 0.15)
+                if above.sum() < 0.15 * n:
+                    break
+                hist, edges = np.histogram(h[above], bins=np.arange(clearance, 0.15 + band, band))
+                if len(hist) < 2:
+                    break
+                pair = hist[:-1] + hist[1:]
+                j = int(np.argmax(pair))
+                if pair[j] < 0.15 * n:
+                    break
+                level = float(np.median(h[above & (h >= edges[j]) & (h < edges[j + 2])]))
+                layer = np.abs(h - level) < band
+                lp = cloud[layer]
+                span1 = np.subtract(*np.percentile(lp @ e1, [95, 5]))
+                span2 = np.subtract(*np.percentile(lp @ e2, [95, 5]))
+                if min(span1, span2) < 0.2:
+                    break
+                h = h - level
+                off = off - level
+            out.update(up=up, offset=off, object=h > clearance, height=h)
+        # Large vertical planes (bin walls) are obstacles, not grasp targets.
+        seedable = out["object"].copy()
+        pool = out["object"].copy()  # points still searched for walls
+        up = out["up"]
+        for _ in range(6):
+            idx = np.flatnonzero(pool)
+            if len(idx) < 150:
+                break
+            P = cloud[idx]
+            wall = ransac_plane(P, rng, 64, max(0.005, 2.5 * noise), normal_ok=lambda m: np.abs(m @ up) < 0.35)
+            if wall is None or wall[2].sum() < max(150, 0.05 * n):
+                break
+            nw, dw, inl, _ = wall
+            e = _unit(np.cross(nw, up))
+            s = P[inl] @ e
+            lo, hi = np.percentile(s, [5, 95])
+            pool[idx[inl]] = False
+            if hi - lo < 0.2:  # an object face, not a wall: keep its seeds
+                continue
+            se = P @ e
+            near = (np.abs(P @ nw + dw) < 0.012 + 2 * noise) & (se > lo - 0.01) & (se < hi + 0.01)
+            seedable[idx[near]] = False
+            pool[idx[near]] = False
+        out["seedable"] = seedable
+        return out
+
+    # ------------------------------------------------------------------
+    def _orientations(self, normals: np.ndarray, y0: np.ndarray, v: np.ndarray):
+        """(M, O, 3) approach and closing axes per seed, and (M, O) validity."""
+        m = len(normals)
+        vv = np.broadcast_to(v, (m, 3))
+        x0 = np.cross(vv, y0)
+        A, Y, ok = [], [], []
+        ones = np.ones(m, bool)
+        for phi in (0.0, math.pi / 6, -math.pi / 6, math.pi / 3, -math.pi / 3, math.pi / 2):
+            A.append(vv)
+            Y.append(math.cos(phi) * y0 + math.sin(phi) * x0)
+            ok.append(ones)
+        ca, sa = math.cos(math.radians(25)), math.sin(math.radians(25))
+        for sgn in (1.0, -1.0):  # tilt about the closing axis
+            A.append(ca * vv + sgn * sa * x0)
+            Y.append(y0)
+            ok.append(ones)
+        for sgn in (1.0, -1.0):  # tilt within the closing plane
+            A.append(ca * vv + sgn * sa * y0)
+            Y.append(ca * y0 - sgn * sa * vv)
+            ok.append(ones)
+        # Darboux frames: closing along the normal, approach in the tangent plane.
+        at = vv - (normals @ v)[:, None] * normals
+        at_len = np.linalg.norm(at, axis=1)
+        at = at / np.maximum(at_len, 1e-12)[:, None]
+        bt = np.cross(normals, at)
+        for th in (0.0, math.pi / 4, -math.pi / 4):
+            A.append(math.cos(th) * at + math.sin(th) * bt)
+            Y.append(normals)
+            ok.append(at_len > 0.3)
+        A = _unit(np.stack(A, axis=1))
+        Y = np.stack(Y, axis=1)
+        Y = _unit(Y - (Y * A).sum(-1, keepdims=True) * A)
+        ok = np.stack(ok, axis=1) & ((A @ v) >= 0.5)  # at most 60 degrees off "down"
+        return A, Y, ok
+
+    def _grasps(self, obj, normals, tree, seeds, scene, rng, frame) -> GraspCandidates:
+        up = scene["up"]
+        v = -up  # approach reference: towards the support ("from above")
+        has_plane = scene["offset"] is not None
+        M = len(seeds)
+        p_seed = obj[seeds]
+        n_seed = normals[seeds]
+
+        # Neighbourhoods (object cloud only: the support is handled as a plane).
+        k = min(self.neighbours, len(obj))
+        dist, nb = tree.query(p_seed, k=k, distance_upper_bound=0.16)
+        nb = nb.reshape(M, k)
+        dist = dist.reshape(M, k)
+        pad = np.vstack([obj, np.full((1, 3), 1e3)])
+        Q = (pad[nb] - p_seed[:, None, :]).astype(np.float32)  # (M, P, 3)
+
+        # Closing direction: projected normal, or the patch's narrow direction on flat tops.
+        proj = n_seed - (n_seed @ v)[:, None] * v
+        plen = np.linalg.norm(proj, axis=1)
+        near = (dist < 0.03).astype(np.float64)
+        q = Q.astype(np.float64) * near[..., None]
+        q = q - (q @ v)[..., None] * v
+        cov = np.einsum("mpi,mpj->mij", q, q) / np.maximum(near.sum(1), 1.0)[:, None, None]
+        narrow = np.linalg.eigh(cov)[1][:, :, 1]
+        narrow = _unit(narrow - (narrow @ v)[:, None] * v)
+        y0 = np.where((plen > 0.35)[:, None], proj / np.maximum(plen, 1e-12)[:, None], narrow)
+        A, Yax, ok = self._orientations(n_seed, y0, v)
+        Zax = np.cross(A, Yax)
+        O = A.shape[1]
+        H = M * O
+
+        # Grasp-frame coordinates of every neighbour under every orientation.
+        rows = np.stack([A, Yax, Zax], axis=2).astype(np.float32)  # (M, O, 3, 3)
+        P = Q.shape[1]
+        Gc = np.matmul(rows.reshape(M, O * 3, 3), Q.transpose(0, 2, 1)).reshape(M, O, 3, P)
+        X, Y, Z = Gc[:, :, 0], Gc[:, :, 1], Gc[:, :, 2]  # (M, O, P) views
+
+        hf = G.FINGER_HEIGHT / 2
+        # Bin index + 1 by truncation (values left of the range truncate to <= 0).
+        yb = (Y * np.float32(1.0 / _BIN) + np.float32(_C0 + 1)).astype(np.int32)
+        sel = (yb >= 1) & (yb <= _NBINS) & (np.abs(Z) < G.PALM_HALF_Z)
+        hyp = (np.arange(M, dtype=np.int32)[:, None, None] * O + np.arange(O, dtype=np.int32)[None, :, None])
+        flat = (hyp * _NBINS - 1 + yb)[sel]
+        xs, zs = X[sel], np.abs(Z[sel])
+        prof_f = np.full(H * _NBINS, np.inf, np.float32)
+        prof_p = np.full(H * _NBINS, np.inf, np.float32)
+        np.minimum.at(prof_p, flat, xs)
+        fing = zs < hf
+        np.minimum.at(prof_f, flat[fing], xs[fing])
+        prof_f = prof_f.reshape(H, _NBINS)
+        prof_p = prof_p.reshape(H, _NBINS)
+
+        win_f, win_i = window_min(prof_f, (_FINGER_T, 2 * _HALF_OPEN))
+        win_p, win_p1 = window_min(prof_p, (2 * _PALM_HALF, 2 * _PALM_HALF + 1))
+
+        # Per hypothesis and lateral offset (hand open at MAX_WIDTH).
+        cs = _C0 + _OFFSETS
+        safety = 0.002
+        tcp_max = np.minimum(np.minimum(win_f[:, cs - _HALF_OPEN - _FINGER_T], win_f[:, cs + _HALF_OPEN]),
+                             win_p[:, cs - _PALM_HALF] + G.FINGER_LENGTH) - safety
+        top = win_i[:, cs - _HALF_OPEN]
+        a_f, y_f, z_f = A.reshape(H, 3), Yax.reshape(H, 3), Zax.reshape(H, 3)
+        if has_plane:
+            h_seed = np.repeat(scene["height"][scene["object"]][seeds], O)
+            down = -(a_f @ up)  # > 0.5 by the orientation filter
+            yu, zu = y_f @ up, np.abs(z_f @ up)
+            offs = _OFFSETS * _BIN
+            floor = 0.003  # fingertips stay this far above the support [m]
+            reach = (h_seed[:, None] + offs[None, :] * yu[:, None]
+                     - (G.MAX_WIDTH / 2 + G.FINGER_THICKNESS) * np.abs(yu)[:, None]
+                     - hf * zu[:, None] - floor) / down[:, None]
+            tcp_max = np.minimum(tcp_max, reach)
+        avail = tcp_max - top
+        okc = ok.reshape(H)[:, None] & np.isfinite(top) & (avail >= DEPTH_MIN)
+        kk = np.arange(len(cs))
+        cnt = okc.sum(1)
+        centre = (okc * kk).sum(1) / np.maximum(cnt, 1)
+        kc = np.argmin(np.abs(kk[None, :] - centre[:, None]) + (~okc) * 1e3, axis=1)
+        hv = np.flatnonzero(cnt > 0)
+        if len(hv) == 0:
+            return GraspCandidates.empty()
+        kc = kc[hv]
+        c = cs[kc]
+        top_v = top[hv, kc].astype(np.float64)
+        avail_v = avail[hv, kc].astype(np.float64)
+
+        # Depth: seeded target, else the largest GraspNet level that fits.
+        target = rng.uniform(0.015, DEPTH_MAX, size=len(hv))
+        dmax = np.minimum(target, avail_v)
+        levels = np.stack([dmax] + [np.full(len(hv), d) for d in _DEPTH_LEVELS], axis=1)
+        allowed = levels <= dmax[:, None] + 1e-9
+        inner = np.take_along_axis(prof_f[hv], (c - _HALF_OPEN)[:, None] + np.arange(2 * _HALF_OPEN)[None, :], 1)
+        occ = inner[:, None, :] < (top_v[:, None] + levels)[:, :, None]
+        first = np.argmax(occ, axis=2)
+        last = occ.shape[2] - 1 - np.argmax(occ[:, :, ::-1], axis=2)
+        margin_bins = int(round(self.width_margin / _BIN))
+        span_ok = (last - first + 1) <= 2 * (_HALF_OPEN - margin_bins)
+        feas = allowed & span_ok & occ.any(axis=2)
+        lv = np.argmax(feas, axis=1)
+        r = np.arange(len(hv))
+        keep = feas[r, lv]
+        depth = levels[r, lv]
+        lo = c - _HALF_OPEN + first[r, lv]
+        hi = c - _HALF_OPEN + last[r, lv]
+        y_lo = lo * _BIN - _Y_HALF
+        y_hi = (hi + 1) * _BIN - _Y_HALF
+        yc = 0.5 * (y_lo + y_hi)
+        width = np.minimum(y_hi - y_lo + 2 * self.width_margin, G.MAX_WIDTH)
+        tcp = top_v + depth
+
+        # Re-check fingers and palm at the re-centred hand.
+        f_left = win_f[hv, np.clip(lo - margin_bins - _FINGER_T, 0, win_f.shape[1] - 1)]
+        f_right = win_f[hv, np.clip(hi + 1 + margin_bins, 0, win_f.shape[1] - 1)]
+        p_start = np.clip(np.floor((yc - G.PALM_HALF_Y + _Y_HALF) / _BIN + 1e-9).astype(int), 0, win_p1.shape[1] - 1)
+        palm = win_p1[hv, p_start] + G.FINGER_LENGTH
+        keep &= (f_left >= tcp + safety) & (f_right >= tcp + safety) & (palm >= tcp + safety)
+        if has_plane:
+            yu_v, zu_v = y_f[hv] @ up, np.abs(z_f[hv] @ up)
+            low = (h_seed[hv] - tcp * down[hv] + yc * yu_v
+                   - (width / 2 + G.FINGER_THICKNESS) * np.abs(yu_v) - hf * zu_v)
+            keep &= low >= floor - 1e-9
+        if not keep.any():
+            return GraspCandidates.empty()
+        hv, yc, width, tcp, depth, top_v = hv[keep], yc[keep], width[keep], tcp[keep], depth[keep], top_v[keep]
+
+        # Confidence from observed geometry.
+        mi, oi = hv // O, hv % O
+        Xv = X.reshape(H, P)[hv]
+        Yv = Y.reshape(H, P)[hv] - yc[:, None].astype(np.float32)
+        Zv = Z.reshape(H, P)[hv]
+        # Neighbour normals along each kept hypothesis' closing axis.
+        npad = np.vstack([normals, np.zeros((1, 3))]).astype(np.float32)
+        useeds, inv = np.unique(mi, return_inverse=True)
+        nl = npad[nb[useeds]]  # (U, P, 3)
+        ny = np.einsum("hpk,hk->hp", nl[inv], y_f[hv].astype(np.float32))
+        half_in = (width / 2 - self.width_margin)[:, None]
+        close = (np.abs(Zv) < hf) & (Xv <= tcp[:, None]) & (np.abs(Yv) < width[:, None] / 2)
+        n_close = close.sum(1)
+        nh = len(hv)
+        # (a) Normals near each jaw facing that jaw (seen where the sides are visible).
+        right = close & (Yv > half_in - 0.006)
+        left = close & (Yv < -(half_in - 0.006))
+        s_r = (np.clip(ny, 0, 1) * right).sum(1) / np.maximum(right.sum(1), 1)
+        s_l = (np.clip(-ny, 0, 1) * left).sum(1) / np.maximum(left.sum(1), 1)
+        # (b) Silhouette at each jaw: the outermost enclosed point per height
+        # slice should not move along the closing axis (contact face parallel
+        # to the pad); a slanted edge or a corner makes it drift.
+        nz = 4
+        zb = np.clip(((Zv + hf) / (2 * hf) * nz).astype(np.int32), 0, nz - 1)
+        cell = np.arange(nh, dtype=np.int32)[:, None] * nz + zb
+        ext_r = np.full(nh * nz, -np.inf, np.float32)
+        ext_l = np.full(nh * nz, np.inf, np.float32)
+        np.maximum.at(ext_r, cell[close], Yv[close])
+        np.minimum.at(ext_l, cell[close], Yv[close])
+        ext_r, ext_l = ext_r.reshape(nh, nz), ext_l.reshape(nh, nz)
+        seen = np.isfinite(ext_r)
+        n_seen = seen.sum(1)
+        drift_r = np.where(seen, ext_r, -np.inf).max(1) - np.where(seen, ext_r, np.inf).min(1)
+        drift_l = np.where(seen, ext_l, -np.inf).max(1) - np.where(seen, ext_l, np.inf).min(1)
+        slice_h = 2 * hf * np.maximum(n_seen - 1, 1) / nz
+        tilt_r = np.degrees(np.arctan2(drift_r, slice_h))
+        tilt_l = np.degrees(np.arctan2(drift_l, slice_h))
+        e_r = np.where(n_seen >= 2, np.clip(1 - (tilt_r - 10.0) / 20.0, 0, 1), 0.5)
+        e_l = np.where(n_seen >= 2, np.clip(1 - (tilt_l - 10.0) / 20.0, 0, 1), 0.5)
+        jaws = np.sqrt(np.maximum(s_r, e_r) * np.maximum(s_l, e_l))
+        # (c) Occupancy of the pad rectangle (span x pad height, 5 mm cells).
+        ny_cells = np.maximum(np.ceil(2 * half_in[:, 0] / 0.005 - 1e-6), 1).astype(np.int32)
+        yc_idx = np.clip(((Yv + half_in) / 0.005).astype(np.int32), 0, ny_cells[:, None] - 1)
+        occ_cell = (np.arange(nh, dtype=np.int64)[:, None] * 64 + yc_idx) * nz + zb
+        occupied = np.zeros(nh * 64 * nz, bool)
+        occupied[occ_cell[close]] = True
+        occupancy = occupied.reshape(nh, -1).sum(1) / (ny_cells * nz)
+        align = np.clip((a_f[hv] @ v - 0.5) / 0.5, 0.0, 1.0)
+        mean_y = (Yv * close).sum(1) / np.maximum(n_close, 1)
+        centred = 1.0 - np.clip(np.abs(mean_y) / np.maximum(half_in[:, 0], 1e-3), 0.0, 1.0)
+        clear = 1.0 - occluded_fraction(frame, a_f[hv], y_f[hv], z_f[hv],
+                                        p_seed[mi] + (tcp[:, None] * a_f[hv] + yc[:, None] * y_f[hv]), width)
+        feats = {"jaws": jaws, "occupancy": np.clip(occupancy, 0, 1), "align": align, "centred": centred,
+                 "depth": depth / DEPTH_MAX, "clear": clear}
+        score = sum(_WEIGHTS[k] * feats[k] for k in _WEIGHTS)
+
+        # Poses in the camera frame.
+        a_v, y_v, z_v = a_f[hv], y_f[hv], z_f[hv]
+        t = p_seed[mi] + top_v[:, None] * a_v + yc[:, None] * y_v
+        R = np.stack([a_v, y_v, z_v], axis=2)
+
+        # Merge near-duplicates, keep the best.
+        tcp_pt = t + depth[:, None] * a_v
+        ysign = np.where((y_v @ np.array([0.577, 0.577, 0.577])) < 0, -1.0, 1.0)[:, None]
+        key = np.concatenate([np.round(tcp_pt / 0.01), np.round(a_v / 0.25), np.round(y_v * ysign / 0.25)],
+                             axis=1).astype(np.int64)
+        order = np.argsort(-score, kind="stable")
+        _, first_idx = np.unique(key[order], axis=0, return_index=True)
+        best = order[np.sort(first_idx)][: self.max_candidates]
+        best = best[np.argsort(-score[best], kind="stable")]
+        return GraspCandidates(
+            rotations=R[best], translations=t[best], widths=width[best],
+            heights=np.full(len(best), GRASP_HEIGHT), depths=depth[best], scores=score[best],
+        )

@@ -1,0 +1,273 @@
+"""Detector protocol, registry and output checks.
+
+A detector maps one :class:`~grare_sim.types.RGBDFrame` to a
+:class:`~grare_sim.types.GraspCandidates` batch in the camera frame
+(GraspNet convention, see :mod:`grare_sim.types`)::
+
+    det = make_detector("antipodal", seed=0)
+    cands, rejected, seconds = detect_checked(det, frame)
+
+Built-in names: ``antipodal`` (GPG-style sampler, no weights) and ``cgn``
+(Contact-GraspNet through the optional ``cgn-pytorch`` package). Third-party
+packages add detectors through the ``grare_sim.detectors`` entry point group;
+each entry point loads a factory ``(**kwargs) -> Detector``::
+
+    [project.entry-points."grare_sim.detectors"]
+    mydet = "mypkg.grasping:MyDetector"
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import time
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+from ..errors import ConfigError, DetectorError, unknown
+from ..gripper import MAX_WIDTH
+from ..types import GraspCandidates, RGBDFrame
+
+#: Entry point group scanned for third-party detector factories.
+ENTRY_POINT_GROUP = "grare_sim.detectors"
+
+#: Tolerances of :func:`validate_candidates`.
+ORTHONORMAL_TOL = 1e-4  # max |R R^T - I| entry
+WIDTH_TOL = 1e-3  # widths in (MAX_WIDTH, MAX_WIDTH + tol] are clipped, beyond rejected [m]
+
+
+@runtime_checkable
+class Detector(Protocol):
+    """Anything with a ``name`` and a ``detect(frame) -> GraspCandidates``."""
+
+    name: str
+
+    def detect(self, frame: RGBDFrame) -> GraspCandidates:
+        """Grasp candidates for one frame, camera frame, any number of rows (0 allowed)."""
+        ...
+
+
+Factory = Callable[..., Detector]
+
+_REGISTRY: dict[str, Factory] = {}
+
+
+def register(name: str, factory: Factory, *, overwrite: bool = False) -> None:
+    """Register ``factory`` (``(**kwargs) -> Detector``) under ``name``.
+
+    Raises:
+        ConfigError: ``name`` is taken and ``overwrite`` is False.
+    """
+    if not isinstance(name, str) or not name:
+        raise ConfigError(f"detector name must be a non-empty string, got {name!r}")
+    if not callable(factory):
+        raise ConfigError(f"detector factory for {name!r} is not callable: {factory!r}")
+    if name in _REGISTRY and not overwrite:
+        raise ConfigError(f"detector {name!r} is already registered; pass overwrite=True to replace it")
+    _REGISTRY[name] = factory
+
+
+def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    """Entry points of :data:`ENTRY_POINT_GROUP`, by name (first one wins)."""
+    try:
+        eps = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
+    except Exception:  # a broken distribution must not break the built-ins
+        return {}
+    found: dict[str, importlib.metadata.EntryPoint] = {}
+    for ep in eps:
+        found.setdefault(ep.name, ep)
+    return found
+
+
+def available_detectors() -> list[str]:
+    """Sorted names of registered and entry-point detectors."""
+    return sorted(set(_REGISTRY) | set(_entry_points()))
+
+
+def make_detector(name: str, **kwargs) -> Detector:
+    """Build the detector registered (or discovered) under ``name``.
+
+    Explicit registrations take precedence over entry points of the same name.
+
+    Raises:
+        ConfigError: unknown ``name`` (the message lists the known ones).
+        DetectorError: the factory cannot run (e.g. a missing optional extra),
+            or it returned something that is not a :class:`Detector`.
+    """
+    factory = _REGISTRY.get(name)
+    if factory is None:
+        ep = _entry_points().get(name)
+        if ep is None:
+            raise unknown("detector", name, available_detectors())
+        try:
+            factory = ep.load()
+        except Exception as exc:
+            raise DetectorError(
+                f"cannot load detector entry point {name!r} ({ep.value}): {_one_line(exc)}"
+            ) from exc
+    try:
+        det = factory(**kwargs)
+    except (DetectorError, ConfigError):
+        raise
+    except Exception as exc:
+        raise DetectorError(
+            f"cannot build detector {name!r} with arguments {sorted(kwargs)}: {_one_line(exc)}"
+        ) from exc
+    if not isinstance(det, Detector):
+        raise DetectorError(f"factory of detector {name!r} returned {type(det).__name__}, which has no name/detect()")
+    return det
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[str, int]]:
+    """Drop unusable rows; return the clean set and counts of rejected rows by reason.
+
+    Each rejected row is counted once, under the first failing check:
+
+    * ``"nonfinite"``: NaN/inf in rotation, translation, width, height, depth
+      or score;
+    * ``"non_orthonormal"``: ``max |R R^T - I| > 1e-4`` or ``det R < 0``;
+    * ``"width_out_of_range"``: width ``< -1e-3`` or ``> MAX_WIDTH + 1e-3``.
+
+    Widths within 1 mm outside ``[0, MAX_WIDTH]`` are clipped, not rejected.
+    An empty set is valid. The detector order of the kept rows is preserved.
+    """
+    k = len(cands)
+    reasons: dict[str, int] = {}
+    if k == 0:
+        return cands, reasons
+    fields = [cands.rotations.reshape(k, 9), cands.translations,
+              np.stack([cands.widths, cands.heights, cands.depths, cands.scores], axis=1)]
+    finite = np.all(np.isfinite(np.concatenate(fields, axis=1)), axis=1)
+    ok = finite.copy()
+
+    rot = np.where(finite[:, None, None], cands.rotations, np.eye(3))
+    err = np.abs(np.einsum("kij,klj->kil", rot, rot) - np.eye(3)).max(axis=(1, 2))
+    ortho = (err <= ORTHONORMAL_TOL) & (np.linalg.det(rot) > 0)
+    bad_rot = ok & ~ortho
+    ok &= ortho
+
+    w = np.where(finite, cands.widths, 0.0)
+    wide = ok & ((w < -WIDTH_TOL) | (w > MAX_WIDTH + WIDTH_TOL))
+    ok &= ~wide
+
+    for key, mask in (("nonfinite", ~finite), ("non_orthonormal", bad_rot), ("width_out_of_range", wide)):
+        n = int(mask.sum())
+        if n:
+            reasons[key] = n
+    clean = cands.subset(ok)  # a copy, also when every row is kept
+    clean.widths = np.clip(clean.widths, 0.0, MAX_WIDTH)
+    return clean, reasons
+
+
+def detect_checked(detector: Detector, frame: RGBDFrame) -> tuple[GraspCandidates, dict[str, int], float]:
+    """Run ``detector`` on ``frame``, validate the output, time the run.
+
+    Returns:
+        (clean candidates, rejected-row counts by reason (see
+        :func:`validate_candidates`), wall-clock seconds of ``detect``).
+
+    Raises:
+        DetectorError: the detector raised (the original exception is chained)
+            or returned something other than :class:`GraspCandidates`.
+    """
+    name = getattr(detector, "name", type(detector).__name__)
+    t0 = time.perf_counter()
+    try:
+        out = detector.detect(frame)
+    except DetectorError:
+        raise
+    except Exception as exc:
+        raise DetectorError(f"detector {name!r} failed on a frame: {_one_line(exc)}") from exc
+    seconds = time.perf_counter() - t0
+    if not isinstance(out, GraspCandidates):
+        raise DetectorError(f"detector {name!r} returned {type(out).__name__}, expected GraspCandidates")
+    clean, reasons = validate_candidates(out)
+    return clean, reasons, seconds
+
+
+# --- built-ins (imported lazily so `import grare_sim.detectors` stays light) --
+
+
+def _make_antipodal(**kwargs) -> Detector:
+    from .antipodal import AntipodalDetector
+
+    return AntipodalDetector(**kwargs)
+
+
+def _make_cgn(**kwargs) -> Detector:
+    from .cgn import make_cgn
+
+    return make_cgn(**kwargs)
+
+
+register("antipodal", _make_antipodal)
+register("cgn", _make_cgn)
+
+
+# --- synthetic frames for tests and benchmarks ---------------------------------
+
+
+def synthetic_tabletop_frame(
+    boxes=((0.0, 0.0, 0.06, 0.04, 0.05, 0.3), (0.09, 0.05, 0.05, 0.05, 0.08, -0.5)),
+    plane_distance: float = 0.5,
+    width: int = 640,
+    height: int = 480,
+    fx: float = 615.0,
+    fy: float = 615.0,
+) -> RGBDFrame:
+    """A camera looking straight down at a plane with boxes on it, ray-cast exactly.
+
+    The world frame has z up and the plane at z = 0; the camera sits at
+    ``(0, 0, plane_distance)`` with OpenCV axes (x right, y down, z along
+    world -z). Each box is ``(x, y, size_x, size_y, size_z, yaw)`` in the world
+    frame [m, rad], resting on the plane. ``segmentation`` holds the box index
+    (-1 for the plane); ``meta["boxes"]`` keeps the box tuples.
+    """
+    K = np.array([[fx, 0.0, width / 2.0], [0.0, fy, height / 2.0], [0.0, 0.0, 1.0]])
+    T_world_cam = np.eye(4)
+    T_world_cam[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_world_cam[:3, 3] = [0.0, 0.0, plane_distance]
+
+    u, v = np.meshgrid(np.arange(width) + 0.5, np.arange(height) + 0.5)
+    rays_cam = np.stack([(u - K[0, 2]) / fx, (v - K[1, 2]) / fy, np.ones_like(u)], axis=-1).reshape(-1, 3)
+    rays_w = rays_cam @ T_world_cam[:3, :3].T
+    origin = T_world_cam[:3, 3]
+
+    t_best = np.full(len(rays_w), np.inf)
+    seg = np.full(len(rays_w), -1, dtype=np.int32)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_plane = -origin[2] / rays_w[:, 2]
+    t_best = np.where(t_plane > 0, t_plane, np.inf)
+    for i, box in enumerate(boxes):
+        bx, by, sx, sy, sz, yaw = box[:6]
+        z0 = box[6] if len(box) > 6 else 0.0
+        c, s = np.cos(yaw), np.sin(yaw)
+        R_wb = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        center = np.array([bx, by, z0 + sz / 2.0])
+        o_b = R_wb.T @ (origin - center)
+        d_b = rays_w @ R_wb  # rows: R_wb^T d
+        half = np.array([sx, sy, sz]) / 2.0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1 = (-half - o_b) / d_b
+            t2 = (half - o_b) / d_b
+        t_near = np.nanmax(np.minimum(t1, t2), axis=1)
+        t_far = np.nanmin(np.maximum(t1, t2), axis=1)
+        hit = (t_near <= t_far) & (t_near > 0) & (t_near < t_best)
+        t_best = np.where(hit, t_near, t_best)
+        seg[hit] = i
+    depth = np.where(np.isfinite(t_best), t_best * rays_cam[:, 2], 0.0).reshape(height, width)
+    rgb = np.full((height, width, 3), 128, dtype=np.uint8)
+    rgb[seg.reshape(height, width) >= 0] = (200, 60, 40)
+    return RGBDFrame(
+        rgb=rgb,
+        depth=depth.astype(np.float32),
+        intrinsics=K,
+        T_world_cam=T_world_cam,
+        segmentation=seg.reshape(height, width),
+        meta={"boxes": [tuple(b) for b in boxes]},
+    )
