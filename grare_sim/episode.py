@@ -29,6 +29,7 @@ MAX_PLAN_TRIES = 6  # candidates sent to the planner per cycle
 LIFT_HEIGHT = 0.15  # m, straight up after closing
 PLACE_HEIGHT = 0.22  # m, TCP above the placement-bin floor when releasing
 EMPTY_GAP = 0.002  # m: jaws closer than this hold nothing
+APPROACH_FORCE_LIMIT = 20.0  # N against the cell during the approach counts as a collision
 APPROACH_STEPS = 6  # IK points along the straight approach
 FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "physics")
 
@@ -97,7 +98,8 @@ class PickLoop:
         self.detector = detector
         self.rng = np.random.default_rng(seed)
         self.camera = WristCamera(self.model, robot.CAMERA, scene.geom_to_object,
-                                  noise=DepthNoise() if depth_noise else None)
+                                  noise=DepthNoise() if depth_noise else None,
+                                  workspace=cellmod.grasp_workspace())
         self.ik = IKSolver()
         self.executor = Executor(self.model, self.data, speed_scale=speed_scale, on_step=on_step)
         self.planner_name = planner
@@ -109,6 +111,7 @@ class PickLoop:
         self.end_reason = ""
         self.pad_geoms = {self.model.geom(n).id for n in robot.PAD_GEOMS}
         self.static_geoms = self._static_geoms()
+        self.executor.watch(self.static_geoms)
         self.q_place = self._solve_place()
 
     # --- helpers ----------------------------------------------------------
@@ -163,7 +166,9 @@ class PickLoop:
         cands, reasons, seconds = detect_checked(self.detector, frame)
         timings["detect"] = seconds
         labels = None
-        if self.label and len(cands):
+        if self.label and not len(cands):
+            labels = GraspLabels(np.zeros(0), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0, np.int64))
+        elif self.label:
             from grare_sim.labels.labeler import label_grasps
 
             t = time.perf_counter()
@@ -296,8 +301,7 @@ class PickLoop:
         ex.open_gripper()
         ex.move_path(path[1:])
         res = ex.move_polyline(line)
-        touched_static = any(b in self.static_geoms for _, b in res.contacts)
-        if touched_static:
+        if res.watched_force > APPROACH_FORCE_LIMIT:  # fingertips brushing the floor are fine, jamming is not
             self._retreat(line)
             return "collision_approach"
         rec.gap = ex.close_gripper()
@@ -308,6 +312,7 @@ class PickLoop:
         rec.object = obj
         ex.move_polyline(lift)
         if self._held_object() != obj:
+            ex.open_gripper()
             self._return_home(checker, planner)
             return "slip"
         checker.sync(self.data)

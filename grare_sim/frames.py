@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from grare_sim.sim import cell as cellmod
 from grare_sim.sim import robot
 
 # Per-joint view jitter [rad]: a few cm / degrees of camera motion at the observe pose.
@@ -73,7 +74,8 @@ class FrameSource:
         self._scene = build_scene(recipe(self.suite.name, index, self.seed))
         self._data = self._scene.make_data()
         self._camera = WristCamera(self._scene.model, robot.CAMERA, self._scene.geom_to_object,
-                                   noise=DepthNoise() if self.depth_noise else None)
+                                   noise=DepthNoise() if self.depth_noise else None,
+                                   workspace=cellmod.grasp_workspace())
 
     def get(self, index: int, view: int) -> LabelledFrame:
         import mujoco

@@ -41,6 +41,8 @@ class OracleOrder:
     privileged = True
 
     def score(self, frame, cands, labels=None) -> np.ndarray:
+        if len(cands) == 0:
+            return np.zeros(0)
         if labels is None:
             raise ConfigError("the oracle order needs the privileged ground-truth labels")
         from grare_sim.labels.metrics import oracle_scores

@@ -229,6 +229,22 @@ def window_min(a: np.ndarray, widths) -> list[np.ndarray]:
     return out
 
 
+def workspace_mask(frame: RGBDFrame, points_cam: np.ndarray) -> np.ndarray:
+    """(N,) bool: points inside the frame's workspace box, if it names one.
+
+    ``frame.meta["workspace"]`` = (lo (3,), hi (3,)) in the world frame: the
+    known bin interior that every bin-picking cell crops to (cell geometry,
+    not ground truth about the objects). All points count when it is absent.
+    """
+    box = frame.meta.get("workspace") if frame.meta else None
+    if box is None or len(points_cam) == 0:
+        return np.ones(len(points_cam), dtype=bool)
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in box)
+    T = frame.T_world_cam
+    p = points_cam @ T[:3, :3].T + T[:3, 3]
+    return np.all((p >= lo) & (p <= hi), axis=1)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
@@ -291,7 +307,7 @@ class AntipodalDetector:
             return GraspCandidates.empty()
         tree = cKDTree(obj)
         normals, nn_dist = pca_normals(obj, tree, self.normal_k)
-        seedable = scene["seedable"][scene["object"]]
+        seedable = scene["seedable"][scene["object"]] & workspace_mask(frame, obj)
         # Isolated points (flying pixels, specks) give no seeds.
         seedable &= (nn_dist < 2.1 * self.voxel_size).sum(axis=1) >= min(5, self.normal_k)
         cand = np.flatnonzero(seedable)

@@ -36,7 +36,7 @@ import numpy as np
 from .. import gripper as G
 from ..errors import ConfigError, DetectorError
 from ..types import GraspCandidates, RGBDFrame
-from .antipodal import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, depth_hash, voxel_downsample
+from .antipodal import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, depth_hash, voxel_downsample, workspace_mask
 
 #: The install command that works with torch 2.13 (no dependency resolution:
 #: the package pins torch-cluster / torch-geometric / old numpy).
@@ -222,7 +222,9 @@ class CGNDetector:
         pts_w = pts_cam @ T_wc[:3, :3].T + T_wc[:3, 3]
         T_w, conf, w = self.predict(pts_w, rng)
 
-        keep = np.flatnonzero(np.isfinite(conf) & (conf >= self.min_confidence))
+        tips_w = T_w[:, :3, 3] + PANDA_TIP_DEPTH * T_w[:, :3, 2]
+        inside = workspace_mask(frame, (tips_w - T_wc[:3, 3]) @ T_wc[:3, :3])  # grasps in the bin only
+        keep = np.flatnonzero(np.isfinite(conf) & (conf >= self.min_confidence) & inside)
         keep = keep[np.argsort(-conf[keep], kind="stable")][: self.max_candidates]
         if len(keep) == 0:
             return GraspCandidates.empty()

@@ -34,6 +34,7 @@ class MoveResult:
     tracking_error: float  # max |q - q_ref| during the move [rad]
     final_error: float  # max |q - q_goal| at the end [rad]
     contacts: set  # geom pairs (robot geom, other geom) touched during the move
+    watched_force: float = 0.0  # peak normal force between the robot and the watched geoms [N]
 
 
 def trapezoid_profile(t: np.ndarray, T: float) -> np.ndarray:
@@ -90,6 +91,9 @@ class Executor:
         self.finger_qadr = np.array([model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS])
         self.finger_dadr = np.array([model.joint(j).dofadr[0] for j in robot.FINGER_JOINTS])
         self.robot_geoms = self._robot_geoms()
+        self.watched = np.zeros(model.ngeom, dtype=bool)  # e.g. the cell: table and bins
+        self._peak = 0.0
+        self._wrench = np.zeros(6)
         self.sim_time = 0.0
         self.steps = 0
 
@@ -129,15 +133,23 @@ class Executor:
         if bad or not np.all(np.isfinite(d.qpos)) or np.abs(d.qvel).max(initial=0.0) > 1e3:
             raise PhysicsError("physics instability (NaN state or bad acceleration)")
 
+    def watch(self, geom_ids) -> None:
+        """Track the peak contact force between the robot and these geoms during moves."""
+        self.watched[:] = False
+        self.watched[list(geom_ids)] = True
+
     def _contacts(self) -> set:
         d, n = self.data, self.data.ncon
         out = set()
         if n:
             g1, g2 = d.contact.geom1[:n], d.contact.geom2[:n]
-            for a, b in zip(g1, g2):
+            for i, (a, b) in enumerate(zip(g1, g2)):
                 ra, rb = self.robot_geoms[a], self.robot_geoms[b]
                 if ra != rb:
                     out.add((int(a), int(b)) if ra else (int(b), int(a)))
+                    if self.watched[b if ra else a]:
+                        self._mj.mj_contactForce(self.model, d, i, self._wrench)
+                        self._peak = max(self._peak, abs(float(self._wrench[0])))
         return out
 
     # --- arm ------------------------------------------------------------
@@ -145,6 +157,7 @@ class Executor:
         """Track a joint path (list of (6,) waypoints), rest to rest at each waypoint."""
         dt = self.model.opt.timestep
         t_start = self.sim_time
+        self._peak = 0.0
         track = 0.0
         contacts = set()
         q_prev = self.q
@@ -164,13 +177,15 @@ class Executor:
         if settle:
             self.settle_arm(q_prev)
         contacts |= self._contacts()
-        return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - q_prev).max()), contacts)
+        return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - q_prev).max()), contacts,
+                          self._peak)
 
     def move_polyline(self, path, settle: bool = True) -> MoveResult:
         """Track a dense, nearly straight joint path (e.g. IK points of a Cartesian line)
         with one trapezoid over its whole length, without stopping at the waypoints."""
         dt = self.model.opt.timestep
         t_start = self.sim_time
+        self._peak = 0.0
         pts = np.vstack([self.q[None], np.asarray(path, float)])
         seg = np.abs(np.diff(pts, axis=0))
         arc = np.concatenate([[0.0], np.cumsum(seg.max(axis=1))])
@@ -190,7 +205,8 @@ class Executor:
         if settle:
             self.settle_arm(pts[-1])
         contacts |= self._contacts()
-        return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - pts[-1]).max()), contacts)
+        return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - pts[-1]).max()), contacts,
+                          self._peak)
 
     def settle_arm(self, q_goal: np.ndarray, tol: float = SETTLE_TOL, timeout: float = SETTLE_TIMEOUT) -> float:
         """Hold ``q_goal`` until every joint is within ``tol`` and at rest (or timeout)."""

@@ -70,10 +70,13 @@ class WristCamera:
         object_geoms: geom id -> object id for the segmentation map; all
             other geoms (robot, cell) map to -1.
         noise: depth noise model, or None for exact depth.
+        workspace: world (lo, hi) box of the bin interior, passed on in
+            ``frame.meta["workspace"]`` for detectors to crop to.
     """
 
     def __init__(self, model, camera: str, object_geoms: dict[int, int] | None = None,
-                 noise: DepthNoise | None = None, width: int = WIDTH, height: int = HEIGHT):
+                 noise: DepthNoise | None = None, width: int = WIDTH, height: int = HEIGHT,
+                 workspace: tuple | None = None):
         import mujoco
 
         self._mujoco = mujoco
@@ -82,6 +85,7 @@ class WristCamera:
         self.cam_id = model.cam(camera).id
         self.width, self.height = width, height
         self.noise = noise
+        self.workspace = workspace  # world AABB handed to detectors in frame.meta
         self.K = intrinsics(model, camera, width, height)
         self._renderer = mujoco.Renderer(model, height, width)
         self._option = mujoco.MjvOption()
@@ -122,7 +126,7 @@ class WristCamera:
             geom = np.where(ids[..., 1] == self._mujoco.mjtObj.mjOBJ_GEOM, ids[..., 0], -1)
             seg = self._geom_to_object[geom]  # -1 indexes the trailing -1
         return RGBDFrame(rgb=color, depth=depth, intrinsics=self.K.copy(), T_world_cam=self.pose(data),
-                         segmentation=seg)
+                         segmentation=seg, meta={"workspace": self.workspace} if self.workspace else {})
 
     def close(self) -> None:
         self._renderer.close()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from grare_sim.paths import ASSETS
 from grare_sim.sim import robot
 
@@ -24,6 +26,16 @@ def cell_spec():
     cell = mujoco.MjSpec.from_file(str(CELL_XML))
     cell.attach(robot.robot_spec(), prefix=robot.ROBOT_PREFIX, site=cell.site("robot_mount"))
     return cell
+
+
+def grasp_workspace(wall_clearance: float = 0.008) -> tuple[np.ndarray, np.ndarray]:
+    """World AABB (lo, hi) of the grasping bin's interior, kept clear of the walls [m].
+
+    Detectors seed grasps only inside it (``RGBDFrame.meta["workspace"]``).
+    """
+    x0, x1, y0, y1, floor = GRASP_BIN
+    c = wall_clearance
+    return np.array([x0 + c, y0 + c, floor - 0.005]), np.array([x1 - c, y1 - c, GRASP_BIN_WALL_TOP + 0.2])
 
 
 def in_region(p, region, z_max: float = 1.0) -> bool:

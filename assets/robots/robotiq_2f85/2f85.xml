@@ -67,6 +67,11 @@
     </body>
   </worldbody>
 
+  <contact>
+    <!-- closing on nothing, the pads meet; the joint limits stop them, contact adds nothing -->
+    <exclude body1="left_finger" body2="right_finger"/>
+  </contact>
+
   <tendon>
     <fixed name="split">
       <joint joint="left_finger_joint" coef="1"/>

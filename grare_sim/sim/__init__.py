@@ -1,0 +1,1 @@
+"""Simulation: cell, robot, objects, scenes and rendering."""
