@@ -77,6 +77,63 @@ def cmd_eval(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    import json
+    from pathlib import Path
+
+    from grare_sim.bench import BenchConfig, load_run, run_bench
+    from grare_sim.ordering import parse_orders
+    from grare_sim.report import format_tables, summarize_run, write_plots
+
+    if args.episodes_per_scene < 1 or args.workers < 1:
+        from grare_sim.errors import ConfigError
+
+        raise ConfigError("--episodes-per-scene and --workers must be at least 1")
+    cfg = BenchConfig(detector=args.detector, suite=args.suite, orders=tuple(parse_orders(args.orders)),
+                      seed=args.seed, episodes_per_scene=args.episodes_per_scene,
+                      scenes=tuple(int(x) for x in args.scenes.split(",")) if args.scenes else (),
+                      planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
+                      checkpoint=args.checkpoint, lam=args.lam, rerun=args.rerun)
+    out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
+    run_bench(cfg, out, workers=args.workers, progress=not args.quiet)
+    cfg_dict, episodes = load_run(out)
+    summary = summarize_run(cfg_dict, episodes)
+    print(format_tables(summary))
+    files = write_plots(summary, episodes, out)
+    print(f"results in {out}/ ({', '.join(f.name for f in files)})")
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2, default=float))
+        print(f"wrote {args.json}")
+    return 0
+
+
+def cmd_report(args) -> int:
+    from pathlib import Path
+
+    from grare_sim.bench import load_run
+    from grare_sim.report import format_tables, summarize_run, write_plots
+
+    out = Path(args.run)
+    cfg, episodes = load_run(out)
+    summary = summarize_run(cfg, episodes)
+    print(format_tables(summary))
+    files = write_plots(summary, episodes, out)
+    print("wrote " + ", ".join(str(f) for f in files))
+    return 0
+
+
+def cmd_view(args) -> int:
+    from pathlib import Path
+
+    from grare_sim.errors import ConfigError
+    from grare_sim.viz.recorder import view
+
+    if not Path(args.file).is_file():
+        raise ConfigError(f"no such recording {args.file!r}; bench --rerun writes them under runs/NAME/rerun/")
+    view(args.file)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="grare-sim", description="GraRe grasp re-ranking benchmark in MuJoCo "
                                 "(UR3 + Robotiq 2F-85 + D435 bin picking).")
@@ -103,6 +160,32 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval)
+
+    b = sub.add_parser("bench", help="the paper's closed-loop protocol: paired episodes, GSR / CR / MCF / LAT")
+    _add_common(b)
+    b.add_argument("--orders", default="detector,grare", help="comma list of detector,grare,oracle,random")
+    b.add_argument("--episodes-per-scene", type=int, default=1, help="episodes per scene and order (default 1)")
+    b.add_argument("--scenes", default=None, help="comma list of 1-based scene indices (default: all)")
+    b.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    b.add_argument("--out", default=None, help="run directory (default runs/<detector>-<suite>-s<seed>); "
+                   "rerunning with the same --out resumes")
+    b.add_argument("--json", default=None, help="write the summary figures to this JSON file")
+    b.add_argument("--planner", default="rrtstar", choices=["rrtstar", "rrtconnect"], help="OMPL planner")
+    b.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
+    b.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
+    b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget")
+    b.add_argument("--no-noise", action="store_true", help="exact depth (no D435 noise model)")
+    b.add_argument("--rerun", action="store_true", help="write one Rerun .rrd per episode under the run dir")
+    b.add_argument("--quiet", action="store_true", help="no progress bar")
+    b.set_defaults(func=cmd_bench)
+
+    r = sub.add_parser("report", help="re-print a bench run's tables and write its PNG plots")
+    r.add_argument("run", help="run directory (runs/NAME)")
+    r.set_defaults(func=cmd_report)
+
+    v = sub.add_parser("view", help="open an episode's .rrd in the Rerun viewer")
+    v.add_argument("file", help="a .rrd file written by bench --rerun")
+    v.set_defaults(func=cmd_view)
     return p
 
 

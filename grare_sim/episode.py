@@ -31,6 +31,7 @@ PLACE_HEIGHT = 0.22  # m, TCP above the placement-bin floor when releasing
 EMPTY_GAP = 0.002  # m: jaws closer than this hold nothing
 APPROACH_FORCE_LIMIT = 20.0  # N against the cell during the approach counts as a collision
 APPROACH_STEPS = 6  # IK points along the straight approach
+PRESHAPE_MARGIN = 0.01  # m of jaw opening beyond the candidate's width during the approach
 FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "physics")
 
 
@@ -251,7 +252,8 @@ class PickLoop:
             t = time.perf_counter()
             sim0 = self.executor.sim_time
             try:
-                rec.outcome = self._execute(plan.path, line, q_lift_line, checker, planner, rec)
+                rec.outcome = self._execute(plan.path, line, q_lift_line, checker, planner, rec,
+                                            float(cands.widths[slot]))
             except PhysicsError:
                 rec.outcome = "physics"
                 self.done, self.end_reason = True, "physics instability"
@@ -296,9 +298,10 @@ class PickLoop:
             q = res.q
         return pre.q, line, lift
 
-    def _execute(self, path, line, lift, checker, planner, rec: AttemptRecord) -> str:
+    def _execute(self, path, line, lift, checker, planner, rec: AttemptRecord, width: float) -> str:
         ex = self.executor
-        ex.open_gripper()
+        # pre-shape to the candidate's width (plus a margin), as the labels assume
+        ex.open_gripper(min(gspec.MAX_WIDTH, width + PRESHAPE_MARGIN))
         ex.move_path(path[1:])
         res = ex.move_polyline(line)
         if res.watched_force > APPROACH_FORCE_LIMIT:  # fingertips brushing the floor are fine, jamming is not

@@ -245,11 +245,14 @@ class Executor:
         self.step(int(0.1 / dt))
         return self.gap()
 
-    def open_gripper(self, speed: float = 0.15, settle: float = 0.2) -> float:
+    def open_gripper(self, width: float = gspec.MAX_WIDTH, speed: float = 0.15, settle: float = 0.2) -> float:
+        """Open (or pre-shape) the jaws to ``width`` [m] at ``speed``; returns the gap."""
         dt = self.model.opt.timestep
+        goal = gspec.MAX_WIDTH - float(np.clip(width, 0.0, gspec.MAX_WIDTH))  # ctrl = total finger travel
         target = float(self.data.ctrl[self.grip_act])
-        while target > 0:
-            target = max(0.0, target - speed * dt)
+        step = speed * dt
+        while abs(target - goal) > 1e-9:
+            target = goal if abs(goal - target) <= step else target + np.sign(goal - target) * step
             self.data.ctrl[self.grip_act] = target
             self.step()
         self.step(int(settle / dt))

@@ -132,6 +132,10 @@ YCB_EXCLUDED: dict[str, str] = {
     "029_plate": "flat (27 mm) and 260 mm wide: no top-down grasp fits",
     "028_skillet_lid": "268 mm wide lid: wider than the bin, only its knob is graspable",
     "059_chain": "a flexible chain scanned as one rigid piece",
+    # the grasping bin (grare_sim.sim.cell.GRASP_BIN) is 200 x 240 mm, 312 mm across
+    "048_hammer": "333 mm long: cannot lie flat in the 200 x 240 mm grasping bin",
+    "033_spatula": "306 mm long: cannot lie flat in the 200 x 240 mm grasping bin",
+    "073-g_lego_duplo": "304 mm long: cannot lie flat in the 200 x 240 mm grasping bin",
 }
 
 # Splits, mirroring GraspNet-1Billion's seen / similar / novel. Rule:
@@ -140,9 +144,9 @@ YCB_EXCLUDED: dict[str, str] = {
 #             duplo) + seeds 0..199 of every non-held-out family;
 #   similar = the remaining YCB members of those same categories + seeds
 #             1000..1099 of the same families (new instances, same shapes);
-#   novel   = YCB objects of categories absent from seen (bowl, spatula,
-#             power tools, scissors, padlock, wrench, hammer, marbles, peg
-#             board, toy airplane parts) + seeds 0..99 of the held-out
+#   novel   = YCB objects of categories absent from seen (bowl, power
+#             drill, scissors, padlock, wrench, marbles, peg board, toy
+#             airplane parts) + seeds 0..99 of the held-out
 #             families (superquadric, bowl).
 # assets/objects/SPLITS.md documents the same lists.
 SEEN_YCB: tuple[str, ...] = (
@@ -165,11 +169,11 @@ SIMILAR_YCB: tuple[str, ...] = (
     "065-b_cups", "065-d_cups", "065-f_cups", "065-h_cups", "065-j_cups",
     "031_spoon",
     "044_flat_screwdriver", "051_large_clamp", "052_extra_large_clamp",
-    "073-b_lego_duplo", "073-d_lego_duplo", "073-f_lego_duplo", "073-g_lego_duplo",
+    "073-b_lego_duplo", "073-d_lego_duplo", "073-f_lego_duplo",
 )
 NOVEL_YCB: tuple[str, ...] = (
-    "024_bowl", "033_spatula", "035_power_drill", "037_scissors", "038_padlock",
-    "042_adjustable_wrench", "048_hammer", "063-a_marbles", "071_nine_hole_peg_test",
+    "024_bowl", "035_power_drill", "037_scissors", "038_padlock",
+    "042_adjustable_wrench", "063-a_marbles", "071_nine_hole_peg_test",
     "072-b_toy_airplane", "072-c_toy_airplane", "072-d_toy_airplane", "072-e_toy_airplane",
 )
 SEEN_SEEDS = range(0, 200)
@@ -399,16 +403,15 @@ def _build(object_id: str, family: str, name, folder: Path, key: str) -> None:
     if solid is not None:
         volume, volume_source = float(solid.volume()), "mesh"
         com = _manifold_to_trimesh(solid).center_mass
-        coarse = _simplify(solid, RECIPE["simplify_faces"])
     else:  # no solid could be made: a documented guess (the hull overestimates)
         volume = mesh.convex_hull.volume * RECIPE["fallback_hull_factor"]
         volume_source = f"hull x {RECIPE['fallback_hull_factor']}"
-        com, coarse = mesh.convex_hull.center_mass, None
+        com = mesh.convex_hull.center_mass
     hull_ratio = mesh.convex_hull.volume / volume
-    if hull_ratio < RECIPE["hull_ratio_max"] or coarse is None:
+    if hull_ratio < RECIPE["hull_ratio_max"] or solid is None:
         parts, method = [_capped_hull(mesh.vertices)], "hull"
     else:
-        parts, method = _coacd(coarse), "coacd"
+        parts, method = _coacd(_simplify(solid, RECIPE["simplify_faces"])), "coacd"
     density = _density(family, name)
     lo, hi = RECIPE["mass_range"]
     meta = {
@@ -529,9 +532,9 @@ def _simplify(solid, target: int) -> trimesh.Trimesh:
 def _capped_hull(points: np.ndarray) -> trimesh.Trimesh:
     """Convex hull of ``points`` with at most ``hull_max_verts`` vertices.
 
-    Over the cap, the hull is rebuilt from its vertices nearest to a
-    farthest-point sample (deterministic; moves the surface inward by a
-    fraction of a millimetre on round objects).
+    Over the cap, the hull is rebuilt from a farthest-point sample of its
+    vertices (deterministic; moves the surface inward by under a millimetre
+    on round objects).
     """
     hull = trimesh.convex.convex_hull(points)
     cap = RECIPE["hull_max_verts"]
@@ -568,6 +571,8 @@ def _merge_parts(clouds: list[np.ndarray], max_parts: int) -> list[np.ndarray]:
     Each step merges the pair whose joint hull adds the least volume (the
     V-HACD criterion), so adjacent pieces of a wall merge before a merge
     would fill a cavity. Deterministic: ties go to the first pair found.
+    All pairs are scored (coacd at threshold 0.08 gives at most ~60 pieces,
+    so this stays well under a second).
 
     Args:
         clouds: vertex arrays of convex parts [m].
@@ -591,7 +596,7 @@ def _merge_parts(clouds: list[np.ndarray], max_parts: int) -> list[np.ndarray]:
         pts.append(p)
         vol.append(v)
     alive = list(range(len(pts)))
-    cost = {}  # (i, j) -> (added volume, merged vertices)
+    cost = {}  # (i, j) -> (added volume, merged hull vertices, merged volume)
 
     def pair(i, j):
         p, v = hull(np.vstack([pts[i], pts[j]]))
@@ -731,7 +736,7 @@ def _bowl(rng: np.random.Generator) -> trimesh.Trimesh:
     power = rng.uniform(0.4, 0.8)
     z = np.linspace(0.0, 1.0, 12) ** 1.5 * height  # denser near the foot, where it curves most
     outer = foot + (rim - foot) * (z / height) ** power
-    inner_z = z[z > bottom]
+    inner_z = z[z > bottom + 0.001]  # a ring closer than 1 mm to the floor collapses into slivers
     inner = foot + (rim - foot) * (inner_z / height) ** power - wall
     inner_bottom = foot + (rim - foot) * (bottom / height) ** power - wall
     profile = ([(0.0, 0.0)] + list(zip(outer, z)) + list(zip(inner[::-1], inner_z[::-1]))
@@ -742,4 +747,4 @@ def _bowl(rng: np.random.Generator) -> trimesh.Trimesh:
 _GENERATORS = {"box": _box, "cylinder": _cylinder, "ellipsoid": _ellipsoid, "superquadric": _superquadric,
                "blob": _blob, "cup": _cup, "bowl": _bowl}
 #: Bump a family's number when its generator changes (rebuilds only that family).
-_GENERATOR_VERSION = {f: 1 for f in FAMILIES}
+_GENERATOR_VERSION = {**{f: 1 for f in FAMILIES}, "bowl": 2}

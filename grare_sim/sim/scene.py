@@ -220,23 +220,34 @@ def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return q
 
 
+def _footprint_options(asset, yaw: float):
+    """Rotations for a packed placement: upright first, then lying on a side (long objects)."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    Rx = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+    Ry = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    return [Rz, Rz @ Rx, Rz @ Ry]
+
+
 def _packed_layout(scene: Scene, rng: np.random.Generator):
-    """Upright objects at random yaw, footprints disjoint with a 5 mm gap; None if they cannot fit."""
+    """Objects upright (or, if too wide for the bin, lying on a side) at random yaw, footprints
+    disjoint with a 5 mm gap; None if they cannot fit."""
     x0, x1, y0, y1, floor = cellmod.GRASP_BIN
     placed = []  # (x, y, r) footprint circles
     poses = []
     for i in np.argsort([-a.extents[0] * a.extents[1] for a in scene.assets], kind="stable"):
+        asset = scene.assets[i]
         yaw = rng.uniform(-np.pi, np.pi)
-        c, s = np.cos(yaw), np.sin(yaw)
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        r = _radius_xy(scene.assets[i], R) + 0.003
-        if 2 * r >= min(x1 - x0, y1 - y0):
+        fits = [(R, _radius_xy(asset, R) + 0.003) for R in _footprint_options(asset, yaw)]
+        fits = [(R, r) for R, r in fits if 2 * r < min(x1 - x0, y1 - y0)]
+        if not fits:
             return None
+        R, r = fits[0]
         for _ in range(400):
             x, y = rng.uniform(x0 + r, x1 - r), rng.uniform(y0 + r, y1 - r)
             if all((x - px) ** 2 + (y - py) ** 2 > (r + pr + 0.005) ** 2 for px, py, pr in placed):
                 placed.append((x, y, r))
-                poses.append((int(i), np.array([x, y, floor + _lowest_offset(scene.assets[i], R) + 0.002]), R))
+                poses.append((int(i), np.array([x, y, floor + _lowest_offset(asset, R) + 0.002]), R))
                 break
         else:
             return None

@@ -1,0 +1,182 @@
+"""Tables and plots of a bench run (``grare-sim report runs/NAME`` and the end of ``bench``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+import grare_sim
+from grare_sim.metrics import LATENCY_PARTS, cleared, executed, successes, summarize
+
+DIFFICULTIES = ("easy", "medium", "hard")
+
+
+def summarize_run(cfg: dict, episodes: list) -> dict:
+    """Every figure of the run, per order and per scene, plus the configuration."""
+    orders = list(cfg["orders"])
+    out = {"version": grare_sim.__version__, "config": cfg, "orders": {}, "scenes": {}}
+    for o in orders:
+        eps = [e for e in episodes if e["order"] == o]
+        out["orders"][o] = summarize(eps) if eps else None
+    for e in sorted(episodes, key=lambda e: (e["scene"], e["episode"], e["order"])):
+        sc = out["scenes"].setdefault(str(e["scene"]), {"difficulty": e["difficulty"], "orders": {}})
+        row = sc["orders"].setdefault(e["order"], {"episodes": 0, "attempts": 0, "successes": 0, "cleared": 0,
+                                                   "objects_total": 0, "objects_placed": 0})
+        row["episodes"] += 1
+        row["attempts"] += len(executed(e["attempts"]))
+        row["successes"] += successes(e["attempts"])
+        row["cleared"] += int(cleared(e))
+        row["objects_total"] += e["objects_total"]
+        row["objects_placed"] += e["objects_placed"]
+    for sc in out["scenes"].values():
+        for row in sc["orders"].values():
+            row["GSR"] = 100.0 * row["successes"] / row["attempts"] if row["attempts"] else float("nan")
+            row["CR"] = 100.0 * row["cleared"] / row["episodes"]
+    return out
+
+
+def _pair(summary: dict, key, fmt="{:.1f}") -> str:
+    vals = []
+    for o in summary["config"]["orders"]:
+        s = summary["orders"].get(o)
+        v = key(s) if s else float("nan")
+        vals.append(fmt.format(v))
+    return " / ".join(vals)
+
+
+def _stat(s: dict) -> str:
+    return f"{s['mean']:.2f} [{s['min']:.2f}, {s['max']:.2f}]" if s["n"] else "-"
+
+
+def format_tables(summary: dict) -> str:
+    """The paper's Table real_robot and the supplement's tables, as text."""
+    cfg = summary["config"]
+    orders = cfg["orders"]
+    head = " / ".join(orders)
+    L = [f"grare-sim bench: detector {cfg['detector']}, suite {cfg['suite']}, seed {cfg['seed']}, "
+         f"{cfg['episodes_per_scene']} episode(s) per scene, planner {cfg['planner']}; cells are {head}", ""]
+    L.append(f"{'Detector':<12}{'GSR %':>18}{'CR %':>18}{'MCF':>12}{'LAT s':>16}")
+    L.append(f"{cfg['detector']:<12}{_pair(summary, lambda s: s['GSR']):>18}{_pair(summary, lambda s: s['CR']):>18}"
+             f"{_pair(summary, lambda s: s['MCF'], '{:d}'):>12}{_pair(summary, lambda s: s['LAT'], '{:.2f}'):>16}")
+    L += ["", "Successes / attempts and cleared / total episodes"]
+    for o in orders:
+        s = summary["orders"].get(o)
+        if s:
+            L.append(f"  {o:<10} {s['successes']}/{s['attempts']} grasps, {s['cleared']}/{s['episodes']} cleared, "
+                     f"{s['objects_total'] - s['objects_left'] - s['pushed_out']}/{s['objects_total']} objects "
+                     f"placed, {s['objects_left']} left, {s['pushed_out']} pushed out")
+    L += ["", "Completion per difficulty (CR %, GSR %)"]
+    for d in DIFFICULTIES:
+        cells = []
+        for o in orders:
+            pd = (summary["orders"].get(o) or {}).get("per_difficulty", {}).get(d)
+            cells.append(f"{pd['CR']:.0f} / {pd['GSR']:.0f}" if pd else "-")
+        L.append(f"  {d:<8}" + "".join(f"{o}: {c:<12}" for o, c in zip(orders, cells)))
+    L += ["", "Rank of executed grasps under the detector order (promoted / same / demoted, mean rank D -> order)"]
+    for o in orders:
+        s = summary["orders"].get(o)
+        if s:
+            r = s["rank_shift"]
+            L.append(f"  {o:<10} {r['promoted']} / {r['same']} / {r['demoted']}, "
+                     f"{r['mean_rank_detector']:.1f} -> {r['mean_rank_order']:.1f}")
+    L += ["", "Planning trace (plans, failed plans, retries over seeds)"]
+    for o in orders:
+        s = summary["orders"].get(o)
+        if s:
+            p = s["planning"]
+            L.append(f"  {o:<10} {p['plans']} plans, {p['failed_plans']} failed, {p['retries']} retries")
+    L += ["", "Latency per executed attempt, s: mean [min, max]"]
+    for o in orders:
+        s = summary["orders"].get(o)
+        if s:
+            L.append(f"  {o:<10} " + ", ".join(f"{p.replace('_wall', '')} {_stat(s['latency'][p])}"
+                                                for p in LATENCY_PARTS))
+    L += ["", "Failure kinds"]
+    for o in orders:
+        s = summary["orders"].get(o)
+        if s:
+            f = s["failures"]
+            L.append(f"  {o:<10} " + (", ".join(f"{k} {v}" for k, v in sorted(f.items())) or "none"))
+    L += ["", "Per scene (GSR % / CR %)"]
+    for idx, sc in summary["scenes"].items():
+        cells = []
+        for o in orders:
+            r = sc["orders"].get(o)
+            cells.append(f"{o} {r['GSR']:.0f}/{r['CR']:.0f}" if r else f"{o} -")
+        L.append(f"  scene {idx:>2} ({sc['difficulty']:<6}) " + "  ".join(cells))
+    return "\n".join(L)
+
+
+def write_plots(summary: dict, episodes: list, out: Path) -> list:
+    """PNG plots: completion matrix, executed-grasp rank D vs R, GSR / CR per difficulty."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    orders = summary["config"]["orders"]
+    scenes = sorted(summary["scenes"], key=int)
+    files = []
+    # completion matrix: rows = detector x order, columns = scenes, cell = objects placed / total
+    mat = np.full((len(orders), len(scenes)), np.nan)
+    for i, o in enumerate(orders):
+        for j, s in enumerate(scenes):
+            r = summary["scenes"][s]["orders"].get(o)
+            if r and r["objects_total"]:
+                mat[i, j] = 100.0 * r["objects_placed"] / r["objects_total"]
+    fig, ax = plt.subplots(figsize=(1 + 0.7 * len(scenes), 1.2 + 0.6 * len(orders)))
+    im = ax.imshow(mat, vmin=0, vmax=100, cmap="Blues")
+    ax.set_xticks(range(len(scenes)), [f"S{s}" for s in scenes])
+    ax.set_yticks(range(len(orders)), [f"{summary['config']['detector']} / {o}" for o in orders])
+    for i in range(len(orders)):
+        for j in range(len(scenes)):
+            if np.isfinite(mat[i, j]):
+                ax.text(j, i, f"{mat[i, j]:.0f}", ha="center", va="center", fontsize=8,
+                        color="white" if mat[i, j] > 60 else "black")
+    ax.set_title("Objects cleared per scene (%)")
+    fig.colorbar(im, ax=ax, fraction=0.03)
+    fig.tight_layout()
+    files.append(out / "completion_matrix.png")
+    fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
+    # executed-grasp rank under D vs under R
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    for o in orders:
+        if o == "detector":
+            continue
+        pts = np.array([(a["rank_detector"], a["rank_order"]) for e in episodes if e["order"] == o
+                        for a in executed(e["attempts"])])
+        if len(pts):
+            ok = np.array([a["outcome"] == "success" for e in episodes if e["order"] == o
+                           for a in executed(e["attempts"])])
+            ax.scatter(pts[ok, 0], pts[ok, 1], s=14, label=f"{o}: success", alpha=0.7)
+            ax.scatter(pts[~ok, 0], pts[~ok, 1], s=14, marker="x", label=f"{o}: failure", alpha=0.7)
+    lim = max(1, ax.get_xlim()[1], ax.get_ylim()[1])
+    ax.plot([0, lim], [0, lim], "k--", lw=0.8)
+    ax.set_xlabel("rank under the detector order")
+    ax.set_ylabel("rank under the evaluated order")
+    ax.set_title("Executed grasps")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    files.append(out / "rank_scatter.png")
+    fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
+    # GSR / CR per difficulty
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
+    width = 0.8 / max(1, len(orders))
+    for k, metric in enumerate(("GSR", "CR")):
+        ax = axes[k]
+        for i, o in enumerate(orders):
+            pd = (summary["orders"].get(o) or {}).get("per_difficulty", {})
+            vals = [pd.get(d, {}).get(metric, np.nan) for d in DIFFICULTIES]
+            ax.bar(np.arange(3) + i * width, vals, width, label=o)
+        ax.set_xticks(np.arange(3) + width * (len(orders) - 1) / 2, DIFFICULTIES)
+        ax.set_ylim(0, 105)
+        ax.set_title(f"{metric} %")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    files.append(out / "difficulty.png")
+    fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
+    return files
