@@ -139,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
                                 "(UR3 + Robotiq 2F-85 + D435 bin picking).")
     p.add_argument("--version", action="version", version=f"grare-sim {grare_sim.__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    from grare_sim.rerank import commands as rerank_commands
+
+    rerank_commands.add_parsers(sub)
 
     a = sub.add_parser("assets", help="build (or check) the object library cache: meshes and convex parts")
     a.add_argument("--split", choices=["seen", "similar", "novel"], default=None, help="only one split")

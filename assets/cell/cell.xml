@@ -39,7 +39,7 @@
   <worldbody>
     <light name="top" pos="0.2 0.1 1.6" dir="0 0 -1" diffuse="0.6 0.6 0.6" castshadow="false"/>
     <light name="side" pos="-0.8 -0.8 1.2" dir="0.5 0.5 -0.6" diffuse="0.3 0.3 0.3" castshadow="false"/>
-    <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 -0.75" material="floor" group="2" contype="0" conaffinity="0"/>
+    <geom name="floor" type="plane" size="2 2 0.05" pos="0 0 -0.75" material="floor" group="2"/>
 
     <body name="table">
       <geom class="cell_visual" size="0.45 0.45 0.02" pos="0.12 0.12 -0.02" material="table"/>

@@ -148,13 +148,16 @@ class MotionPlanner:
     Args:
         checker: the collision checker (its state is the planning scene).
         planner: 'rrtstar' (the paper's) or 'rrtconnect'.
-        time_limit: seconds per planner run.
+        time_limit: wall-clock cap per planner run [s] (a safety net only).
+        check_budget: validity checks per planner run. Runs end on this
+            budget (or on the first solution for RRTConnect), not on the
+            clock, so the same seed gives the same path on any machine.
         resolution: validity-checking resolution [rad] along edges and in
             the dense re-validation of the final path.
     """
 
     def __init__(self, checker: CollisionChecker, planner: str = "rrtstar", time_limit: float = 0.25,
-                 resolution: float = 0.01):
+                 resolution: float = 0.01, check_budget: int = 20000):
         if planner not in PLANNERS:
             from grare_sim.errors import unknown
 
@@ -163,6 +166,7 @@ class MotionPlanner:
         self.planner = planner
         self.time_limit = time_limit
         self.resolution = resolution
+        self.check_budget = int(check_budget)
 
     def plan(self, q_start: np.ndarray, q_goal: np.ndarray, seeds=SEEDS) -> PlanResult:
         """Plan from ``q_start`` to ``q_goal``, retrying over ``seeds``."""
@@ -206,7 +210,18 @@ class MotionPlanner:
             start[j], goal[j] = float(q_start[j]), float(q_goal[j])
         ss.setStartAndGoalStates(start, goal)
         ss.setPlanner(og.RRTstar(si) if self.planner == "rrtstar" else og.RRTConnect(si))
-        ss.solve(self.time_limit)
+        ss.setup()
+        start_checks = self.checker.checks
+        deadline = time.perf_counter() + self.time_limit * 20
+        pdef = ss.getProblemDefinition()
+
+        def stop() -> bool:
+            # deterministic budget; the generous clock cap only guards against a pathological query
+            if self.planner == "rrtconnect" and pdef.hasExactSolution():
+                return True
+            return self.checker.checks - start_checks >= self.check_budget or time.perf_counter() > deadline
+
+        ss.solve(ob.PlannerTerminationCondition(stop))
         if not ss.haveExactSolutionPath():
             return None
         ss.simplifySolution(0.05)

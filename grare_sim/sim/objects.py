@@ -141,12 +141,12 @@ YCB_EXCLUDED: dict[str, str] = {
 # Splits, mirroring GraspNet-1Billion's seen / similar / novel. Rule:
 #   seen    = ~30 YCB objects covering each category (boxes, cans, bottles,
 #             fruit, balls, cups/mugs, cutlery, markers/screwdrivers/clamps,
-#             duplo) + seeds 0..199 of every non-held-out family;
+#             duplo) + seeds 0..39 of every non-held-out family;
 #   similar = the remaining YCB members of those same categories + seeds
-#             1000..1099 of the same families (new instances, same shapes);
+#             1000..1039 of the same families (new instances, same shapes);
 #   novel   = YCB objects of categories absent from seen (bowl, power
 #             drill, scissors, padlock, wrench, marbles, peg board, toy
-#             airplane parts) + seeds 0..99 of the held-out
+#             airplane parts) + seeds 0..39 of the held-out
 #             families (superquadric, bowl).
 # assets/objects/SPLITS.md documents the same lists.
 SEEN_YCB: tuple[str, ...] = (
@@ -176,9 +176,9 @@ NOVEL_YCB: tuple[str, ...] = (
     "042_adjustable_wrench", "063-a_marbles", "071_nine_hole_peg_test",
     "072-b_toy_airplane", "072-c_toy_airplane", "072-d_toy_airplane", "072-e_toy_airplane",
 )
-SEEN_SEEDS = range(0, 200)
-SIMILAR_SEEDS = range(1000, 1100)
-NOVEL_SEEDS = range(0, 100)
+SEEN_SEEDS = range(0, 40)  # 40 per family: a one-off asset build of minutes, not half an hour
+SIMILAR_SEEDS = range(1000, 1040)
+NOVEL_SEEDS = range(0, 40)
 
 
 def _proc_ids(families, seeds) -> tuple[str, ...]:

@@ -21,13 +21,17 @@ from grare_sim.sim import robot
 from grare_sim.sim.suites import SceneRecipe, scene_rng
 from grare_sim.types import SceneGeometry
 
-SETTLE_VERSION = 1
+SETTLE_VERSION = 5
 DROP_INTERVAL = 0.25  # s between releases in a pile
 SETTLE_MAX_TIME = 4.0  # s after the last release
 SETTLE_LIN_SPEED = 0.01  # m/s: all objects slower than this ...
 SETTLE_ANG_SPEED = 0.1  # rad/s: ... and this counts as settled
 MAX_PENETRATION = 0.001  # m allowed at the end
 OBJECT_FRICTION = (0.8, 0.005, 0.0001)
+# Stiffer than MuJoCo's default contacts so a settled pile stays within 1 mm of penetration
+# (time constant 2.5 timesteps; the pads keep their own, stiffer settings by priority).
+OBJECT_SOLREF = (0.005, 1.0)
+OBJECT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 PALETTE = np.array([
     [0.90, 0.30, 0.25], [0.95, 0.75, 0.20], [0.35, 0.70, 0.35], [0.60, 0.40, 0.80], [0.95, 0.55, 0.20],
     [0.30, 0.75, 0.80], [0.85, 0.45, 0.65], [0.55, 0.55, 0.30], [0.80, 0.80, 0.75], [0.45, 0.30, 0.20],
@@ -145,7 +149,8 @@ def scene_spec(assets):
             name = f"{object_body(i)}_col{j}"
             spec.add_mesh(name=name, file=str(path))
             body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, group=3,
-                          density=density, friction=list(OBJECT_FRICTION), condim=3, rgba=rgba[:3] + [0.5])
+                          density=density, friction=list(OBJECT_FRICTION), condim=3, rgba=rgba[:3] + [0.5],
+                          solref=list(OBJECT_SOLREF), solimp=list(OBJECT_SOLIMP))
     # The robot's keyframes do not cover the object joints; scenes use Scene.qpos0 instead.
     for key in list(spec.keys):
         spec.delete(key)
@@ -176,7 +181,7 @@ def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool =
         scene.qpos0 = np.array(cached["qpos0"])
         scene.info = cached["info"]
         return scene
-    scene.qpos0, scene.info = settle(scene)
+    scene.qpos0, scene.info = settle_best(scene)
     if use_cache:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(".tmp")
@@ -220,8 +225,8 @@ def _quat_from_matrix(R: np.ndarray) -> np.ndarray:
     return q
 
 
-def _footprint_options(asset, yaw: float):
-    """Rotations for a packed placement: upright first, then lying on a side (long objects)."""
+def _footprint_options(yaw: float):
+    """Rotations for a packed placement: upright first, then lying on either side (long objects)."""
     c, s = np.cos(yaw), np.sin(yaw)
     Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     Rx = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -229,25 +234,61 @@ def _footprint_options(asset, yaw: float):
     return [Rz, Rz @ Rx, Rz @ Ry]
 
 
-def _packed_layout(scene: Scene, rng: np.random.Generator):
-    """Objects upright (or, if too wide for the bin, lying on a side) at random yaw, footprints
-    disjoint with a 5 mm gap; None if they cannot fit."""
+def _footprint(asset, R: np.ndarray) -> np.ndarray:
+    """(4, 2) corners of the object's footprint rectangle around its origin, in the rotated frame."""
+    v = _collision_mesh(asset).vertices @ R.T
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    local = v[:, :2] @ np.array([[c, -s], [s, c]])  # undo the yaw: an axis-aligned box there
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    corners = np.array([[lo[0], lo[1]], [hi[0], lo[1]], [hi[0], hi[1]], [lo[0], hi[1]]])
+    return corners @ np.array([[c, s], [-s, c]])
+
+
+def _rects_overlap(a: np.ndarray, b: np.ndarray, gap: float) -> bool:
+    """Separating-axis test of two convex quads (4, 2), inflated by ``gap``."""
+    for poly in (a, b):
+        for k in range(4):
+            edge = poly[(k + 1) % 4] - poly[k]
+            axis = np.array([-edge[1], edge[0]]) / (np.linalg.norm(edge) + 1e-12)
+            pa, pb = a @ axis, b @ axis
+            if pa.max() + gap < pb.min() or pb.max() + gap < pa.min():
+                return False
+    return True
+
+
+def _packed_layout(scene: Scene, rng: np.random.Generator, restarts: int = 30):
+    """A packed layout (see :func:`_packed_once`), restarting when a greedy placement gets stuck."""
+    for _ in range(restarts):
+        layout = _packed_once(scene, rng)
+        if layout is not None:
+            return layout
+    return None
+
+
+def _packed_once(scene: Scene, rng: np.random.Generator):
+    """Objects upright (or lying on a side when that is the only way in) at random yaw, footprint
+    rectangles disjoint with a 5 mm gap and inside the bin; None if they cannot fit."""
     x0, x1, y0, y1, floor = cellmod.GRASP_BIN
-    placed = []  # (x, y, r) footprint circles
+    lo, hi = np.array([x0 + 0.003, y0 + 0.003]), np.array([x1 - 0.003, y1 - 0.003])
+    placed: list = []
     poses = []
-    for i in np.argsort([-a.extents[0] * a.extents[1] for a in scene.assets], kind="stable"):
+    for i in np.argsort([-np.prod(a.extents) for a in scene.assets], kind="stable"):
         asset = scene.assets[i]
-        yaw = rng.uniform(-np.pi, np.pi)
-        fits = [(R, _radius_xy(asset, R) + 0.003) for R in _footprint_options(asset, yaw)]
-        fits = [(R, r) for R, r in fits if 2 * r < min(x1 - x0, y1 - y0)]
-        if not fits:
-            return None
-        R, r = fits[0]
-        for _ in range(400):
-            x, y = rng.uniform(x0 + r, x1 - r), rng.uniform(y0 + r, y1 - r)
-            if all((x - px) ** 2 + (y - py) ** 2 > (r + pr + 0.005) ** 2 for px, py, pr in placed):
-                placed.append((x, y, r))
-                poses.append((int(i), np.array([x, y, floor + _lowest_offset(asset, R) + 0.002]), R))
+        for _ in range(200):
+            options = _footprint_options(rng.uniform(-np.pi, np.pi))
+            for R in options:
+                fp = _footprint(asset, R)
+                span = fp.max(axis=0) - fp.min(axis=0)
+                if np.all(span < hi - lo):
+                    break
+            else:
+                continue
+            xy = rng.uniform(lo - fp.min(axis=0), hi - fp.max(axis=0))
+            quad = fp + xy
+            if not any(_rects_overlap(quad, q, 0.005) for q in placed):
+                placed.append(quad)
+                poses.append((int(i), np.array([xy[0], xy[1], floor + _lowest_offset(asset, R) + 0.002]), R))
                 break
         else:
             return None
@@ -260,7 +301,24 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     return Rotation.random(random_state=rng).as_matrix()
 
 
-def settle(scene: Scene) -> tuple[np.ndarray, dict]:
+SETTLE_ATTEMPTS = 4  # a pile that throws an object out of the bin is dropped again
+
+
+def settle_best(scene: Scene) -> tuple[np.ndarray, dict]:
+    """Settle, retrying (with the generator's next draws) while objects end outside the bin."""
+    rng = scene_rng(scene.recipe.suite + "/settle", scene.recipe.index, scene.recipe.seed)
+    best = None
+    for attempt in range(SETTLE_ATTEMPTS):
+        qpos, info = settle(scene, rng)
+        info["attempts"] = attempt + 1
+        if best is None or len(info["outside_bin"]) < len(best[1]["outside_bin"]):
+            best = (qpos, info)
+        if not info["outside_bin"]:
+            break
+    return best
+
+
+def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     """Drop (pile) or place (packed) the objects and simulate until they rest.
 
     Pile: objects are released one at a time over a random point of the bin,
@@ -272,7 +330,6 @@ def settle(scene: Scene) -> tuple[np.ndarray, dict]:
     import mujoco
 
     model, recipe = scene.model, scene.recipe
-    rng = scene_rng(recipe.suite + "/settle", recipe.index, recipe.seed)
     data = mujoco.MjData(model)
     arm_q = [model.joint(j).qposadr[0] for j in robot.ARM_JOINTS]
     data.qpos[arm_q] = robot.HOME_Q
@@ -297,7 +354,7 @@ def settle(scene: Scene) -> tuple[np.ndarray, dict]:
             layout = _packed_layout(scene, rng)
             if layout is None:
                 raise ConfigError(
-                    f"scene {recipe.suite}/{recipe.index}: {n} objects do not fit upright in the "
+                    f"scene {recipe.suite}/{recipe.index}: {n} objects do not fit side by side in the "
                     f"{x1 - x0:.2f} x {y1 - y0:.2f} m grasping bin; use mode 'pile' or fewer objects")
             for i, pos, R in layout:
                 place(i, pos, R)
@@ -310,7 +367,7 @@ def settle(scene: Scene) -> tuple[np.ndarray, dict]:
                 x = rng.uniform(x0 + margin, x1 - margin)
                 y = rng.uniform(y0 + margin, y1 - margin)
                 top = _pile_top(model, data, scene, i, x, y)
-                place(i, np.array([x, y, top + _lowest_offset(scene.assets[i], R) + 0.01]), R)
+                place(i, np.array([x, y, top + _lowest_offset(scene.assets[i], R) + 0.005]), R)
                 mujoco.mj_forward(model, data)
                 for _ in range(steps_between):
                     mujoco.mj_step(model, data)

@@ -146,6 +146,22 @@ def _fraction(value, path: Path) -> float:
     return float(value)
 
 
+PACK_AREA_SHARE = 0.45  # of the bin floor that packed footprints may cover
+PACK_DRAWS = 200  # draws tried to fill a packed scene
+BIN_FLOOR_AREA = 0.20 * 0.24  # m^2, grasping-bin interior (assets/cell/cell.xml)
+
+
+def _footprint_area(object_id: str) -> float:
+    """Floor area of an object placed packed: upright, or lying on its side when too long to stand."""
+    from grare_sim.sim import objects
+
+    x, y, z = objects.get_object(object_id).extents
+    if max(x, y) < 0.19:
+        return x * y
+    e = sorted((x, y, z))
+    return e[2] * e[0]  # lying: the longest side along the floor, the thinnest up
+
+
 def scene_rng(suite: str, index: int, seed: int) -> np.random.Generator:
     """The one generator every random choice of a scene flows from."""
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(index), zlib.crc32(suite.encode())])
@@ -177,11 +193,25 @@ def recipe(suite_name: str, index: int, seed: int = 0) -> SceneRecipe:
     # Draw each object's source first, so the few YCB objects are not swamped by procedural ones.
     by_source = {src: [o for o in pool if o.split("/")[0] == src] for src in suite.sources}
     chosen: list[str] = []
-    for _ in range(count):
-        p_ycb = suite.ycb_fraction if by_source.get("ycb") and by_source.get("proc") else float(bool(by_source.get("ycb")))
+    area = 0.0
+    for _ in range(PACK_DRAWS if mode == "packed" else count):
+        if len(chosen) == count:
+            break
+        both = by_source.get("ycb") and by_source.get("proc")
+        p_ycb = suite.ycb_fraction if both else float(bool(by_source.get("ycb")))
         src = "ycb" if rng.random() < p_ycb else "proc"
         left = [o for o in by_source[src] if o not in chosen] or [o for o in pool if o not in chosen]
-        chosen.append(left[int(rng.integers(len(left)))])
+        obj = left[int(rng.integers(len(left)))]
+        if mode == "packed":
+            # side by side on the floor: keep the footprints within a share of the bin floor
+            fp = _footprint_area(obj)
+            if area + fp > PACK_AREA_SHARE * BIN_FLOOR_AREA:
+                continue
+            area += fp
+        chosen.append(obj)
+    if len(chosen) < count:
+        raise ConfigError(f"suite {suite.name!r} scene {index}: {count} objects do not fit side by side in the "
+                          f"grasping bin (packed mode); use mode 'pile' or fewer objects")
     return SceneRecipe(
         suite=suite.name, index=int(index), seed=int(seed), difficulty=group.difficulty, mode=mode,
         split=suite.split, object_ids=tuple(chosen),

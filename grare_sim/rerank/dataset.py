@@ -1,0 +1,555 @@
+"""GraRe training data: one compressed shard per rendered frame, and a RAM dataset over them.
+
+``grare-sim dataset`` (:func:`generate_dataset`) renders the frames of a suite
+(:func:`grare_sim.frames.frame_slots`), runs the frozen detector, labels the
+candidates analytically and stores per frame one shard::
+
+    <out_dir>/<suite>-s<seed>-i<index>-v<view>.npz
+
+holding (see :data:`SHARD_KEYS`) the compact
+:class:`~grare_sim.rerank.features.FrameInputs` arrays (scene cloud, object
+point sets, object row per candidate; built by
+:func:`~grare_sim.rerank.features.prepare_frame` with the default
+:class:`GraReConfig`'s feature-construction settings), the candidates
+(GraspNet ``(K, 17)`` array plus the detector rank), the labels (``mu``,
+``collision``, ``empty``, ``object_id``), the object-library class of each
+candidate's labelled object (-1 when none), and the frame's identity (suite,
+scene index, scene seed, view, difficulty, detector). About 85 KB a frame.
+
+Crash safety: every shard is written to a temporary name in ``out_dir`` and
+moved into place with ``os.replace``; a rerun skips shards that exist and load
+completely and regenerates missing or unreadable (truncated, corrupt) ones, so
+a crash loses at most the frames in flight. Two runs must not write into the
+same directory at the same time.
+
+Frames are spread over ``workers`` processes started with the ``spawn``
+context (MuJoCo's EGL rendering does not survive ``fork``); each worker builds
+its own :class:`~grare_sim.frames.FrameSource` and detector and works through
+whole scenes (all views of a scene go to one worker, so a scene is built once).
+
+:class:`ShardDataset` loads all shards of a directory into RAM and splits them
+scene-level: 10 % of the scenes (keyed by suite, scene index, scene seed) go to
+validation, drawn with split seed 7 (paper Table ``optimization_hparams``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import time
+from collections import defaultdict
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from grare_sim.errors import ConfigError, GrareSimError
+from grare_sim.rerank.config import GraReConfig
+
+__all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "VAL_FRACTION", "SPLIT_SEED",
+           "shard_name", "shard_arrays", "write_shard", "shard_ok", "generate_dataset", "FrameRecord",
+           "ShardDataset", "scene_split", "read_manifest", "DatasetError"]
+
+#: Version of the manifest / directory layout.
+DATASET_VERSION = 1
+#: Version of one shard's content (stored in every shard as ``shard_version``).
+SHARD_VERSION = 1
+#: Paper Table optimization_hparams: validation split 10 %, scene-level, seed 7.
+VAL_FRACTION = 0.10
+SPLIT_SEED = 7
+
+#: GraReConfig fields that :func:`prepare_frame` uses: a model trained on a
+#: dataset must agree with the dataset on these (the others only act in
+#: :func:`features_from_inputs` and the network, and may differ freely).
+PREPARE_FIELDS = ("voxel_size_mm", "cloud_stride", "max_depth", "object_points", "prompt_radius_mm",
+                  "mask_min_area_px", "mask_max_area_frac")
+
+SHARD_KEYS = (
+    "shard_version",
+    # FrameInputs
+    "scene_points", "object_points", "object_counts", "object_index",
+    # candidates
+    "grasps", "detector_rank",
+    # labels and object class per candidate
+    "mu", "collision", "empty", "object_id", "object_class",
+    # identity
+    "suite", "scene_index", "scene_seed", "view", "difficulty", "detector",
+)
+
+MANIFEST = "manifest.json"
+_SHARD_RE = re.compile(r"^(?P<suite>.+)-s(?P<seed>-?\d+)-i(?P<index>\d+)-v(?P<view>\d+)\.npz$")
+
+
+class DatasetError(GrareSimError):
+    """Frames could not be generated, or a dataset directory is unusable."""
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+# ---------------------------------------------------------------------------
+# Shards
+# ---------------------------------------------------------------------------
+def shard_name(suite: str, seed: int, index: int, view: int) -> str:
+    return f"{suite}-s{int(seed)}-i{int(index)}-v{int(view)}.npz"
+
+
+def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None) -> dict:
+    """One :class:`~grare_sim.frames.LabelledFrame` -> the shard's arrays (see :data:`SHARD_KEYS`)."""
+    from grare_sim.rerank.features import prepare_frame
+
+    cfg = cfg or GraReConfig()
+    cands, labels = lf.candidates, lf.labels
+    inputs = prepare_frame(lf.frame, cands, cfg)
+    oid = np.asarray(labels.object_id, dtype=np.int64).reshape(-1)
+    classes = np.asarray(lf.class_index, dtype=np.int64).reshape(-1)
+    known = (oid >= 0) & (oid < len(classes))
+    obj_class = np.where(known, classes[np.clip(oid, 0, max(len(classes) - 1, 0))] if len(classes) else -1, -1)
+    out = dict(inputs.to_arrays())
+    out.update(
+        shard_version=np.int64(SHARD_VERSION),
+        grasps=cands.to_graspnet_array(),
+        detector_rank=np.asarray(cands.detector_rank, dtype=np.int64),
+        mu=np.asarray(labels.mu, dtype=np.float32),
+        collision=np.asarray(labels.collision, dtype=bool),
+        empty=np.asarray(labels.empty, dtype=bool),
+        object_id=oid,
+        object_class=np.asarray(obj_class, dtype=np.int64),
+        suite=np.array(str(lf.suite)),
+        scene_index=np.int64(lf.scene_index),
+        scene_seed=np.int64(lf.scene_seed),
+        view=np.int64(lf.view),
+        difficulty=np.array(str(lf.difficulty)),
+        detector=np.array(str(detector_name)),
+    )
+    return out
+
+
+def write_shard(path, arrays: dict) -> None:
+    """``np.savez_compressed`` to a temporary name in the same directory, then ``os.replace``."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **arrays)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _load_shard(path) -> dict:
+    """All arrays of a shard (decompressed: a corrupt member fails here, not later)."""
+    with np.load(path, allow_pickle=False) as z:
+        d = {k: z[k] for k in z.files}
+    missing = [k for k in SHARD_KEYS if k not in d]
+    if missing:
+        raise ValueError(f"missing keys {missing}")
+    if int(d["shard_version"]) != SHARD_VERSION:
+        raise ValueError(f"shard version {int(d['shard_version'])}, expected {SHARD_VERSION}")
+    k = len(d["grasps"])
+    for key in ("detector_rank", "mu", "collision", "empty", "object_id", "object_class", "object_index"):
+        if len(d[key]) != k:
+            raise ValueError(f"{key} has {len(d[key])} rows, grasps {k}")
+    return d
+
+
+def shard_ok(path) -> bool:
+    """True when ``path`` exists and loads completely as a current shard."""
+    try:
+        _load_shard(path)
+        return True
+    except Exception:
+        return False
+
+
+# ---------------------------------------------------------------------------
+# Generation
+# ---------------------------------------------------------------------------
+def _default_producer(suite: str, seed: int, detector_name: str, detector_kwargs: dict):
+    """A frame source (``get(index, view) -> LabelledFrame``, ``close()``) for one worker."""
+    from grare_sim.detectors.base import make_detector
+    from grare_sim.frames import FrameSource
+
+    return FrameSource(suite, seed, make_detector(detector_name, **detector_kwargs))
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir):
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except Exception:  # pragma: no cover - torch is a dependency
+        pass
+    _WORKER.clear()
+    _WORKER.update(producer=producer, args=(suite, seed, detector_name, dict(detector_kwargs)),
+                   out_dir=Path(out_dir), source=None)
+
+
+def _worker_source():
+    if _WORKER["source"] is None:
+        _WORKER["source"] = _WORKER["producer"](*_WORKER["args"])
+    return _WORKER["source"]
+
+
+def _make_frame(index: int, view: int) -> dict:
+    """Render + detect + label + prepare + write one frame; a summary dict (never raises)."""
+    suite, seed, detector_name, _ = _WORKER["args"]
+    t = time.perf_counter()
+    name = shard_name(suite, seed, index, view)
+    try:
+        lf = _worker_source().get(index, view)
+        t_get = time.perf_counter() - t
+        arrays = shard_arrays(lf, detector_name)
+        write_shard(_WORKER["out_dir"] / name, arrays)
+        timings = {k: float(v) for k, v in (getattr(lf, "timings", None) or {}).items()}
+        timings["frame"] = t_get  # scene build (when new) + render + detect + label
+        timings["prepare_write"] = time.perf_counter() - t - t_get
+        return {"shard": name, "candidates": len(lf.candidates), "seconds": time.perf_counter() - t, "error": None,
+                "timings": timings}
+    except Exception as exc:
+        return {"shard": name, "candidates": 0, "seconds": time.perf_counter() - t, "error": _one_line(exc),
+                "timings": {}}
+
+
+def _make_scene(task) -> list[dict]:
+    index, views = task
+    return [_make_frame(index, v) for v in views]
+
+
+def _close_worker():
+    src = _WORKER.get("source")
+    if src is not None and hasattr(src, "close"):
+        src.close()
+    _WORKER["source"] = None
+
+
+@contextmanager
+def _single_thread_env():
+    """Children inherit one BLAS/OpenMP thread each (the workers share the cores)."""
+    keys = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    old = {k: os.environ.get(k) for k in keys}
+    os.environ.update({k: "1" for k in keys})
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def read_manifest(data_dir) -> dict | None:
+    path = Path(data_dir) / MANIFEST
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"dataset manifest {path} is unreadable ({_one_line(exc)}); delete it to start over")
+
+
+def _write_manifest(out_dir: Path, manifest: dict) -> None:
+    path = out_dir / MANIFEST
+    tmp = path.with_name(f".{MANIFEST}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def _update_manifest(out_dir: Path, detector_name: str, run: dict) -> dict:
+    """Add / replace this (suite, seed) run in the manifest; one detector per directory."""
+    import grare_sim
+
+    cfg = GraReConfig()
+    manifest = read_manifest(out_dir) or {"version": DATASET_VERSION, "detector": detector_name, "runs": []}
+    if manifest.get("version") != DATASET_VERSION:
+        raise DatasetError(f"dataset {out_dir} has manifest version {manifest.get('version')!r}; "
+                           f"valid choices: {DATASET_VERSION} (use another --out)")
+    if manifest.get("detector") != detector_name:
+        raise DatasetError(f"dataset {out_dir} holds frames of detector {manifest.get('detector')!r}, "
+                           f"not {detector_name!r}; use another --out")
+    features = {k: getattr(cfg, k) for k in PREPARE_FIELDS}
+    if manifest.get("feature_config", features) != features:
+        raise DatasetError(f"dataset {out_dir} was prepared with feature settings {manifest['feature_config']}, "
+                           f"the code now uses {features}; use another --out")
+    manifest["feature_config"] = features
+    manifest["shard_version"] = SHARD_VERSION
+    manifest["grare_sim_version"] = grare_sim.__version__
+    same = lambda r: (r.get("suite"), r.get("seed")) == (run["suite"], run["seed"])  # noqa: E731
+    prev = next((r for r in manifest.get("runs", []) if same(r)), None)
+    run = dict(run)
+    if prev is not None and prev.get("detector_kwargs", {}) != run["detector_kwargs"]:
+        raise DatasetError(f"dataset {out_dir} holds {run['suite']} seed {run['seed']} frames made with detector "
+                           f"arguments {prev.get('detector_kwargs', {})}, not {run['detector_kwargs']}; "
+                           f"use another --out")
+    if prev is not None and int(prev.get("frames", 0)) > run["frames"]:
+        # A smaller request over a larger earlier run: the directory still holds the larger one.
+        run.update(frames=int(prev["frames"]), complete=bool(prev.get("complete")) and run["complete"],
+                   shards=max(int(prev.get("shards", 0)), int(run.get("shards", 0))))
+    runs = [r for r in manifest.get("runs", []) if not same(r)]
+    manifest["runs"] = sorted(runs + [run], key=lambda r: (str(r["suite"]), int(r["seed"])))
+    _write_manifest(out_dir, manifest)
+    return manifest
+
+
+def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed: int = 0, workers: int = 2,
+                     detector_kwargs: dict | None = None, progress: bool = True, _producer=None) -> dict:
+    """Render, detect, label and store ``frames`` frames of ``suite`` as shards in ``out_dir``.
+
+    Args:
+        detector_name: registered detector (``make_detector``).
+        suite: suite name (envs/<suite>.toml); frame f is scene ``1 + f % num_scenes``, view
+            ``f // num_scenes`` (:func:`grare_sim.frames.frame_slots`).
+        frames: number of frames (>= 1).
+        seed: base seed of the scenes and the depth noise (FrameSource seed).
+        workers: worker processes (``spawn``); 1 runs in this process.
+        detector_kwargs: passed to ``make_detector`` (e.g. ``max_candidates``).
+        _producer: test seam, a picklable ``(suite, seed, detector_name, detector_kwargs) -> source``
+            with ``source.get(index, view) -> LabelledFrame`` (default: a FrameSource).
+
+    Returns:
+        summary dict: frames, written, skipped, failed, candidates (written frames), seconds,
+        seconds_per_frame (per written frame, wall clock), errors (first few).
+
+    Raises:
+        ConfigError: bad arguments; DatasetError: the directory holds another detector's frames.
+    """
+    from tqdm import tqdm
+
+    from grare_sim.sim.suites import load_suite
+
+    if int(frames) < 1:
+        raise ConfigError(f"--frames must be >= 1, got {frames}")
+    if int(workers) < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    detector_kwargs = dict(detector_kwargs or {})
+    suite_obj = load_suite(suite)
+    if _producer is None:
+        from grare_sim.detectors.base import available_detectors
+        from grare_sim.errors import unknown
+
+        if detector_name not in available_detectors():
+            raise unknown("detector", detector_name, available_detectors())
+        _producer = _default_producer
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    from grare_sim.frames import frame_slots
+
+    slots = frame_slots(suite_obj.num_scenes, int(frames))
+    run = {"suite": suite_obj.name, "seed": int(seed), "frames": int(frames), "detector_kwargs": detector_kwargs,
+           "complete": False}
+    _update_manifest(out_dir, detector_name, run)
+    for stale in out_dir.glob(".*.npz.*.tmp"):  # left by a killed run (one run per directory at a time)
+        stale.unlink(missing_ok=True)
+
+    t0 = time.perf_counter()
+    pending = defaultdict(list)
+    skipped = 0
+    for index, view in slots:
+        if shard_ok(out_dir / shard_name(suite_obj.name, seed, index, view)):
+            skipped += 1
+        else:
+            pending[index].append(view)
+    tasks = [(i, sorted(v)) for i, v in sorted(pending.items())]
+    n_pending = sum(len(v) for _, v in tasks)
+    results: list[dict] = []
+    bar = tqdm(total=len(slots), initial=skipped, desc=f"dataset {suite_obj.name}", unit="frame",
+               disable=not progress, dynamic_ncols=True)
+
+    def _collect(rows):
+        for r in rows:
+            results.append(r)
+            bar.update(1)
+        bar.set_postfix(cands=sum(r["candidates"] for r in results),
+                        failed=sum(r["error"] is not None for r in results), refresh=False)
+
+    init_args = (_producer, suite_obj.name, int(seed), detector_name, detector_kwargs, str(out_dir))
+    try:
+        if n_pending and (int(workers) == 1 or len(tasks) == 1):
+            _worker_init(*init_args)
+            try:
+                for task in tasks:
+                    _collect(_make_scene(task))
+            finally:
+                _close_worker()
+        elif n_pending:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")
+            with _single_thread_env():
+                pool = ctx.Pool(min(int(workers), len(tasks)), initializer=_worker_init, initargs=init_args)
+            try:
+                for rows in pool.imap_unordered(_make_scene, tasks, chunksize=1):
+                    _collect(rows)
+                pool.close()
+            except BaseException:
+                pool.terminate()
+                raise
+            finally:
+                pool.join()
+    finally:
+        bar.close()
+
+    seconds = time.perf_counter() - t0
+    failed = [r for r in results if r["error"] is not None]
+    written = len(results) - len(failed)
+    n_cands = sum(r["candidates"] for r in results if r["error"] is None)
+    run["complete"] = not failed
+    run["shards"] = skipped + written
+    _update_manifest(out_dir, detector_name, run)
+    stages = defaultdict(float)
+    for r in results:
+        for k, v in r.get("timings", {}).items():
+            stages[k] += v
+    summary = {"frames": len(slots), "written": written, "skipped": skipped, "failed": len(failed),
+               "candidates": n_cands, "seconds": seconds,
+               "seconds_per_frame": seconds / written if written else 0.0,
+               "stage_seconds": dict(stages),  # summed over workers (CPU-side wall time per stage)
+               "errors": [f"{r['shard']}: {r['error']}" for r in failed[:5]], "out_dir": str(out_dir)}
+    line = (f"dataset {out_dir}: {len(slots)} frames ({written} written, {skipped} shards skipped, "
+            f"{len(failed)} failed), {n_cands} candidates, {seconds:.1f} s")
+    if written:
+        line += f" ({summary['seconds_per_frame']:.2f} s/frame)"
+    if progress:
+        print(line)
+        for e in summary["errors"]:
+            print(f"  failed: {e}")
+    summary["line"] = line
+    return summary
+
+
+# ---------------------------------------------------------------------------
+# Loading for training
+# ---------------------------------------------------------------------------
+@dataclass
+class FrameRecord:
+    """One frame in RAM: compact inputs, candidates and loss targets (numpy)."""
+
+    name: str
+    key: tuple  # (suite, scene index, scene seed): the split unit
+    view: int
+    difficulty: str
+    detector: str
+    inputs: object  # FrameInputs
+    cands: object  # GraspCandidates
+    mu: np.ndarray  # (K,) float32
+    collision: np.ndarray  # (K,) bool
+    empty: np.ndarray  # (K,) bool
+    object_class: np.ndarray  # (K,) int64, -1 = none
+
+    def __len__(self) -> int:
+        return len(self.mu)
+
+
+def scene_split(keys, val_fraction: float = VAL_FRACTION, seed: int = SPLIT_SEED) -> set:
+    """The validation scenes among ``keys``: round(val_fraction * n) (>= 1 when n >= 2), seeded."""
+    uniq = sorted(set(tuple(k) for k in keys), key=lambda k: (str(k[0]), int(k[1]), int(k[2])))
+    if len(uniq) < 2 or val_fraction <= 0:
+        return set()
+    n_val = min(len(uniq) - 1, max(1, int(round(val_fraction * len(uniq)))))
+    perm = np.random.default_rng(seed).permutation(len(uniq))
+    return {uniq[i] for i in perm[:n_val]}
+
+
+class ShardDataset:
+    """All shards of a directory in RAM, split scene-level into train / validation.
+
+    Args:
+        data_dir: directory written by :func:`generate_dataset`.
+        cfg: the training config; its feature-construction fields
+            (:data:`PREPARE_FIELDS`) must match the dataset's.
+        val_fraction / split_seed: scene-level validation split (10 %, seed 7).
+        progress: tqdm bar while loading.
+
+    Attributes:
+        frames: list of :class:`FrameRecord` (sorted by shard name);
+        train_idx / val_idx: frame indices of each side; val_scenes: the held-out scene keys.
+
+    Raises:
+        ConfigError: missing directory, no shards, unreadable shard, another feature config.
+    """
+
+    def __init__(self, data_dir, cfg: GraReConfig | None = None, val_fraction: float = VAL_FRACTION,
+                 split_seed: int = SPLIT_SEED, progress: bool = False):
+        from tqdm import tqdm
+
+        from grare_sim.rerank.features import FrameInputs
+        from grare_sim.types import GraspCandidates
+
+        self.data_dir = Path(data_dir)
+        if not self.data_dir.is_dir():
+            raise ConfigError(f"dataset directory {self.data_dir} does not exist; "
+                              f"create it with: grare-sim dataset --detector antipodal --suite train "
+                              f"--frames N --out {self.data_dir}")
+        paths = sorted(p for p in self.data_dir.glob("*.npz") if _SHARD_RE.match(p.name))
+        if not paths:
+            raise ConfigError(f"dataset directory {self.data_dir} holds no shards "
+                              f"(<suite>-s<seed>-i<index>-v<view>.npz); write them with grare-sim dataset")
+        self.manifest = read_manifest(self.data_dir) or {}
+        cfg = cfg or GraReConfig()
+        fc = self.manifest.get("feature_config")
+        if fc:
+            diff = [f"{k}={fc[k]!r} (config {getattr(cfg, k)!r})" for k in PREPARE_FIELDS
+                    if k in fc and _differs(fc[k], getattr(cfg, k))]
+            if diff:
+                raise ConfigError(f"dataset {self.data_dir} was prepared with other feature settings: "
+                                  f"{', '.join(diff)}; regenerate it or use its settings")
+        self.frames: list[FrameRecord] = []
+        detectors = set()
+        for p in tqdm(paths, desc="load shards", unit="shard", disable=not progress, leave=False):
+            try:
+                d = _load_shard(p)
+            except Exception as exc:
+                raise ConfigError(f"shard {p} is unreadable ({_one_line(exc)}); rerun grare-sim dataset "
+                                  f"on {self.data_dir} to regenerate it") from None
+            if d["object_points"].ndim != 3 or d["object_points"].shape[1] != cfg.object_points:
+                raise ConfigError(f"shard {p} has object point sets of shape {d['object_points'].shape}, "
+                                  f"config object_points={cfg.object_points}")
+            grasps = d["grasps"]
+            cands = GraspCandidates.from_graspnet_array(grasps.reshape(-1, 17))
+            cands.detector_rank = np.asarray(d["detector_rank"], np.int64)
+            detectors.add(str(d["detector"]))
+            self.frames.append(FrameRecord(
+                name=p.name, key=(str(d["suite"]), int(d["scene_index"]), int(d["scene_seed"])),
+                view=int(d["view"]), difficulty=str(d["difficulty"]), detector=str(d["detector"]),
+                inputs=FrameInputs.from_arrays(d), cands=cands, mu=np.asarray(d["mu"], np.float32),
+                collision=np.asarray(d["collision"], bool), empty=np.asarray(d["empty"], bool),
+                object_class=np.asarray(d["object_class"], np.int64)))
+        if len(detectors) > 1:
+            raise ConfigError(f"dataset {self.data_dir} mixes detectors {sorted(detectors)}; one detector per dataset")
+        self.detector = detectors.pop()
+        self.val_scenes = scene_split([f.key for f in self.frames], val_fraction, split_seed)
+        self.val_idx = [i for i, f in enumerate(self.frames) if f.key in self.val_scenes]
+        self.train_idx = [i for i, f in enumerate(self.frames) if f.key not in self.val_scenes]
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    @property
+    def scenes(self) -> list[tuple]:
+        return sorted({f.key for f in self.frames})
+
+    def candidates(self, idx=None) -> int:
+        idx = range(len(self.frames)) if idx is None else idx
+        return int(sum(len(self.frames[i]) for i in idx))
+
+    def summary(self) -> dict:
+        suites = sorted({f.key[0] for f in self.frames})
+        return {"frames": len(self.frames), "scenes": len(self.scenes), "suites": suites, "detector": self.detector,
+                "train_frames": len(self.train_idx), "val_frames": len(self.val_idx),
+                "train_scenes": len(self.scenes) - len(self.val_scenes), "val_scenes": len(self.val_scenes),
+                "train_candidates": self.candidates(self.train_idx), "val_candidates": self.candidates(self.val_idx)}
+
+
+def _differs(a, b) -> bool:
+    if isinstance(a, (int, float)) and isinstance(b, (int, float)):
+        return abs(float(a) - float(b)) > 1e-9
+    return a != b

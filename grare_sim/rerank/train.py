@@ -1,0 +1,353 @@
+"""GraRe training (paper Sec. "Training Objective", Table ``optimization_hparams``).
+
+Optimisation (both recipes): AdamW, lr 2e-4, weight decay 1e-4, gradient
+clipping 1.0, ReduceLROnPlateau on the validation loss (patience 4, factor
+0.7, min lr 1e-5), early stopping on the scene-level validation
+L_quality (the paper's selection metric), the best checkpoint by validation
+L_quality written to ``out_path``, initialisation seeds 7 / 11 / 13, automatic
+mixed precision on CUDA only (``torch.autocast`` float16 + ``GradScaler``).
+
+A batch is several whole frames joined by
+:func:`~grare_sim.rerank.features.collate_features` (so that object indices
+stay right), filled until it holds >= ``batch_candidates`` (2048, paper)
+candidates; frames are shuffled every epoch. Features are rebuilt from the
+stored :class:`~grare_sim.rerank.features.FrameInputs` on the fly (cached in
+RAM up to ``cache_mb``).
+
+Recipes (:data:`RECIPES`):
+
+* ``paper``: 40 epochs max, early-stop patience 10, batch 2048 candidates.
+* ``fast``: the shipped checkpoints; dataset generation plus training fit in
+  60 minutes on 2 CPU cores (figures in :data:`RECIPES`; see
+  ``policies/grare-<detector>.md`` for the measured run). Same optimiser and
+  batch, fewer frames / epochs and a shorter early-stop patience.
+
+Random-labels ablation (``cfg.permute_targets``): the training set's mu are
+permuted once (:func:`~grare_sim.rerank.model.permute_targets` with the
+seed); the auxiliary labels and the validation set stay as they are.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from grare_sim.errors import ConfigError, unknown
+from grare_sim.rerank.config import GraReConfig
+
+__all__ = ["TrainRecipe", "RECIPES", "get_recipe", "train", "make_batches", "SEEDS"]
+
+#: Paper's initialisation seeds (Table optimization_hparams).
+SEEDS = (7, 11, 13)
+
+
+@dataclass(frozen=True)
+class TrainRecipe:
+    """Training schedule. Optimiser fields default to the paper's (Table optimization_hparams).
+
+    ``frames`` / ``suite`` are the dataset the recipe is meant for (what
+    ``grare-sim dataset`` should generate); ``train`` uses whatever data it is given.
+    """
+
+    name: str
+    max_epochs: int
+    patience: int  # early stopping [epochs without a better validation L_quality]
+    frames: int  # recommended dataset size [frames]
+    suite: str = "train"
+    batch_candidates: int = 2048  # paper: batch size 2048
+    lr: float = 2e-4
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    sched_patience: int = 4
+    sched_factor: float = 0.7
+    min_lr: float = 1e-5
+    min_epochs: int = 0  # no early stop before this many epochs
+
+    def __post_init__(self):
+        if self.max_epochs < 1 or self.patience < 1 or self.batch_candidates < 1 or self.frames < 1:
+            raise ConfigError(f"recipe {self.name!r}: max_epochs, patience, batch_candidates and frames must be >= 1")
+
+
+#: ``paper``: Table optimization_hparams (dataset: the 400 train scenes x 10 views).
+#: ``fast``: sized for 60 minutes on 2 CPU cores including dataset generation, with the object asset
+#: cache already built (``grare-sim assets --split seen``; cold, the first scenes also build their
+#: objects: ~5 s per YCB object, ~3 s per blob / cup, about 27 CPU-min for the 1030 seen objects).
+#: Measured on the shared 2-core dev machine (load 2-4 from other jobs):
+#:   generation, assets cached: 0.6-0.95 s per frame and process (render ~0.35 s, detect ~0.25 s,
+#:   label ~0.07 s, prepare 0.01 s; scene settle 0.02-0.7 s once per scene) -> ~0.5 s per frame with
+#:   2 workers (6 frames in 7.0 s including worker start-up);
+#:   training: 0.45 s forward + backward per 2100-candidate batch uncontended (~0.22 ms per
+#:   candidate and epoch), 2-4x that under the observed contention; features 7 ms per frame.
+#: fast = 800 frames (400 scenes x 2 views, 300 candidates each, ~240 k candidates): data ~7 min,
+#: an epoch ~50 s uncontended (1-3 min observed), 12 epochs ~10 min -> ~17 min uncontended,
+#: ~40 min at 2-3x contention.
+RECIPES = {
+    "paper": TrainRecipe("paper", max_epochs=40, patience=10, frames=4000),
+    "fast": TrainRecipe("fast", max_epochs=12, patience=4, frames=800),
+}
+
+
+def get_recipe(recipe) -> TrainRecipe:
+    if isinstance(recipe, TrainRecipe):
+        return recipe
+    if recipe not in RECIPES:
+        raise unknown("training recipe", recipe, RECIPES)
+    return RECIPES[recipe]
+
+
+def make_batches(sizes, batch_candidates: int, order) -> list[list[int]]:
+    """Group frames (in ``order``) into batches of >= ``batch_candidates`` candidates.
+
+    Frames without candidates are left out; the last batch may be smaller.
+    """
+    batches, cur, n = [], [], 0
+    for i in order:
+        k = int(sizes[i])
+        if k == 0:
+            continue
+        cur.append(int(i))
+        n += k
+        if n >= batch_candidates:
+            batches.append(cur)
+            cur, n = [], 0
+    if cur:
+        batches.append(cur)
+    return batches
+
+
+class _FeatureCache:
+    """Feature dicts per frame index, rebuilt on demand, kept while under a byte budget."""
+
+    def __init__(self, frames, cfg, budget_bytes: int):
+        self.frames, self.cfg, self.budget = frames, cfg, int(budget_bytes)
+        self.store: dict[int, dict] = {}
+        self.used = 0
+
+    def get(self, i: int) -> dict:
+        from grare_sim.rerank.features import features_from_inputs
+
+        f = self.store.get(i)
+        if f is not None:
+            return f
+        fr = self.frames[i]
+        f = features_from_inputs(fr.inputs, fr.cands, self.cfg)
+        size = sum(v.element_size() * v.numel() for k, v in f.items() if k != "local_shell")
+        if self.used + size <= self.budget:
+            self.store[i] = f
+            self.used += size
+        return f
+
+
+def _targets(ds, idx: list[int], mu_override: dict | None):
+    import torch
+
+    out = {}
+    for i in idx:
+        fr = ds.frames[i]
+        mu = mu_override[i] if mu_override is not None and i in mu_override else fr.mu
+        out[i] = {"mu": torch.from_numpy(np.asarray(mu, np.float32)),
+                  "collision": torch.from_numpy(fr.collision), "empty": torch.from_numpy(fr.empty),
+                  "object_class": torch.from_numpy(fr.object_class)}
+    return out
+
+
+def _collate_targets(parts: list[dict]) -> dict:
+    import torch
+
+    return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+
+
+def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", seed: int = 7,
+          epochs: int | None = None, progress: bool = True, *, device: str | None = None,
+          meta: dict | None = None, cache_mb: float = 1024.0, dataset=None) -> dict:
+    """Train GraRe on the shards in ``data_dir``; the best checkpoint goes to ``out_path``.
+
+    Args:
+        cfg: model config (default: ``GraReConfig()`` = the full model).
+        recipe: ``"fast"``, ``"paper"`` or a :class:`TrainRecipe`.
+        seed: initialisation seed (paper: 7, 11, 13); also shuffling and the random-labels permutation.
+        epochs: overrides the recipe's max_epochs.
+        device: default ``cuda`` where available, else ``cpu``.
+        meta: extra JSON-safe entries stored in the checkpoint's meta (e.g. variant, command).
+        cache_mb: RAM budget for rebuilt feature dicts.
+        dataset: an already loaded :class:`~grare_sim.rerank.dataset.ShardDataset` (else loaded here).
+
+    Returns:
+        summary dict: epochs_run, best_epoch, best_val_loss (validation L_quality of the saved
+        checkpoint), best_val_total, train_seconds, seconds_per_epoch, parameters, stopped_early,
+        history (per-epoch dicts), device, recipe, seed, the dataset summary and out_path.
+    """
+    import torch
+    from tqdm import tqdm
+
+    from grare_sim.rerank.checkpoint import save_checkpoint
+    from grare_sim.rerank.dataset import ShardDataset
+    from grare_sim.rerank.features import collate_features
+    from grare_sim.rerank.model import GraReModel, count_parameters, grare_loss, permute_targets
+
+    rec = get_recipe(recipe)
+    if epochs is not None:
+        if int(epochs) < 1:
+            raise ConfigError(f"--epochs must be >= 1, got {epochs}")
+        rec = replace(rec, max_epochs=int(epochs))
+    cfg = cfg or GraReConfig()
+    seed = int(seed)
+    ds = dataset if dataset is not None else ShardDataset(data_dir, cfg, progress=progress)
+    if not ds.train_idx or not ds.val_idx:
+        raise ConfigError(f"dataset {data_dir} has {len(ds.scenes)} scene(s); the scene-level validation split "
+                          f"needs at least 2 scenes")
+    if ds.candidates(ds.train_idx) == 0 or ds.candidates(ds.val_idx) == 0:
+        raise ConfigError(f"dataset {data_dir} has no candidates on the train or the validation side")
+    max_class = max(int(ds.frames[i].object_class.max(initial=-1)) for i in range(len(ds)))
+    if cfg.aux_losses and max_class >= cfg.n_object_classes:
+        raise ConfigError(f"dataset {data_dir} has object class {max_class}, but n_object_classes="
+                          f"{cfg.n_object_classes}; raise n_object_classes")
+
+    dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    amp = dev.type == "cuda"
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    rng = np.random.default_rng(seed)
+
+    # Random Labels: one permutation of the training mu over the whole training set.
+    mu_override = None
+    if cfg.permute_targets:
+        lens = [len(ds.frames[i]) for i in ds.train_idx]
+        perm = permute_targets(np.concatenate([ds.frames[i].mu for i in ds.train_idx]), seed)
+        cuts = np.cumsum(lens)[:-1]
+        mu_override = dict(zip(ds.train_idx, np.split(perm, cuts)))
+    targets = {**_targets(ds, ds.train_idx, mu_override), **_targets(ds, ds.val_idx, None)}
+    sizes = [len(f) for f in ds.frames]
+    cache = _FeatureCache(ds.frames, cfg, cache_mb * 2 ** 20)
+    val_batches = make_batches(sizes, rec.batch_candidates, ds.val_idx)
+
+    model = GraReModel(cfg).to(dev)
+    n_params = count_parameters(model)
+    opt = torch.optim.AdamW(model.parameters(), lr=rec.lr, weight_decay=rec.weight_decay)
+    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=rec.sched_factor,
+                                                       patience=rec.sched_patience, min_lr=rec.min_lr)
+    scaler = torch.amp.GradScaler("cuda") if amp else None
+
+    def batch(idx):
+        feats = collate_features([cache.get(i) for i in idx])
+        tg = _collate_targets([targets[i] for i in idx])
+        return ({k: v.to(dev, non_blocking=True) for k, v in feats.items()},
+                {k: v.to(dev, non_blocking=True) for k, v in tg.items()})
+
+    def autocast():
+        return torch.autocast(device_type="cuda", dtype=torch.float16) if amp else _nullcontext()
+
+    def evaluate() -> dict:
+        model.eval()
+        sums, n = {}, 0
+        with torch.no_grad():
+            for idx in val_batches:
+                feats, tg = batch(idx)
+                with autocast():
+                    out = model(feats)
+                _, parts = grare_loss(_as_float(out) if amp else out, tg, cfg)
+                k = len(tg["mu"])
+                n += k
+                for key, v in parts.items():
+                    sums[key] = sums.get(key, 0.0) + v * k
+        return {k: v / max(n, 1) for k, v in sums.items()}
+
+    meta_base = {"recipe": asdict(rec), "seed": seed, "data_dir": str(data_dir), "dataset": ds.summary(),
+                 "device": str(dev), "parameters": n_params, **(meta or {})}
+    history: list[dict] = []
+    best, best_epoch, best_total, bad = math.inf, 0, math.inf, 0
+    stopped_early = False
+    t0 = time.perf_counter()
+    epoch_bar = tqdm(range(1, rec.max_epochs + 1), desc="train", unit="epoch", disable=not progress,
+                     dynamic_ncols=True)
+    for epoch in epoch_bar:
+        te = time.perf_counter()
+        model.train()
+        order = rng.permutation(ds.train_idx)
+        batches = make_batches(sizes, rec.batch_candidates, order)
+        tsum, tq, tn, skipped = 0.0, 0.0, 0, 0
+        bbar = tqdm(batches, desc=f"epoch {epoch}", unit="batch", leave=False, disable=not progress,
+                    dynamic_ncols=True)
+        for idx in bbar:
+            feats, tg = batch(idx)
+            with autocast():
+                out = model(feats)
+            loss, parts = grare_loss(_as_float(out) if amp else out, tg, cfg)
+            if not math.isfinite(parts["total"]):
+                skipped += 1
+                continue
+            opt.zero_grad(set_to_none=True)
+            if scaler is not None:
+                scaler.scale(loss).backward()
+                scaler.unscale_(opt)
+                torch.nn.utils.clip_grad_norm_(model.parameters(), rec.grad_clip)
+                scaler.step(opt)
+                scaler.update()
+            else:
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(model.parameters(), rec.grad_clip)
+                opt.step()
+            k = len(tg["mu"])
+            tsum += parts["total"] * k
+            tq += parts["quality"] * k
+            tn += k
+            bbar.set_postfix(loss=f"{parts['total']:.4f}", refresh=False)
+        bbar.close()
+        if tn == 0:
+            raise ConfigError(f"epoch {epoch}: every training batch gave a non-finite loss; check the dataset")
+        val = evaluate()
+        vq = val["quality"]
+        lr = opt.param_groups[0]["lr"]
+        sched.step(vq)
+        improved = vq < best
+        row = {"epoch": epoch, "train_loss": tsum / tn, "train_quality": tq / tn, "val_quality": vq,
+               "val_total": val["total"], "lr": lr, "seconds": time.perf_counter() - te, "skipped_batches": skipped}
+        history.append(row)
+        if improved:
+            best, best_epoch, best_total, bad = vq, epoch, val["total"], 0
+            save_checkpoint(out_path, model, {**meta_base, "epoch": epoch, "best_val_loss": vq,
+                                              "best_val_total": val["total"], "history": history})
+        else:
+            bad += 1
+        epoch_bar.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{vq:.4f}", best=f"{best:.4f}",
+                              lr=f"{lr:.1e}", refresh=False)
+        if progress:
+            tqdm.write(f"epoch {epoch}/{rec.max_epochs}: train {row['train_loss']:.4f} (quality "
+                       f"{row['train_quality']:.4f}), val quality {vq:.4f} total {val['total']:.4f}, lr {lr:.1e}, "
+                       f"{row['seconds']:.1f} s{'  *best' if improved else ''}")
+        if bad >= rec.patience and epoch >= rec.min_epochs:
+            stopped_early = epoch < rec.max_epochs
+            break
+    epoch_bar.close()
+    seconds = time.perf_counter() - t0
+    if best_epoch == 0:
+        raise ConfigError(f"training on {data_dir}: the validation loss was never finite; no checkpoint written")
+    # Final meta (full history) into the best checkpoint, weights unchanged.
+    from grare_sim.rerank.checkpoint import load_checkpoint
+
+    best_model, _ = load_checkpoint(out_path)
+    summary = {"epochs_run": len(history), "best_epoch": best_epoch, "best_val_loss": best,
+               "best_val_total": best_total, "train_seconds": seconds,
+               "seconds_per_epoch": seconds / max(len(history), 1), "parameters": n_params,
+               "stopped_early": stopped_early, "history": history, "device": str(dev), "recipe": rec.name,
+               "seed": seed, "out_path": str(out_path), **ds.summary()}
+    save_checkpoint(out_path, best_model, {**meta_base, "epoch": best_epoch, "best_val_loss": best,
+                                           "best_val_total": best_total, "history": history,
+                                           "epochs_run": len(history), "train_seconds": seconds})
+    return summary
+
+
+def _as_float(out: dict) -> dict:
+    """float16 autocast outputs -> float32 for the loss (bool / int entries unchanged)."""
+    return {k: v.float() if v.is_floating_point() else v for k, v in out.items()}
+
+
+class _nullcontext:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False

@@ -1,0 +1,34 @@
+"""A real closed-loop episode in physics: observe, detect, order, plan, grasp, transfer, release."""
+
+import numpy as np
+
+import grare_sim  # noqa: F401
+from grare_sim.detectors.base import make_detector
+from grare_sim.episode import PickLoop
+from grare_sim.ordering import make_order
+from grare_sim.sim import cell as cellmod
+from grare_sim.sim.scene import build_scene
+from grare_sim.sim.suites import recipe
+
+
+def test_small_episode_clears_objects_end_to_end():
+    scene = build_scene(recipe("smoke", 1, 0))
+    assert scene.num_objects == 3
+    loop = PickLoop(scene, make_detector("antipodal"), planner="rrtstar", seed=0)
+    policy = make_order("oracle")
+    records = []
+    while not loop.done and loop.cycle < 8:
+        obs = loop.observe()
+        assert obs.frame.rgb.shape == (480, 640, 3)
+        rec = loop.attempt(obs, policy.score(obs.frame, obs.candidates, obs.labels))
+        records.append(rec)
+        if rec.executed_slot >= 0:
+            assert rec.outcome in ("success", "empty_grasp", "slip", "collision_approach", "physics")
+            assert rec.plans >= 1 and rec.timings["execute_sim"] > 0
+    placed = loop.objects_in(cellmod.PLACE_BIN)
+    assert len(placed) >= 1
+    assert sum(r.outcome == "success" for r in records) == len(placed)
+    # every object is accounted for: placed, still in the bin, or recorded as pushed out
+    pushed = {o for r in records for o in r.pushed_out}
+    assert set(placed) | set(loop.remaining()) | pushed == set(range(scene.num_objects))
+    loop.close()
