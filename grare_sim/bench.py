@@ -40,6 +40,7 @@ class BenchConfig:
     checkpoint: str | None = None
     lam: float = 1.0
     rerun: bool = False
+    max_cycles: int = 30  # paper's stopping rule; smaller only for quick checks
     version: str = field(default=grare_sim.__version__)
 
     def to_dict(self) -> dict:
@@ -109,7 +110,7 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
         rec_path.parent.mkdir(parents=True, exist_ok=True)
     recorder = make_recorder(str(rec_path) if rec_path else None, scene=scene, model=scene.model)
     loop = PickLoop(scene, detector, planner=cfg.planner, seed=sseed, depth_noise=cfg.depth_noise,
-                    on_step=recorder.log_physics if rec_path else None)
+                    on_step=recorder.log_physics if rec_path else None, max_cycles=cfg.max_cycles)
     det_order = make_order("detector")
     attempts = []
     pushed = set()

@@ -89,7 +89,8 @@ class PickLoop:
     """
 
     def __init__(self, scene, detector, *, planner: str = "rrtstar", seed: int = 0, depth_noise: bool = True,
-                 label: bool = True, plan_time: float = 0.25, speed_scale: float = 0.6, on_step=None):
+                 label: bool = True, plan_time: float = 0.25, speed_scale: float = 0.6, on_step=None,
+                 max_cycles: int = MAX_CYCLES):
         from grare_sim.planning.ik import IKSolver
         from grare_sim.sim.camera import DepthNoise, WristCamera
 
@@ -106,6 +107,7 @@ class PickLoop:
         self.planner_name = planner
         self.plan_time = plan_time
         self.label = label
+        self.max_cycles = int(max_cycles)
         self.cycle = 0
         self.empty_streak = 0
         self.done = False
@@ -353,7 +355,7 @@ class PickLoop:
         rec.pushed_out = sorted(o for o in before - after if o not in placed and o != rec.object)
         if self.done:
             return
-        if self.cycle >= MAX_CYCLES:
+        if self.cycle >= self.max_cycles:
             self.done, self.end_reason = True, "max cycles"
         elif self.empty_streak >= EMPTY_OBSERVATIONS_TO_STOP:
             self.done, self.end_reason = True, "bin empty"

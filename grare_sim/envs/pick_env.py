@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -9,6 +11,35 @@ from gymnasium import spaces
 from grare_sim.errors import ConfigError
 
 IMAGE_SHAPE = (480, 640)
+
+
+class WallTimes(Mapping):
+    """Wall-clock timings [s] of a cycle, read like a dict.
+
+    Two WallTimes compare equal when they time the same stages: the seconds a
+    machine takes are measurements, not part of the environment's state, so
+    seeded runs stay equal (``gymnasium``'s ``check_env`` compares infos).
+    """
+
+    def __init__(self, seconds: dict):
+        self._s = dict(seconds)
+
+    def __getitem__(self, key):
+        return self._s[key]
+
+    def __iter__(self):
+        return iter(self._s)
+
+    def __len__(self):
+        return len(self._s)
+
+    def __eq__(self, other):
+        return isinstance(other, WallTimes) and self._s.keys() == other._s.keys()
+
+    __hash__ = None
+
+    def __repr__(self):
+        return f"WallTimes({self._s!r})"
 
 
 class GraRePickEnv(gym.Env):
@@ -210,6 +241,7 @@ class GraRePickEnv(gym.Env):
         }
         if rec is not None:
             info["attempt"] = rec.to_dict()
+            info["attempt"]["timings"] = WallTimes(info["attempt"]["timings"])
         lab = self.obs_internal.labels if self.obs_internal is not None else None
         if self.privileged and lab is not None:
             k = min(len(lab.mu), self.n)

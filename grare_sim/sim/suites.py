@@ -178,6 +178,29 @@ def object_pool(suite: Suite) -> list[str]:
     return sorted(set(pool))
 
 
+def _draw_objects(suite: Suite, pool: list, count: int, mode: str, rng: np.random.Generator):
+    """``count`` distinct objects; for packed scenes within the floor-area budget (None if not found)."""
+    # Draw each object's source first, so the few YCB objects are not swamped by procedural ones.
+    by_source = {src: [o for o in pool if o.split("/")[0] == src] for src in suite.sources}
+    both = bool(by_source.get("ycb")) and bool(by_source.get("proc"))
+    p_ycb = suite.ycb_fraction if both else float(bool(by_source.get("ycb")))
+    chosen: list[str] = []
+    area = 0.0
+    for _ in range(PACK_DRAWS if mode == "packed" else count):
+        if len(chosen) == count:
+            break
+        src = "ycb" if rng.random() < p_ycb else "proc"
+        left = [o for o in by_source[src] if o not in chosen] or [o for o in pool if o not in chosen]
+        obj = left[int(rng.integers(len(left)))]
+        if mode == "packed":
+            fp = _footprint_area(obj)
+            if area + fp > PACK_AREA_SHARE * BIN_FLOOR_AREA:
+                continue
+            area += fp
+        chosen.append(obj)
+    return chosen if len(chosen) == count else None
+
+
 def recipe(suite_name: str, index: int, seed: int = 0) -> SceneRecipe:
     """Draw the scene recipe for (suite, 1-based index, seed)."""
     suite = load_suite(suite_name)
@@ -190,26 +213,11 @@ def recipe(suite_name: str, index: int, seed: int = 0) -> SceneRecipe:
     pool = object_pool(suite)
     if count > len(pool):
         raise ConfigError(f"suite {suite.name!r} asks for {count} objects but its pool holds {len(pool)}")
-    # Draw each object's source first, so the few YCB objects are not swamped by procedural ones.
-    by_source = {src: [o for o in pool if o.split("/")[0] == src] for src in suite.sources}
-    chosen: list[str] = []
-    area = 0.0
-    for _ in range(PACK_DRAWS if mode == "packed" else count):
-        if len(chosen) == count:
-            break
-        both = by_source.get("ycb") and by_source.get("proc")
-        p_ycb = suite.ycb_fraction if both else float(bool(by_source.get("ycb")))
-        src = "ycb" if rng.random() < p_ycb else "proc"
-        left = [o for o in by_source[src] if o not in chosen] or [o for o in pool if o not in chosen]
-        obj = left[int(rng.integers(len(left)))]
-        if mode == "packed":
-            # side by side on the floor: keep the footprints within a share of the bin floor
-            fp = _footprint_area(obj)
-            if area + fp > PACK_AREA_SHARE * BIN_FLOOR_AREA:
-                continue
-            area += fp
-        chosen.append(obj)
-    if len(chosen) < count:
+    chosen = _draw_objects(suite, pool, count, mode, rng)
+    if chosen is None and group.mode == "mixed":
+        mode = "pile"  # a mixed group falls back to a pile when the draw cannot lie side by side
+        chosen = _draw_objects(suite, pool, count, mode, rng)
+    if chosen is None:
         raise ConfigError(f"suite {suite.name!r} scene {index}: {count} objects do not fit side by side in the "
                           f"grasping bin (packed mode); use mode 'pile' or fewer objects")
     return SceneRecipe(
