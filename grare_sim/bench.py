@@ -156,7 +156,15 @@ def _run_task(args):
 
 # --- results files --------------------------------------------------------------
 def _append(path: Path, rows: list) -> None:
+    # a run killed mid-write leaves a torn last line: start on a fresh line so it stays alone
+    torn = False
+    if path.is_file() and path.stat().st_size:
+        with open(path, "rb") as fh:
+            fh.seek(-1, os.SEEK_END)
+            torn = fh.read(1) != b"\n"
     with open(path, "a") as fh:
+        if torn:
+            fh.write("\n")
         for r in rows:
             fh.write(json.dumps(r, default=float) + "\n")
         fh.flush()

@@ -61,6 +61,14 @@ def cmd_eval(args) -> int:
     det = _detector(args)
     orders = {n: make_order(n, seed=args.seed, detector=args.detector, checkpoint=args.checkpoint, lam=args.lam)
               for n in names}
+    if args.lams:
+        import copy
+
+        base = orders.get("grare") or make_order("grare", detector=args.detector, checkpoint=args.checkpoint)
+        for lam in (float(x) for x in args.lams.split(",")):
+            variant = copy.copy(base)  # shares the model; only the fusion weight differs
+            variant.lam = lam
+            orders[f"grare@{lam:g}"] = variant
     results = []
     for suite in [s.strip() for s in args.suite.split(",") if s.strip()]:
         res = evaluate_suite(suite, det, orders, args.frames, args.seed, progress=not args.quiet)
@@ -159,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--orders", default="detector,oracle,random", help="comma list of detector,grare,oracle,random")
     e.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     e.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
+    e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
     e.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
     e.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -79,14 +79,14 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
 
 def format_table(result: dict) -> str:
     cols = ["AP", "AP@0.4", "AP@0.8", "DS@1", "DS@5", "DS@10", "DS@50", "Top1", "Top50"]
-    head = f"{'order':<10}" + "".join(f"{c:>8}" for c in cols) + f"{'gap%':>8}{'F->S':>7}{'S->F':>7}"
+    head = f"{'order':<12}" + "".join(f"{c:>8}" for c in cols) + f"{'gap%':>8}{'F->S':>7}{'S->F':>7}"
     lines = [f"suite {result['suite']}: {result['frames']} frames, {result['candidates_per_frame']:.0f} candidates"
              f"/frame, label {result['label_seconds_per_frame'] * 1e3:.0f} ms/frame,"
              f" detect {result['detect_seconds_per_frame'] * 1e3:.0f} ms/frame", head, "-" * len(head)]
     for name, row in result["orders"].items():
         gap = row.get("gap_closed")
         tr = row.get("top1_vs_detector", {})
-        lines.append(f"{name:<10}" + "".join(f"{row[c]:8.2f}" for c in cols)
+        lines.append(f"{name:<12}" + "".join(f"{row[c]:8.2f}" for c in cols)
                      + (f"{gap:8.1f}" if gap is not None else f"{'':>8}")
                      + (f"{tr['failure_to_success']:7.1f}{tr['success_to_failure']:7.1f}" if tr else ""))
     return "\n".join(lines)

@@ -50,7 +50,8 @@ def test_same_seed_same_observations_and_rewards():
 
 
 def test_async_vector_env_runs_two_copies():
-    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("GraRePick-v0", **KW)] * 2)
+    # spawn: a forked child would inherit this process's GL contexts and torch threads
+    envs = gym.vector.AsyncVectorEnv([lambda: gym.make("grare_sim:GraRePick-v0", **KW)] * 2, context="spawn")
     obs, infos = envs.reset(seed=[0, 1])
     assert obs["rgb"].shape == (2, 480, 640, 3)
     obs, rew, term, trunc, infos = envs.step(np.zeros((2, 64), np.float32))
