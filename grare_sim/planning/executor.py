@@ -90,23 +90,12 @@ class Executor:
         self.grip_act = model.actuator(robot.GRIPPER_ACTUATOR).id
         self.finger_qadr = np.array([model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS])
         self.finger_dadr = np.array([model.joint(j).dofadr[0] for j in robot.FINGER_JOINTS])
-        self.robot_geoms = self._robot_geoms()
+        self.robot_geoms = robot.robot_geom_mask(model)
         self.watched = np.zeros(model.ngeom, dtype=bool)  # e.g. the cell: table and bins
         self._peak = 0.0
         self._wrench = np.zeros(6)
         self.sim_time = 0.0
         self.steps = 0
-
-    def _robot_geoms(self) -> np.ndarray:
-        m = self.model
-        root = m.body(robot.ROBOT_PREFIX + "base").id
-        mask = np.zeros(m.ngeom, dtype=bool)
-        for g in range(m.ngeom):
-            b = m.geom_bodyid[g]
-            while b not in (0, root):
-                b = m.body_parentid[b]
-            mask[g] = b == root
-        return mask
 
     # --- state ----------------------------------------------------------
     @property

@@ -18,6 +18,8 @@ from grare_sim.sim import robot
 
 PLANNERS = ("rrtstar", "rrtconnect")
 SEEDS = (0, 1, 2, 3, 4, 5)  # the paper's planning trace shows seeds 0-5
+RRTSTAR_GOAL_BIAS = 0.2  # OMPL default 0.05: a single tree must hit the exact goal state
+RRTSTAR_RANGE = 0.6  # rad per extension (OMPL default: 20 % of the space's extent)
 
 
 @dataclass
@@ -28,17 +30,6 @@ class PlanResult:
     attempts: int = 0  # planner runs (1 + retries)
     seconds: float = 0.0
     seeds: list = field(default_factory=list)
-
-
-def _robot_geom_mask(model) -> np.ndarray:
-    root = model.body(robot.ROBOT_PREFIX + "base").id
-    mask = np.zeros(model.ngeom, dtype=bool)
-    for g in range(model.ngeom):
-        b = model.geom_bodyid[g]
-        while b not in (0, root):
-            b = model.body_parentid[b]
-        mask[g] = b == root
-    return mask
 
 
 class CollisionChecker:
@@ -55,7 +46,7 @@ class CollisionChecker:
 
         self._mj = mujoco
         self.model = copy.copy(model)
-        self.robot_geoms = _robot_geom_mask(self.model)
+        self.robot_geoms = robot.robot_geom_mask(self.model)
         self.model.geom_margin[self.robot_geoms] = margin
         # Only robot-involved pairs matter here: objects and the cell stop colliding among
         # themselves in this copy (a settled pile is full of contacts that cost time).
@@ -157,7 +148,7 @@ class MotionPlanner:
     """
 
     def __init__(self, checker: CollisionChecker, planner: str = "rrtstar", time_limit: float = 0.25,
-                 resolution: float = 0.01, check_budget: int = 20000):
+                 resolution: float = 0.01, check_budget: int = 40000):
         if planner not in PLANNERS:
             from grare_sim.errors import unknown
 
@@ -209,7 +200,13 @@ class MotionPlanner:
         for j in range(6):
             start[j], goal[j] = float(q_start[j]), float(q_goal[j])
         ss.setStartAndGoalStates(start, goal)
-        ss.setPlanner(og.RRTstar(si) if self.planner == "rrtstar" else og.RRTConnect(si))
+        if self.planner == "rrtstar":
+            planner = og.RRTstar(si)
+            planner.setGoalBias(RRTSTAR_GOAL_BIAS)
+            planner.setRange(RRTSTAR_RANGE)
+        else:
+            planner = og.RRTConnect(si)
+        ss.setPlanner(planner)
         ss.setup()
         start_checks = self.checker.checks
         deadline = time.perf_counter() + self.time_limit * 20

@@ -69,6 +69,18 @@ def dh_forward(q: np.ndarray) -> np.ndarray:
     return T
 
 
+def robot_geom_mask(model) -> np.ndarray:
+    """(ngeom,) bool: geoms of the robot (arm, gripper, camera), found by walking up to the base."""
+    root = model.body(ROBOT_PREFIX + "base").id
+    mask = np.zeros(model.ngeom, dtype=bool)
+    for g in range(model.ngeom):
+        b = model.geom_bodyid[g]
+        while b not in (0, root):
+            b = model.body_parentid[b]
+        mask[g] = b == root
+    return mask
+
+
 def robot_spec():
     """MjSpec of the UR3 with the 2F-85 (and its wrist camera) at the flange."""
     import mujoco
