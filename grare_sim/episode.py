@@ -50,7 +50,7 @@ class AttemptRecord:
     """One cycle of the loop (one executed grasp, or none if every candidate failed)."""
 
     cycle: int
-    outcome: str  # 'success', one of FAILURES, or 'no_candidate'
+    outcome: str  # 'success', one of FAILURES, 'no_candidate' or 'bin_empty' (nothing tried)
     executed_slot: int = -1  # row of the executed candidate (-1: none)
     rank_detector: int = -1  # its rank under the detector order (0 = first)
     rank_order: int = -1  # its rank under the order being evaluated
@@ -194,7 +194,9 @@ class PickLoop:
         else:
             self.empty_streak += 1
         before = set(self.remaining())
-        if len(cands) == 0:
+        if len(cands) == 0 or not obs.objects_in_bin:
+            # nothing segmented in the bin: no grasp is tried (the paper stops after two such views)
+            rec.outcome = "no_candidate" if len(cands) == 0 else "bin_empty"
             self._after_cycle(rec, before)
             return rec
         scores = np.asarray(scores, dtype=np.float64)
