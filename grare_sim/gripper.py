@@ -30,5 +30,10 @@ PALM_HALF_Z = 0.035
 # Flange-to-TCP distance along the tool axis (coupling 10 mm + body + fingers).
 COUPLING_LENGTH = 0.010
 FLANGE_TO_TCP = COUPLING_LENGTH + PALM_LENGTH + FINGER_LENGTH  # 0.160 m
+# D435 housing beside the palm (assets/robots/robotiq_2f85/2f85.xml), in the grasp frame:
+# centred CAMERA_BACK behind the TCP along -x and CAMERA_SIDE along -z (the camera side).
+CAMERA_BACK = FLANGE_TO_TCP - 0.045
+CAMERA_SIDE = 0.0555
+CAMERA_HALF = (0.0135, 0.046, 0.0135)  # along x, y, z
 # Pre-grasp stand-off along -approach before the straight approach.
 PREGRASP_OFFSET = 0.10

@@ -241,8 +241,8 @@ def _gripper_boxes(widths, depths):
 
     Returns:
         dict name -> (centre (K, 3), half extents (K, 3)) [m] for
-        ``finger_pos`` (+y), ``finger_neg`` (-y) and ``palm`` (palm swept
-        back over the approach).
+        ``finger_pos`` (+y), ``finger_neg`` (-y), ``palm`` (palm swept
+        back over the approach) and ``camera`` (the D435 housing, swept too).
     """
     k = len(widths)
     fx = depths - g.FINGER_LENGTH / 2
@@ -259,10 +259,14 @@ def _gripper_boxes(widths, depths):
     )
     palm_c = np.stack([depths - g.FINGER_LENGTH - palm_len / 2, np.zeros(k), np.zeros(k)], axis=1)
     zero = np.zeros(k)
+    # the wrist camera's housing, swept back over the approach like the palm
+    cam_half = np.tile([g.CAMERA_HALF[0] + g.PREGRASP_OFFSET / 2, g.CAMERA_HALF[1], g.CAMERA_HALF[2]], (k, 1))
+    cam_c = np.stack([depths - g.CAMERA_BACK - g.PREGRASP_OFFSET / 2, zero, np.full(k, -g.CAMERA_SIDE)], axis=1)
     return {
         "finger_pos": (np.stack([fx, fy, zero], axis=1), f_half),
         "finger_neg": (np.stack([fx, -fy, zero], axis=1), f_half),
         "palm": (palm_c, palm_half),
+        "camera": (cam_c, cam_half),
     }
 
 
@@ -521,6 +525,7 @@ def label_grasps(
 
     collision = _static_collision(rot_w, t_w, boxes, scene.boxes)
     collision |= _palm_collision(sp, rot_w, t_w, boxes["palm"], skip=collision)
+    collision |= _palm_collision(sp, rot_w, t_w, boxes["camera"], skip=collision)
     finger_hit, counts, mu = _closing_region(sp, rot_w, t_w, widths, depths, boxes)
     collision |= finger_hit
 

@@ -26,7 +26,7 @@ def voxel_downsample(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
 
 def gripper_collides(points_cam: np.ndarray, cands: GraspCandidates, tol: float = TOLERANCE,
                      chunk: int = 64) -> np.ndarray:
-    """(K,) bool: the 2F-85 fingers or palm at a candidate contain observed points.
+    """(K,) bool: the 2F-85 fingers, palm or wrist-camera housing at a candidate contain observed points.
 
     Args:
         points_cam: (N, 3) observed points in the camera frame [m].
@@ -51,5 +51,9 @@ def gripper_collides(points_cam: np.ndarray, cands: GraspCandidates, tol: float 
         palm_x1 = tip - g.FINGER_LENGTH
         palm = ((x > palm_x1 - g.PALM_LENGTH) & (x < palm_x1 - tol) & (y < g.PALM_HALF_Y - tol)
                 & (z < g.PALM_HALF_Z - tol))
-        out[sl] = (finger | palm).any(axis=1)
+        cam_x = tip - g.CAMERA_BACK
+        hx, hy, hz = g.CAMERA_HALF
+        camera = ((np.abs(x - cam_x) < hx - tol) & (y < hy - tol)
+                  & (np.abs(local[..., 2] + g.CAMERA_SIDE) < hz - tol))
+        out[sl] = (finger | palm | camera).any(axis=1)
     return out
