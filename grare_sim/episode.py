@@ -205,7 +205,7 @@ class PickLoop:
         rank_order[order] = np.arange(len(cands))
 
         t = time.perf_counter()
-        points, _ = obs.frame.point_cloud(stride=2)
+        points, _ = obs.frame.point_cloud(stride=4)  # ~4 mm pixel spacing at 0.4 m: the filter voxelises at 4 mm anyway
         colliding = gripper_collides(points, cands)
         rec.num_filtered = int(colliding.sum())
         rec.timings["filter"] = time.perf_counter() - t

@@ -42,7 +42,7 @@ def gripper_collides(points_cam: np.ndarray, cands: GraspCandidates, tol: float 
     for s in range(0, k, chunk):
         sl = slice(s, min(k, s + chunk))
         # points in each grasp frame: p_g = R^T (p - t)
-        local = np.einsum("kji,knj->kni", cands.rotations[sl], pts[None] - cands.translations[sl, None])
+        local = np.matmul(pts[None] - cands.translations[sl, None], cands.rotations[sl])
         x, y, z = local[..., 0], np.abs(local[..., 1]), np.abs(local[..., 2])
         tip = cands.depths[sl, None]
         hw = half_w[sl, None]
