@@ -119,13 +119,17 @@ def cmd_report(args) -> int:
     from pathlib import Path
 
     from grare_sim.bench import load_run
-    from grare_sim.report import format_tables, summarize_run, write_plots
+    from grare_sim.report import format_seed_table, format_tables, summarize_run, write_plots
 
-    out = Path(args.run)
-    cfg, episodes = load_run(out)
+    runs = [load_run(Path(r)) for r in args.run]
+    if len(runs) > 1:
+        print(format_seed_table([(cfg, summarize_run(cfg, eps)) for cfg, eps in runs]))
+        print()
+    cfg = dict(runs[0][0], seed=",".join(str(c["seed"]) for c, _ in runs))
+    episodes = [e for _, eps in runs for e in eps]
     summary = summarize_run(cfg, episodes)
     print(format_tables(summary))
-    files = write_plots(summary, episodes, out)
+    files = write_plots(summary, episodes, Path(args.run[0]) if len(runs) == 1 else Path(args.plots))
     print("wrote " + ", ".join(str(f) for f in files))
     return 0
 
@@ -192,7 +196,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.set_defaults(func=cmd_bench)
 
     r = sub.add_parser("report", help="re-print a bench run's tables and write its PNG plots")
-    r.add_argument("run", help="run directory (runs/NAME)")
+    r.add_argument("run", nargs="+", help="run directory (runs/NAME); several (e.g. one per seed) are pooled")
+    r.add_argument("--plots", default=".", help="where pooled plots go when several runs are given")
     r.set_defaults(func=cmd_report)
 
     v = sub.add_parser("view", help="open an episode's .rrd in the Rerun viewer")

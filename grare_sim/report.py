@@ -108,6 +108,30 @@ def format_tables(summary: dict) -> str:
     return "\n".join(L)
 
 
+def format_seed_table(runs: list) -> str:
+    """One row per run (seed) and the mean +- sample SD over runs of GSR, CR, MCF and LAT."""
+    orders = runs[0][0]["orders"]
+    keys = ("GSR", "CR", "MCF", "LAT")
+    L = [f"{'seed':<8}" + "".join(f"{k + ' ' + o:>18}" for k in keys for o in orders)]
+    vals = {(k, o): [] for k in keys for o in orders}
+    for cfg, summ in runs:
+        row = f"{cfg['seed']:<8}"
+        for k in keys:
+            for o in orders:
+                v = (summ["orders"].get(o) or {}).get(k, float("nan"))
+                vals[(k, o)].append(v)
+                row += f"{v:18.2f}"
+        L.append(row)
+    row = f"{'mean+-sd':<8}"
+    for k in keys:
+        for o in orders:
+            v = np.asarray(vals[(k, o)], float)
+            sd = v.std(ddof=1) if len(v) > 1 else 0.0
+            row += f"{f'{np.nanmean(v):.2f}+-{sd:.2f}':>18}"
+    L.append(row)
+    return "\n".join(L)
+
+
 def write_plots(summary: dict, episodes: list, out: Path) -> list:
     """PNG plots: completion matrix, executed-grasp rank D vs R, GSR / CR per difficulty."""
     import matplotlib

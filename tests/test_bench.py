@@ -87,3 +87,14 @@ def test_rerun_recording_of_a_small_episode(tmp_path):
     for entity in ("/camera/rgb", "/camera/depth", "/camera/segmentation", "/world/cloud",
                    "/world/candidates/detector", "/world/objects/obj0", "/log/attempt", "/metrics/success"):
         assert entity in paths, (entity, sorted(paths))
+
+
+def test_seed_table_pools_runs(one_worker_run):
+    from grare_sim.report import format_seed_table
+
+    out, _ = one_worker_run
+    cfg, eps = load_run(out)
+    s = summarize_run(cfg, eps)
+    text = format_seed_table([(cfg, s), (dict(cfg, seed=1), s)])
+    assert "mean+-sd" in text and "GSR detector" in text
+    assert f"{s['orders']['detector']['GSR']:.2f}+-0.00" in text
