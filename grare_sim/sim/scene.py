@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import uuid
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -184,7 +186,8 @@ def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool =
     scene.qpos0, scene.info = settle_best(scene)
     if use_cache:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
+        # unique temp name: two workers may settle the same scene at once (paired orders)
+        tmp = path.with_suffix(f".{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
         tmp.write_text(json.dumps({"qpos0": scene.qpos0.tolist(), "info": scene.info}))
         tmp.replace(path)
     return scene
