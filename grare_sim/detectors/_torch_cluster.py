@@ -207,7 +207,7 @@ def knn(x: Tensor, y: Tensor, k: int, batch_x: Tensor | None = None,
     """k nearest points of ``x`` for each ``y``: (2, E) of (y index, x index)."""
     del num_workers, batch_size
     if cosine:
-        raise NotImplementedError("cosine knn is not needed by cgn-pytorch")
+        raise ValueError("cosine knn is not supported (cgn-pytorch does not use it)")
     rows, cols = [], []
     for xi, yi in _pairs(x, y, batch_x, batch_y):
         kk = min(k, xi.numel())
@@ -256,7 +256,7 @@ class PointNetConv(torch.nn.Module):
     def __init__(self, local_nn=None, global_nn=None, add_self_loops: bool = True, **kwargs):
         super().__init__()
         if kwargs.get("aggr", "max") != "max":
-            raise NotImplementedError("only max aggregation is implemented")
+            raise ValueError("only max aggregation is supported (what cgn-pytorch uses)")
         self.local_nn = local_nn
         self.global_nn = global_nn
         self.add_self_loops = add_self_loops
