@@ -9,19 +9,11 @@ from __future__ import annotations
 import numpy as np
 
 from grare_sim import gripper as g
+from grare_sim.rerank.features import voxel_downsample
 from grare_sim.types import GraspCandidates
 
 VOXEL = 0.004  # m
 TOLERANCE = 0.003  # m of depth noise forgiven at box faces
-
-
-def voxel_downsample(points: np.ndarray, voxel: float = VOXEL) -> np.ndarray:
-    """One point (the first) per occupied voxel."""
-    if len(points) == 0:
-        return points
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, idx = np.unique(keys, axis=0, return_index=True)
-    return points[np.sort(idx)]
 
 
 def gripper_collides(points_cam: np.ndarray, cands: GraspCandidates, tol: float = TOLERANCE,
@@ -37,7 +29,9 @@ def gripper_collides(points_cam: np.ndarray, cands: GraspCandidates, tol: float 
     out = np.zeros(k, dtype=bool)
     if k == 0 or len(points_cam) == 0:
         return out
-    pts = voxel_downsample(points_cam)
+    # one point (the first) per occupied 4 mm voxel
+    _, first, _ = voxel_downsample(points_cam, VOXEL)
+    pts = points_cam[np.sort(first)]
     half_w = cands.widths / 2
     for s in range(0, k, chunk):
         sl = slice(s, min(k, s + chunk))
