@@ -32,6 +32,7 @@ EMPTY_GAP = 0.002  # m: jaws closer than this hold nothing
 APPROACH_FORCE_LIMIT = 20.0  # N against the cell during the approach counts as a collision
 APPROACH_STEPS = 6  # IK points along the straight approach
 PRESHAPE_MARGIN = 0.01  # m of jaw opening beyond the candidate's width during the approach
+APPROACH_CLEARANCE = 0.003  # m: wrist, palm and camera keep this far from the cell on approach and lift
 FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "physics")
 
 
@@ -113,6 +114,8 @@ class PickLoop:
         self.done = False
         self.end_reason = ""
         self.pad_geoms = {self.model.geom(n).id for n in robot.PAD_GEOMS}
+        # fingertips may brush the floor (the labels allow it); the rest of the robot must clear the cell
+        self.finger_bodies = [self.model.geom_bodyid[g] for g in self.pad_geoms]
         self.static_geoms = self._static_geoms()
         self.executor.watch(self.static_geoms)
         self.q_place = self._solve_place()
@@ -140,7 +143,7 @@ class PickLoop:
 
     def remaining(self) -> list:
         """Objects still in the grasping bin (ground truth)."""
-        return self.objects_in(cellmod.GRASP_BIN)
+        return self.objects_in(cellmod.GRASP_BIN_TRAY)
 
     def _held_object(self) -> int:
         """Object touched by both pads (-1 if none)."""
@@ -233,6 +236,10 @@ class PickLoop:
                 rec.skipped.append((int(slot), "ik"))
                 continue
             q_pre, line, q_lift_line = poses
+            if checker.touches_cell([q_pre] + line + q_lift_line, self.static_geoms, self.finger_bodies,
+                                    margin=APPROACH_CLEARANCE):
+                rec.skipped.append((int(slot), "planning: approach or lift meets the cell"))
+                continue
             plan_tries += 1
             t = time.perf_counter()
             # the approach may touch the target object but nothing static

@@ -47,19 +47,25 @@
       <geom class="cell_visual" type="cylinder" size="0.03 0.365" pos="0.12 0.12 -0.405" material="table"/>
     </body>
 
-    <!-- grasping bin: inner 0.20 x 0.24 m, walls 0.08 m high, 8 mm thick, floor top at z = 0.01 -->
+    <!-- grasping bin: a picking tray. Floor 0.20 x 0.24 m (top at z = 0.01), four walls
+         flared 45 degrees outward, rising 45 mm to an opening of 0.29 x 0.33 m. Flared, low
+         walls let objects slide off the walls back onto the floor and leave the 2F-85's
+         fingers room beside objects resting against a wall (vertical 80 mm walls trapped
+         objects in corners where no top-down grasp fits; paper: a flat grasping region).
+         Each wall is an 8 mm plank whose inner face runs from (0.095, 0.005) to (0.145, 0.055)
+         in its own section, i.e. through the floor edge at (0.10, 0.01). -->
     <body name="grasp_bin" pos="0.27 0 0">
       <site name="grasp_bin" pos="0 0 0.01" type="box" size="0.10 0.12 0.04" rgba="0 0 1 0" group="4"/>
       <geom class="cell_visual" size="0.108 0.128 0.005" pos="0 0 0.005" material="grasp_bin"/>
-      <geom class="cell_visual" size="0.004 0.128 0.04" pos="0.104 0 0.05" material="grasp_bin"/>
-      <geom class="cell_visual" size="0.004 0.128 0.04" pos="-0.104 0 0.05" material="grasp_bin"/>
-      <geom class="cell_visual" size="0.1 0.004 0.04" pos="0 0.124 0.05" material="grasp_bin"/>
-      <geom class="cell_visual" size="0.1 0.004 0.04" pos="0 -0.124 0.05" material="grasp_bin"/>
+      <geom class="cell_visual" size="0.03536 0.170 0.004" pos="0.122828 0 0.027172" euler="0 -0.785398 0" material="grasp_bin"/>
+      <geom class="cell_visual" size="0.03536 0.170 0.004" pos="-0.122828 0 0.027172" euler="0 0.785398 0" material="grasp_bin"/>
+      <geom class="cell_visual" size="0.150 0.03536 0.004" pos="0 0.142828 0.027172" euler="0.785398 0 0" material="grasp_bin"/>
+      <geom class="cell_visual" size="0.150 0.03536 0.004" pos="0 -0.142828 0.027172" euler="-0.785398 0 0" material="grasp_bin"/>
       <geom name="grasp_bin_floor" class="cell_collision" size="0.108 0.128 0.005" pos="0 0 0.005"/>
-      <geom name="grasp_bin_wall_px" class="cell_collision" size="0.004 0.128 0.04" pos="0.104 0 0.05"/>
-      <geom name="grasp_bin_wall_nx" class="cell_collision" size="0.004 0.128 0.04" pos="-0.104 0 0.05"/>
-      <geom name="grasp_bin_wall_py" class="cell_collision" size="0.1 0.004 0.04" pos="0 0.124 0.05"/>
-      <geom name="grasp_bin_wall_ny" class="cell_collision" size="0.1 0.004 0.04" pos="0 -0.124 0.05"/>
+      <geom name="grasp_bin_wall_px" class="cell_collision" size="0.03536 0.170 0.004" pos="0.122828 0 0.027172" euler="0 -0.785398 0"/>
+      <geom name="grasp_bin_wall_nx" class="cell_collision" size="0.03536 0.170 0.004" pos="-0.122828 0 0.027172" euler="0 0.785398 0"/>
+      <geom name="grasp_bin_wall_py" class="cell_collision" size="0.150 0.03536 0.004" pos="0 0.142828 0.027172" euler="0.785398 0 0"/>
+      <geom name="grasp_bin_wall_ny" class="cell_collision" size="0.150 0.03536 0.004" pos="0 -0.142828 0.027172" euler="-0.785398 0 0"/>
     </body>
 
     <!-- placement bin: inner 0.18 x 0.18 m, walls 0.06 m high -->

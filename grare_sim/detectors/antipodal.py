@@ -351,6 +351,10 @@ class AntipodalDetector:
                 span2 = np.subtract(*np.percentile(lp @ e2, [95, 5]))
                 if min(span1, span2) < 0.2:
                     break
+                # a support fills its extent; a ring cut from sloped walls does not
+                cells = np.unique(np.floor(np.stack([lp @ e1, lp @ e2], axis=1) / 0.01), axis=0)
+                if len(cells) < 0.4 * span1 * span2 / 0.01 ** 2:
+                    break
                 h = h - level
                 off = off - level
             out.update(up=up, offset=off, object=h > clearance, height=h)

@@ -121,6 +121,36 @@ class CollisionChecker:
             involved = involved & ~grip_hold
         return not bool(involved.any())
 
+    def touches_cell(self, path, static_geoms, skip_bodies=(), margin: float = 0.003,
+                     resolution: float = 0.02) -> bool:
+        """Whether a robot geom (except those on ``skip_bodies``) comes within ``margin`` of a
+        ``static_geoms`` geom anywhere along ``path`` (interpolated every ``resolution`` rad).
+
+        Checks the straight approach and lift, where the target object may be touched but
+        the wrist and palm must not jam against a bin wall (the grasp labels only model
+        the gripper, with a 1 mm tolerance).
+        """
+        mj, m, d = self._mj, self.model, self.data
+        static = np.zeros(m.ngeom, dtype=bool)
+        static[list(static_geoms)] = True
+        skip = np.isin(m.geom_bodyid, list(skip_bodies))
+        watch = self.robot_geoms & ~skip
+        for a, b in zip(path[:-1], path[1:]):
+            a, b = np.asarray(a, float), np.asarray(b, float)
+            n = max(2, int(np.ceil(np.abs(b - a).max() / resolution)) + 1)
+            for s in np.linspace(0.0, 1.0, n):
+                d.qpos[self.arm_qadr] = a + s * (b - a)
+                mj.mj_kinematics(m, d)
+                mj.mj_collision(m, d)
+                k = d.ncon
+                if not k:
+                    continue
+                g1, g2 = d.contact.geom1[:k], d.contact.geom2[:k]
+                hit = ((watch[g1] & static[g2]) | (watch[g2] & static[g1])) & (d.contact.dist[:k] < margin)
+                if hit.any():
+                    return True
+        return False
+
     def first_invalid(self, path, resolution: float = 0.01):
         """Index of the first invalid interpolated state along ``path`` (None if all valid)."""
         k = 0

@@ -11,9 +11,14 @@ CELL_XML = ASSETS / "cell" / "cell.xml"
 
 # Interiors of the two bins in the world frame [m]: (x_min, x_max, y_min, y_max, floor_z).
 # Must agree with assets/cell/cell.xml.
+# GRASP_BIN is the tray's flat floor (objects are dropped and placed over it).
 GRASP_BIN = (0.27 - 0.100, 0.27 + 0.100, -0.120, 0.120, 0.010)
 PLACE_BIN = (-0.02 - 0.090, -0.02 + 0.090, 0.30 - 0.090, 0.30 + 0.090, 0.010)
-GRASP_BIN_WALL_TOP = 0.09
+GRASP_BIN_WALL_TOP = 0.055
+GRASP_BIN_FLARE = 0.045  # m: 45-degree walls reach this far out beyond the floor at their top
+# An object is "in the grasping bin" anywhere over the tray, flared walls included.
+GRASP_BIN_TRAY = (GRASP_BIN[0] - GRASP_BIN_FLARE, GRASP_BIN[1] + GRASP_BIN_FLARE,
+                  GRASP_BIN[2] - GRASP_BIN_FLARE, GRASP_BIN[3] + GRASP_BIN_FLARE, GRASP_BIN[4])
 PLACE_BIN_WALL_TOP = 0.07
 # Static collision geoms that make up the cell (for labels and planning margins).
 STATIC_BODIES = ("table", "grasp_bin", "place_bin")
@@ -28,10 +33,12 @@ def cell_spec():
     return cell
 
 
-def grasp_workspace(wall_clearance: float = 0.008) -> tuple[np.ndarray, np.ndarray]:
-    """World AABB (lo, hi) of the grasping bin's interior, kept clear of the walls [m].
+def grasp_workspace(wall_clearance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """World AABB (lo, hi) over the grasping bin's floor [m].
 
-    Detectors seed grasps only inside it (``RGBDFrame.meta["workspace"]``).
+    Detectors seed grasps only inside it (``RGBDFrame.meta["workspace"]``): the
+    flared walls start at the floor's edge, so the column above the floor holds
+    objects but no wall.
     """
     x0, x1, y0, y1, floor = GRASP_BIN
     c = wall_clearance

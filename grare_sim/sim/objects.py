@@ -128,6 +128,7 @@ YCB_EXCLUDED: dict[str, str] = {
     "054_softball": "95 mm ball exceeds the 85 mm opening",
     "070-a_colored_wood_blocks": "the blocks' 141 x 141 x 165 mm box exceeds the 85 mm opening",
     "072-a_toy_airplane": "assembled airplane, smallest extent 183 mm exceeds the 85 mm opening",
+    "007_tuna_fish_can": "rests flat, 86 mm across: wider than the 85 mm opening from above",
     "062_dice": "17 mm cube: below the 20 mm minimum for stable pad contact",
     "029_plate": "flat (27 mm) and 260 mm wide: no top-down grasp fits",
     "028_skillet_lid": "268 mm wide lid: wider than the bin, only its knob is graspable",
@@ -162,7 +163,6 @@ SEEN_YCB: tuple[str, ...] = (
 )
 SIMILAR_YCB: tuple[str, ...] = (
     "009_gelatin_box", "077_rubiks_cube", "070-b_colored_wood_blocks", "026_sponge",
-    "007_tuna_fish_can",
     "022_windex_bottle",
     "012_strawberry", "015_peach", "018_plum",
     "057_racquetball", "063-b_marbles",

@@ -196,8 +196,9 @@ def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool =
 def _cache_key(recipe: SceneRecipe, assets) -> str:
     import mujoco
 
+    cell = hashlib.sha1(cellmod.CELL_XML.read_bytes()).hexdigest()  # the bin's shape decides where objects rest
     blob = json.dumps([SETTLE_VERSION, mujoco.__version__, recipe.suite, recipe.index, recipe.seed, recipe.mode,
-                       list(recipe.object_ids), [a.mass for a in assets]])
+                       list(recipe.object_ids), [a.mass for a in assets], cell])
     return f"{recipe.suite}-{recipe.index}-{recipe.seed}-" + hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
@@ -385,7 +386,7 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     finally:
         model.body_gravcomp[:] = gravcomp0
     lin, ang = _max_speeds(model, data, scene)
-    inside = [cellmod.in_region(data.xpos[b], cellmod.GRASP_BIN) for b in scene.body_ids]
+    inside = [cellmod.in_region(data.xpos[b], cellmod.GRASP_BIN_TRAY) for b in scene.body_ids]
     info = {
         "settle_time": float(data.time - t0),
         "max_penetration": float(max_penetration(model, data, scene)),
