@@ -351,9 +351,11 @@ class AntipodalDetector:
                 span2 = np.subtract(*np.percentile(lp @ e2, [95, 5]))
                 if min(span1, span2) < 0.2:
                     break
-                # a support fills its extent; a ring cut from sloped walls does not
-                cells = np.unique(np.floor(np.stack([lp @ e1, lp @ e2], axis=1) / 0.01), axis=0)
-                if len(cells) < 0.4 * span1 * span2 / 0.01 ** 2:
+                # a support is flat: a band cut from sloped (flared) bin walls is not
+                from scipy.spatial import cKDTree
+
+                ln, _ = pca_normals(lp, cKDTree(lp), self.normal_k)
+                if np.mean(np.abs(ln @ up) > 0.9) < 0.6:
                     break
                 h = h - level
                 off = off - level

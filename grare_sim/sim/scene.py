@@ -23,7 +23,7 @@ from grare_sim.sim import robot
 from grare_sim.sim.suites import SceneRecipe, scene_rng
 from grare_sim.types import SceneGeometry
 
-SETTLE_VERSION = 5
+SETTLE_VERSION = 6
 DROP_INTERVAL = 0.25  # s between releases in a pile
 SETTLE_MAX_TIME = 4.0  # s after the last release
 SETTLE_LIN_SPEED = 0.01  # m/s: all objects slower than this ...
@@ -305,7 +305,7 @@ def _random_rotation(rng: np.random.Generator) -> np.ndarray:
     return Rotation.random(random_state=rng).as_matrix()
 
 
-SETTLE_ATTEMPTS = 4  # a pile that throws an object out of the bin is dropped again
+SETTLE_ATTEMPTS = 6  # a pile that throws an object out of the bin is dropped again
 
 
 def settle_best(scene: Scene) -> tuple[np.ndarray, dict]:
@@ -387,6 +387,10 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
         model.body_gravcomp[:] = gravcomp0
     lin, ang = _max_speeds(model, data, scene)
     inside = [cellmod.in_region(data.xpos[b], cellmod.GRASP_BIN_TRAY) for b in scene.body_ids]
+    # an object leaning on the robot (a big one spilled over the near wall) leaves no valid start
+    # state for the planner: it counts as thrown out, and the pile is dropped again
+    for i in _touching_robot(model, data, scene, arm_q):
+        inside[i] = False
     info = {
         "settle_time": float(data.time - t0),
         "max_penetration": float(max_penetration(model, data, scene)),
@@ -399,6 +403,23 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     for j in robot.FINGER_JOINTS:
         qpos[model.joint(j).qposadr[0]] = 0.0
     return qpos, info
+
+
+def _touching_robot(model, data, scene: Scene, arm_q) -> set:
+    """Objects in contact with the robot when the arm is at the observation pose."""
+    import mujoco
+
+    d = mujoco.MjData(model)
+    d.qpos[:] = data.qpos
+    d.qpos[arm_q] = robot.OBSERVE_Q
+    mujoco.mj_forward(model, d)
+    mask = robot.robot_geom_mask(model)
+    out = set()
+    for a, b in zip(d.contact.geom1[:d.ncon], d.contact.geom2[:d.ncon]):
+        for r, o in ((a, b), (b, a)):
+            if mask[r] and o in scene.geom_to_object:
+                out.add(scene.geom_to_object[o])
+    return out
 
 
 def _pile_top(model, data, scene: Scene, i: int, x: float, y: float) -> float:
