@@ -63,6 +63,11 @@ class CollisionChecker:
         self.attached = None  # (body id, qpos adr, T_tcp_obj)
         self.tcp = self.model.site(robot.TCP_SITE).id
         self.checks = 0
+        self.allowed: set = set()  # (geom, geom) pairs ignored, e.g. contacts the start state already has
+        # movable objects: colliding geoms on free bodies (not the robot, not the cell)
+        free_body = np.zeros(m.nbody, dtype=bool)
+        free_body[m.jnt_bodyid[m.jnt_type == 0]] = True  # mjJNT_FREE
+        self.object_geoms = self._world_bits & free_body[m.geom_bodyid]
 
     def sync(self, data) -> None:
         """Copy the scene state (objects, fingers) from the physics data."""
@@ -112,6 +117,9 @@ class CollisionChecker:
         g1, g2 = d.contact.geom1[:n], d.contact.geom2[:n]
         r1, r2 = self.robot_geoms[g1], self.robot_geoms[g2]
         involved = r1 | r2
+        if self.allowed:
+            pair_ok = np.array([(min(a, b), max(a, b)) in self.allowed for a, b in zip(g1, g2)])
+            involved = involved & ~pair_ok
         if self.attached is not None:
             body = self.attached[0]
             held = (m.geom_bodyid[g1] == body) | (m.geom_bodyid[g2] == body)
@@ -120,6 +128,23 @@ class CollisionChecker:
             grip_hold = held & (r1 | r2)
             involved = involved & ~grip_hold
         return not bool(involved.any())
+
+    def object_contacts(self, q: np.ndarray):
+        """Robot-object geom pairs in contact at ``q``, or None if the robot also meets
+        anything else (the cell, itself)."""
+        self.valid(q)
+        d, m = self.data, self.model
+        n = d.ncon
+        pairs = set()
+        for a, b in zip(d.contact.geom1[:n], d.contact.geom2[:n]):
+            ra, rb = self.robot_geoms[a], self.robot_geoms[b]
+            if not (ra or rb):
+                continue
+            other = b if ra else a
+            if ra and rb or not self.object_geoms[other]:
+                return None
+            pairs.add((min(int(a), int(b)), max(int(a), int(b))))
+        return pairs
 
     def touches_cell(self, path, static_geoms, skip_bodies=(), margin: float = 0.003,
                      resolution: float = 0.02) -> bool:
@@ -194,7 +219,16 @@ class MotionPlanner:
         t0 = time.perf_counter()
         q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
         if not self.checker.valid(q_start):
-            return PlanResult([], False, "start in collision", 0, time.perf_counter() - t0)
+            # An object resting against the arm (dropped onto the fingers, leaning on a link)
+            # would block every plan: its start contacts are allowed, so the arm can move away.
+            pairs = None if self.checker.allowed else self.checker.object_contacts(q_start)
+            if not pairs:
+                return PlanResult([], False, "start in collision", 0, time.perf_counter() - t0)
+            self.checker.allowed = pairs
+            try:
+                return self.plan(q_start, q_goal, seeds)
+            finally:
+                self.checker.allowed = set()
         if not self.checker.valid(q_goal):
             return PlanResult([], False, "goal in collision", 0, time.perf_counter() - t0)
         # A straight joint-space segment that is valid needs no sampling.

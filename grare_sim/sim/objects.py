@@ -258,6 +258,21 @@ def list_objects(split: str | None = None) -> list[str]:
     return list(SPLITS[split])
 
 
+#: Convex procedural families: lying on their largest face, the jaws must close across the
+#: middle extent from above (their concave-free surface offers nothing narrower).
+CONVEX_FAMILIES = ("box", "cylinder", "ellipsoid", "superquadric", "blob")
+MAX_TOP_DOWN_WIDTH = 0.080  # m: the 2F-85's 85 mm stroke less 2 x 2.5 mm of clearance
+
+
+def top_down_graspable(object_id: str) -> bool:
+    """False for a convex procedural object whose middle extent exceeds what the 2F-85 spans:
+    resting on its largest face (its likely pose in a pile), no top-down grasp fits it."""
+    family = object_id.split("/")[1] if object_id.startswith("proc/") else "ycb"
+    if family not in CONVEX_FAMILIES:
+        return True
+    return sorted(get_object(object_id).extents)[1] <= MAX_TOP_DOWN_WIDTH
+
+
 def split_of(object_id: str) -> str:
     """The split (``'seen'``, ``'similar'`` or ``'novel'``) holding ``object_id``.
 

@@ -180,18 +180,22 @@ def object_pool(suite: Suite) -> list[str]:
 
 def _draw_objects(suite: Suite, pool: list, count: int, mode: str, rng: np.random.Generator):
     """``count`` distinct objects; for packed scenes within the floor-area budget (None if not found)."""
+    from grare_sim.sim import objects
+
     # Draw each object's source first, so the few YCB objects are not swamped by procedural ones.
     by_source = {src: [o for o in pool if o.split("/")[0] == src] for src in suite.sources}
     both = bool(by_source.get("ycb")) and bool(by_source.get("proc"))
     p_ycb = suite.ycb_fraction if both else float(bool(by_source.get("ycb")))
     chosen: list[str] = []
     area = 0.0
-    for _ in range(PACK_DRAWS if mode == "packed" else count):
+    for _ in range(PACK_DRAWS):
         if len(chosen) == count:
             break
         src = "ycb" if rng.random() < p_ycb else "proc"
         left = [o for o in by_source[src] if o not in chosen] or [o for o in pool if o not in chosen]
         obj = left[int(rng.integers(len(left)))]
+        if not objects.top_down_graspable(obj):
+            continue  # e.g. a 60 x 110 x 120 mm box lying flat: wider than the jaws from above
         if mode == "packed":
             fp = _footprint_area(obj)
             if area + fp > PACK_AREA_SHARE * BIN_FLOOR_AREA:
