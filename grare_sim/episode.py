@@ -66,6 +66,7 @@ class AttemptRecord:
     pushed_out: list = field(default_factory=list)  # objects that left the grasping bin unpicked
     timings: dict = field(default_factory=dict)  # s: render, detect, order, filter, ik, plan, execute_wall, execute_sim
     label: dict = field(default_factory=dict)  # privileged labels of the executed candidate
+    lost_at: str = ""  # for a slip: 'lift', 'transfer' or 'release' (bounced out of the placement bin)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -326,6 +327,7 @@ class PickLoop:
         rec.object = obj
         ex.move_polyline(lift)
         if self._held_object() != obj:
+            rec.lost_at = "lift"
             ex.open_gripper()
             self._return_home(checker, planner)
             return "slip"
@@ -341,11 +343,15 @@ class PickLoop:
             ex.move_path([self.q_place])
         else:
             ex.move_path(plan.path[1:])
+        held = self._held_object() == obj
         ex.open_gripper()
         ex.hold(0.5)
         self._return_home(checker, planner)
         # lost on the way, or bounced out of the placement bin on release
-        return "success" if obj in self.objects_in(cellmod.PLACE_BIN) else "slip"
+        if obj in self.objects_in(cellmod.PLACE_BIN):
+            return "success"
+        rec.lost_at = "release" if held else "transfer"
+        return "slip"
 
     def _retreat(self, line) -> None:
         ex = self.executor

@@ -97,7 +97,11 @@ def format_tables(summary: dict) -> str:
         s = summary["orders"].get(o)
         if s:
             f = s["failures"]
-            L.append(f"  {o:<10} " + (", ".join(f"{k} {v}" for k, v in sorted(f.items())) or "none"))
+            line = f"  {o:<10} " + (", ".join(f"{k} {v}" for k, v in sorted(f.items())) or "none")
+            lost = s.get("slips_lost_at") or {}
+            if lost:
+                line += " (slips lost at " + ", ".join(f"{k} {v}" for k, v in sorted(lost.items())) + ")"
+            L.append(line)
     L += ["", "Per scene (GSR % / CR %)"]
     for idx, sc in summary["scenes"].items():
         cells = []
