@@ -27,9 +27,15 @@ MIN_OBJECT_PIXELS = 50  # an object counts as seen in the bin from this many pix
 MAX_IK_TRIES = 40  # candidates examined per cycle
 MAX_PLAN_TRIES = 6  # candidates sent to the planner per cycle
 LIFT_HEIGHT = 0.15  # m, straight up after closing
-PLACE_HEIGHT = 0.22  # m, TCP above the placement-bin floor when releasing
+PLACE_HEIGHT = 0.22  # m, highest TCP height above the placement-bin floor when releasing
+MIN_PLACE_HEIGHT = 0.06  # m: lowest release height (the fingers stay clear of the bin floor)
+RELEASE_CLEARANCE = 0.02  # m between the held object's lowest point and the bin floor at release
+# release spots over the placement bin (offsets from its centre [m]), tried in turn
+PLACE_SPOTS = ((0.0, 0.0), (0.045, 0.045), (-0.045, 0.045), (0.045, -0.045), (-0.045, -0.045))
 EMPTY_GAP = 0.002  # m: jaws closer than this hold nothing
 APPROACH_FORCE_LIMIT = 20.0  # N against the cell during the approach counts as a collision
+GUARD_FORCE = 5.0  # N against the cell halts the straight approach (a guarded move)
+GUARD_SLACK = 0.015  # m: halted this close to the grasp pose, the gripper closes there
 APPROACH_STEPS = 6  # IK points along the straight approach
 PRESHAPE_MARGIN = 0.01  # m of jaw opening beyond the candidate's width during the approach
 APPROACH_CLEARANCE = 0.003  # m: wrist, palm and camera keep this far from the cell on approach and lift
@@ -117,6 +123,7 @@ class PickLoop:
         self.pad_geoms = {self.model.geom(n).id for n in robot.PAD_GEOMS}
         # fingertips may brush the floor (the labels allow it); the rest of the robot must clear the cell
         self.finger_bodies = [self.model.geom_bodyid[g] for g in self.pad_geoms]
+        self.tcp_site = self.model.site(robot.TCP_SITE).id
         self.static_geoms = self._static_geoms()
         self.executor.watch(self.static_geoms)
         self.q_place = self._solve_place()
@@ -265,7 +272,7 @@ class PickLoop:
             sim0 = self.executor.sim_time
             try:
                 rec.outcome = self._execute(plan.path, line, q_lift_line, checker, planner, rec,
-                                            float(cands.widths[slot]))
+                                            float(cands.widths[slot]), tcp)
             except PhysicsError:
                 rec.outcome = "physics"
                 self.done, self.end_reason = True, "physics instability"
@@ -310,13 +317,17 @@ class PickLoop:
             q = res.q
         return pre.q, line, lift
 
-    def _execute(self, path, line, lift, checker, planner, rec: AttemptRecord, width: float) -> str:
+    def _execute(self, path, line, lift, checker, planner, rec: AttemptRecord, width: float,
+                 tcp: np.ndarray) -> str:
         ex = self.executor
         # pre-shape to the candidate's width (plus a margin), as the labels assume
         ex.open_gripper(min(gspec.MAX_WIDTH, width + PRESHAPE_MARGIN))
         ex.move_path(path[1:])
-        res = ex.move_polyline(line)
-        if res.watched_force > APPROACH_FORCE_LIMIT:  # fingertips brushing the floor are fine, jamming is not
+        # a guarded approach: it halts where the robot first presses on the cell (fingertips on the
+        # floor); close enough to the grasp pose it closes there, otherwise the approach collided
+        res = ex.move_polyline(line, stop_force=GUARD_FORCE)
+        short = float(np.linalg.norm(self.data.site_xpos[self.tcp_site] - tcp)) if res.stopped else 0.0
+        if short > GUARD_SLACK or (not res.stopped and res.watched_force > APPROACH_FORCE_LIMIT):
             self._retreat(line)
             return "collision_approach"
         rec.gap = ex.close_gripper()
@@ -333,13 +344,14 @@ class PickLoop:
             return "slip"
         checker.sync(self.data)
         checker.attach(int(self.scene.body_ids[obj]))
-        plan = planner.plan(ex.q, self.q_place)
+        q_place = self._place_config(obj, checker)
+        plan = planner.plan(ex.q, q_place)
         rec.plans += 1
         rec.retries += max(0, plan.attempts - 1)
         checker.detach()
         if not plan.success:
             rec.failed_plans += 1
-            # fall back to a straight joint move high above the bins, still collision-checked
+            # fall back to a straight joint move high above the bins
             ex.move_path([self.q_place])
         else:
             ex.move_path(plan.path[1:])
@@ -352,6 +364,36 @@ class PickLoop:
             return "success"
         rec.lost_at = "release" if held else "transfer"
         return "slip"
+
+    def _place_config(self, obj: int, checker) -> np.ndarray:
+        """Release pose: the held object's lowest point RELEASE_CLEARANCE above the placement-bin
+        floor (a drop from the fixed PLACE_HEIGHT bounced objects out of the bin), over the first
+        spot of the bin where it clears the objects already placed (checked with the object held)."""
+        floor = cellmod.PLACE_BIN[4]
+        hang = float(self.data.site_xpos[self.tcp_site][2]) - self._lowest_point(obj)
+        base = self.ik.fk(self.q_place)
+        for lift in (0.0, 0.05, 0.10):
+            height = float(np.clip(hang + RELEASE_CLEARANCE + lift, MIN_PLACE_HEIGHT, PLACE_HEIGHT))
+            for dx, dy in PLACE_SPOTS:
+                T = base.copy()
+                T[:3, 3] += [dx, dy, 0.0]
+                T[2, 3] = floor + height
+                res = self.ik.solve(T, self.q_place)
+                if res.success and checker.valid(res.q):
+                    return res.q
+        return self.q_place
+
+    def _lowest_point(self, obj: int) -> float:
+        """World z of the lowest corner of the object's geom bounding boxes [m]."""
+        m, d = self.model, self.data
+        geoms = np.flatnonzero(m.geom_bodyid == self.scene.body_ids[obj])
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+        low = np.inf
+        for g in geoms:
+            c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
+            pts = (c + corners * h) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+            low = min(low, float(pts[:, 2].min()))
+        return low
 
     def _retreat(self, line) -> None:
         ex = self.executor

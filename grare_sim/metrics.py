@@ -85,6 +85,7 @@ def summarize(episodes: list) -> dict:
         "failures": dict(Counter(a["outcome"] for a in attempts if a["outcome"] not in ("success", "bin_empty"))),
         "slips_lost_at": dict(Counter(a.get("lost_at") or "unknown" for a in attempts if a["outcome"] == "slip")),
         "objects_left": sum(e["objects_left"] for e in episodes),
+        "objects_placed": sum(e["objects_placed"] for e in episodes),
         "pushed_out": sum(len(e["pushed_out"]) for e in episodes),
         "objects_total": sum(e["objects_total"] for e in episodes),
     }

@@ -63,9 +63,12 @@ def format_tables(summary: dict) -> str:
     for o in orders:
         s = summary["orders"].get(o)
         if s:
+            placed = s.get("objects_placed", s["objects_total"] - s["objects_left"] - s["pushed_out"])  # older runs
             L.append(f"  {o:<10} {s['successes']}/{s['attempts']} grasps, {s['cleared']}/{s['episodes']} cleared, "
-                     f"{s['objects_total'] - s['objects_left'] - s['pushed_out']}/{s['objects_total']} objects "
-                     f"placed, {s['objects_left']} left, {s['pushed_out']} pushed out")
+                     f"{placed}/{s['objects_total']} objects placed, {s['objects_left']} left, "
+                     f"{s['pushed_out']} pushed out, "
+                     f"{s['objects_total'] - placed - s['objects_left'] - s['pushed_out']} dropped "
+                     f"outside the bins")
     L += ["", "Completion per difficulty (CR %, GSR %)"]
     for d in DIFFICULTIES:
         cells = []

@@ -230,19 +230,25 @@ def window_min(a: np.ndarray, widths) -> list[np.ndarray]:
 
 
 def workspace_mask(frame: RGBDFrame, points_cam: np.ndarray) -> np.ndarray:
-    """(N,) bool: points inside the frame's workspace box, if it names one.
+    """(N,) bool: points inside the frame's workspace, if it names one.
 
-    ``frame.meta["workspace"]`` = (lo (3,), hi (3,)) in the world frame: the
-    known bin interior that every bin-picking cell crops to (cell geometry,
-    not ground truth about the objects). All points count when it is absent.
+    ``frame.meta["workspace"]`` = (lo (3,), hi (3,)[, planes (P, 4)]) in the world
+    frame: the known bin interior that every bin-picking cell crops to (cell
+    geometry, not ground truth about the objects), a box and optionally
+    half-spaces ``n . p + d >= 0`` (a tray's sloped walls). All points count
+    when it is absent.
     """
     box = frame.meta.get("workspace") if frame.meta else None
     if box is None or len(points_cam) == 0:
         return np.ones(len(points_cam), dtype=bool)
-    lo, hi = (np.asarray(b, dtype=np.float64) for b in box)
+    lo, hi = (np.asarray(b, dtype=np.float64) for b in box[:2])
     T = frame.T_world_cam
     p = points_cam @ T[:3, :3].T + T[:3, 3]
-    return np.all((p >= lo) & (p <= hi), axis=1)
+    inside = np.all((p >= lo) & (p <= hi), axis=1)
+    if len(box) > 2 and box[2] is not None:
+        planes = np.asarray(box[2], dtype=np.float64).reshape(-1, 4)
+        inside &= np.all(p @ planes[:, :3].T + planes[:, 3] >= 0.0, axis=1)
+    return inside
 
 
 def _unit(v: np.ndarray) -> np.ndarray:

@@ -22,6 +22,7 @@ SETTLE_TIMEOUT = 1.0  # s
 CLOSE_SPEED = 0.10  # m/s of total finger travel (2F-85 datasheet: 20-150 mm/s)
 STALL_SPEED = 0.002  # m/s: fingers slower than this ...
 STALL_TIME = 0.06  # s: ... for this long have stalled
+GUARD_CHECK_STEPS = 3  # contact checks of a guarded move every 3 steps (6 ms, under 1 mm of approach)
 
 
 class PhysicsError(RuntimeError):
@@ -35,6 +36,7 @@ class MoveResult:
     final_error: float  # max |q - q_goal| at the end [rad]
     contacts: set  # geom pairs (robot geom, other geom) touched during the move
     watched_force: float = 0.0  # peak normal force between the robot and the watched geoms [N]
+    stopped: bool = False  # a guarded move halted on contact before its end
 
 
 def trapezoid_profile(t: np.ndarray, T: float) -> np.ndarray:
@@ -169,9 +171,13 @@ class Executor:
         return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - q_prev).max()), contacts,
                           self._peak)
 
-    def move_polyline(self, path, settle: bool = True) -> MoveResult:
+    def move_polyline(self, path, settle: bool = True, stop_force: float | None = None) -> MoveResult:
         """Track a dense, nearly straight joint path (e.g. IK points of a Cartesian line)
-        with one trapezoid over its whole length, without stopping at the waypoints."""
+        with one trapezoid over its whole length, without stopping at the waypoints.
+
+        ``stop_force``: a guarded move (as a robot's force-limited approach): halt where the
+        contact force against the watched geoms first exceeds it, and hold that pose.
+        """
         dt = self.model.opt.timestep
         t_start = self.sim_time
         self._peak = 0.0
@@ -185,12 +191,19 @@ class Executor:
         s = trapezoid_profile(np.arange(1, n + 1) * dt, n * dt) * arc[-1]
         refs = np.stack([np.interp(s, arc, pts[:, j]) for j in range(6)], axis=1)
         track, contacts = 0.0, set()
+        every = 10 if stop_force is None else GUARD_CHECK_STEPS
         for k, ref in enumerate(refs):
             self.data.ctrl[self.arm_act] = ref
             self.step()
             track = max(track, float(np.abs(self.q - ref).max()))
-            if k % 10 == 0:
+            if k % every == 0:
                 contacts |= self._contacts()
+                if stop_force is not None and self._peak > stop_force:
+                    hold = self.q.copy()
+                    self.settle_arm(hold)
+                    contacts |= self._contacts()
+                    return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - pts[-1]).max()),
+                                      contacts, self._peak, stopped=True)
         if settle:
             self.settle_arm(pts[-1])
         contacts |= self._contacts()

@@ -33,16 +33,25 @@ def cell_spec():
     return cell
 
 
-def grasp_workspace(wall_clearance: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """World AABB (lo, hi) over the grasping bin's floor [m].
+def grasp_workspace(wall_clearance: float = 0.008) -> tuple:
+    """The grasping tray's interior for detectors to crop to (``RGBDFrame.meta["workspace"]``).
 
-    Detectors seed grasps only inside it (``RGBDFrame.meta["workspace"]``): the
-    flared walls start at the floor's edge, so the column above the floor holds
-    objects but no wall.
+    Returns ``(lo, hi, planes)``: a world AABB over the tray's opening and (4, 4) rows
+    ``[n, d]`` of its flared walls, a point ``p`` being inside where ``n . p + d >= 0`` for
+    every row: at least ``wall_clearance`` [m] above each wall's inner face (wall points
+    themselves, with depth noise, stay out; objects resting on a wall stay in).
     """
     x0, x1, y0, y1, floor = GRASP_BIN
-    c = wall_clearance
-    return np.array([x0 + c, y0 + c, floor - 0.005]), np.array([x1 - c, y1 - c, GRASP_BIN_WALL_TOP + 0.2])
+    f = GRASP_BIN_FLARE
+    lo = np.array([x0 - f, y0 - f, floor - 0.005])
+    hi = np.array([x1 + f, y1 + f, GRASP_BIN_WALL_TOP + 0.2])
+    s = np.sqrt(0.5)
+    rows = []
+    for n, p0 in (((-s, 0, s), (x1, 0, floor)), ((s, 0, s), (x0, 0, floor)),
+                  ((0, -s, s), (0, y1, floor)), ((0, s, s), (0, y0, floor))):
+        n = np.array(n)
+        rows.append([*n, -float(n @ np.array(p0)) - wall_clearance])
+    return lo, hi, np.array(rows)
 
 
 def in_region(p, region, z_max: float = 1.0) -> bool:
