@@ -322,3 +322,24 @@ def test_cgn_real_call(frame):
     T = frame.T_world_cam
     tcp_w = c.tcp_positions() @ T[:3, :3].T + T[:3, 3]
     assert np.all(_box_distance(tcp_w[:5], BOXES) < 0.05)  # the most confident ones grasp a box
+
+
+def test_workspace_planes_keep_wall_points_out():
+    from grare_sim.detectors.antipodal import workspace_mask
+    from grare_sim.sim import cell
+
+    ws = cell.grasp_workspace()
+    x0, x1, y0, y1, floor = cell.GRASP_BIN
+    world = np.array([
+        [0.27, 0.0, floor + 0.02],           # over the floor: in
+        [x1 + 0.02, 0.0, floor + 0.02],      # on the +x wall's face (its surface is 2 cm up there): out
+        [x1 + 0.02, 0.0, floor + 0.05],      # resting on that wall, 3 cm above it: in
+        [0.27, y0 - 0.03, floor + 0.031],    # 1 mm above the -y wall's face: out (clearance 8 mm)
+        [0.27, 0.0, floor + 0.5],            # far above the tray: out
+    ])
+    T = np.eye(4)  # camera frame = world frame
+    frame = RGBDFrame(rgb=np.zeros((4, 4, 3), np.uint8), depth=np.zeros((4, 4), np.float32),
+                      intrinsics=np.eye(3), T_world_cam=T, meta={"workspace": ws})
+    assert workspace_mask(frame, world).tolist() == [True, False, True, False, False]
+    frame.meta = {"workspace": ws[:2]}  # a plain box still works
+    assert workspace_mask(frame, world).tolist() == [True, True, True, True, False]

@@ -205,3 +205,16 @@ def test_missing_source_mesh_is_an_asset_error(cache, monkeypatch):
     with pytest.raises(ConfigError):  # a bad id fails before any build starts
         objects.build_objects(["proc/box/1", "proc/nope/1"], progress=False)
     assert not (cache / "objects").exists()
+
+
+def test_convex_objects_wider_than_the_jaws_are_not_drawn():
+    from grare_sim.sim import objects
+    from grare_sim.sim.suites import recipe
+
+    wide = [o for o in objects.list_objects("seen") if o.startswith("proc/box/")
+            and sorted(objects.get_object(o).extents)[1] > objects.MAX_TOP_DOWN_WIDTH]
+    assert wide, "the box family should include some boxes too wide to grasp lying flat"
+    assert all(not objects.top_down_graspable(o) for o in wide)
+    assert objects.top_down_graspable("ycb/024_bowl")  # non-convex: the rim fits
+    drawn = {o for i in range(1, 41) for o in recipe("train", i, 0).object_ids}
+    assert drawn.isdisjoint(wide)

@@ -68,3 +68,58 @@ def test_unknown_planner_is_a_one_line_error():
 
     with pytest.raises(ConfigError, match="valid choices: rrtconnect, rrtstar"):
         MotionPlanner(CollisionChecker(model, data), "prm")
+
+
+def _static_geoms(model):
+    return {g for g in range(model.ngeom) if model.geom(g).name.startswith(("grasp_bin", "place_bin", "table"))}
+
+
+def test_guarded_approach_halts_on_the_floor(ik_solver):
+    model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036])
+    floor = 0.01
+    above = ik_solver.solve(pose(R_DOWN, [0.30, 0.05, floor + 0.06]), robot.OBSERVE_Q, symmetric=True)
+    below = ik_solver.solve(pose(R_DOWN, [0.30, 0.05, floor - 0.02]), above.q)  # 2 cm into the floor
+    assert above.success and below.success
+    ex = Executor(model, data)
+    ex.watch(_static_geoms(model))
+    ex.move_path([above.q])
+    res = ex.move_polyline([below.q], stop_force=5.0)
+    assert res.stopped
+    tcp_z = data.site_xpos[model.site(robot.TCP_SITE).id][2]
+    assert floor - 0.01 < tcp_z < floor + 0.02  # halted at the floor, not 2 cm into it
+    assert res.watched_force < 200.0
+
+
+def test_wrist_meeting_a_wall_is_detected(ik_solver):
+    model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036])
+    checker = CollisionChecker(model, data)
+    fingers = [model.geom_bodyid[model.geom(n).id] for n in robot.PAD_GEOMS]
+    static = _static_geoms(model)
+    # straight down in the middle of the tray: nothing but the fingertips near the cell
+    clear = [ik_solver.solve(pose(R_DOWN, [0.30, 0.05, z]), robot.OBSERVE_Q, symmetric=True).q for z in (0.10, 0.03)]
+    assert not checker.touches_cell(clear, static, fingers)
+    # fingertips at the foot of the tray's near wall: the palm above them meets the sloped wall
+    low = ik_solver.solve(pose(R_DOWN, [0.15, 0.05, -0.01]), robot.OBSERVE_Q, symmetric=True)
+    assert low.success
+    assert checker.touches_cell([clear[0], low.q], static, fingers)
+
+
+def test_planner_moves_away_from_an_object_resting_on_the_arm(ik_solver):
+    start = ik_solver.solve(pose(R_DOWN, [0.27, 0.0, 0.15]), robot.OBSERVE_Q, symmetric=True)
+    assert start.success
+    model0, data0, _, _ = primitive_cell()
+    ex = Executor(model0, data0)
+    ex.move_path([start.q])
+    tcp = data0.site_xpos[model0.site(robot.TCP_SITE).id]
+    # a box under one open finger, touching its tip (as if the arm had come to rest on it)
+    finger = data0.geom_xpos[model0.geom(robot.PAD_GEOMS[0]).id]
+    model, data, body, _ = primitive_cell(pos=[finger[0], finger[1], tcp[2] - 0.02])  # 5 mm overlap
+    qa = [model.joint(j).qposadr[0] for j in robot.ARM_JOINTS]
+    data.qpos[qa] = start.q
+    mujoco.mj_forward(model, data)
+    checker = CollisionChecker(model, data, margin=0.01)
+    assert not checker.valid(start.q)
+    assert checker.object_contacts(start.q)
+    plan = MotionPlanner(checker, "rrtconnect").plan(start.q, robot.OBSERVE_Q)
+    assert plan.success, plan.reason
+    assert checker.allowed == set()  # the allowance lasts one query
