@@ -129,7 +129,10 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
         pushed |= set(rec.pushed_out)
         attempts.append(rec.to_dict())
     recorder.close()
-    placed = loop.objects_in(cellmod.PLACE_BIN)
+    # placed: every object a successful attempt delivered (a later release may knock it over the
+    # placement bin's wall; it still reached the bin) and any other object now in that bin
+    delivered = {a["object"] for a in attempts if a["outcome"] == "success"}
+    placed = sorted(delivered | set(loop.objects_in(cellmod.PLACE_BIN)))
     left = loop.remaining()
     loop.close()
     return {

@@ -129,6 +129,7 @@ YCB_EXCLUDED: dict[str, str] = {
     "070-a_colored_wood_blocks": "the blocks' 141 x 141 x 165 mm box exceeds the 85 mm opening",
     "072-a_toy_airplane": "assembled airplane, smallest extent 183 mm exceeds the 85 mm opening",
     "007_tuna_fish_can": "rests flat, 86 mm across: wider than the 85 mm opening from above",
+    "071_nine_hole_peg_test": "a 168 x 191 x 41 mm board lying flat: no grasp from above spans it",
     "062_dice": "17 mm cube: below the 20 mm minimum for stable pad contact",
     "029_plate": "flat (27 mm) and 260 mm wide: no top-down grasp fits",
     "028_skillet_lid": "268 mm wide lid: wider than the bin, only its knob is graspable",
@@ -146,7 +147,7 @@ YCB_EXCLUDED: dict[str, str] = {
 #   similar = the remaining YCB members of those same categories + seeds
 #             1000..1039 of the same families (new instances, same shapes);
 #   novel   = YCB objects of categories absent from seen (bowl, power
-#             drill, scissors, padlock, wrench, marbles, peg board, toy
+#             drill, scissors, padlock, wrench, marbles, toy
 #             airplane parts) + seeds 0..39 of the held-out
 #             families (superquadric, bowl).
 # assets/objects/SPLITS.md documents the same lists.
@@ -173,7 +174,7 @@ SIMILAR_YCB: tuple[str, ...] = (
 )
 NOVEL_YCB: tuple[str, ...] = (
     "024_bowl", "035_power_drill", "037_scissors", "038_padlock",
-    "042_adjustable_wrench", "063-a_marbles", "071_nine_hole_peg_test",
+    "042_adjustable_wrench", "063-a_marbles",
     "072-b_toy_airplane", "072-c_toy_airplane", "072-d_toy_airplane", "072-e_toy_airplane",
 )
 SEEN_SEEDS = range(0, 40)  # 40 per family: a one-off asset build of minutes, not half an hour
