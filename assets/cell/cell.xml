@@ -68,19 +68,19 @@
       <geom name="grasp_bin_wall_ny" class="cell_collision" size="0.150 0.03536 0.004" pos="0 -0.142828 0.027172" euler="-0.785398 0 0"/>
     </body>
 
-    <!-- placement bin: inner 0.18 x 0.18 m, walls 0.06 m high -->
+    <!-- placement bin: inner 0.24 x 0.24 m (the longest objects, ~0.21 m, lie flat in it), walls 0.06 m high -->
     <body name="place_bin" pos="-0.02 0.30 0">
-      <site name="place_bin" pos="0 0 0.01" type="box" size="0.09 0.09 0.03" rgba="0 1 0 0" group="4"/>
-      <geom class="cell_visual" size="0.098 0.098 0.005" pos="0 0 0.005" material="place_bin"/>
-      <geom class="cell_visual" size="0.004 0.098 0.03" pos="0.094 0 0.04" material="place_bin"/>
-      <geom class="cell_visual" size="0.004 0.098 0.03" pos="-0.094 0 0.04" material="place_bin"/>
-      <geom class="cell_visual" size="0.09 0.004 0.03" pos="0 0.094 0.04" material="place_bin"/>
-      <geom class="cell_visual" size="0.09 0.004 0.03" pos="0 -0.094 0.04" material="place_bin"/>
-      <geom name="place_bin_floor" class="cell_collision" size="0.098 0.098 0.005" pos="0 0 0.005"/>
-      <geom name="place_bin_wall_px" class="cell_collision" size="0.004 0.098 0.03" pos="0.094 0 0.04"/>
-      <geom name="place_bin_wall_nx" class="cell_collision" size="0.004 0.098 0.03" pos="-0.094 0 0.04"/>
-      <geom name="place_bin_wall_py" class="cell_collision" size="0.09 0.004 0.03" pos="0 0.094 0.04"/>
-      <geom name="place_bin_wall_ny" class="cell_collision" size="0.09 0.004 0.03" pos="0 -0.094 0.04"/>
+      <site name="place_bin" pos="0 0 0.01" type="box" size="0.12 0.12 0.03" rgba="0 1 0 0" group="4"/>
+      <geom class="cell_visual" size="0.128 0.128 0.005" pos="0 0 0.005" material="place_bin"/>
+      <geom class="cell_visual" size="0.004 0.128 0.03" pos="0.124 0 0.04" material="place_bin"/>
+      <geom class="cell_visual" size="0.004 0.128 0.03" pos="-0.124 0 0.04" material="place_bin"/>
+      <geom class="cell_visual" size="0.12 0.004 0.03" pos="0 0.124 0.04" material="place_bin"/>
+      <geom class="cell_visual" size="0.12 0.004 0.03" pos="0 -0.124 0.04" material="place_bin"/>
+      <geom name="place_bin_floor" class="cell_collision" size="0.128 0.128 0.005" pos="0 0 0.005"/>
+      <geom name="place_bin_wall_px" class="cell_collision" size="0.004 0.128 0.03" pos="0.124 0 0.04"/>
+      <geom name="place_bin_wall_nx" class="cell_collision" size="0.004 0.128 0.03" pos="-0.124 0 0.04"/>
+      <geom name="place_bin_wall_py" class="cell_collision" size="0.12 0.004 0.03" pos="0 0.124 0.04"/>
+      <geom name="place_bin_wall_ny" class="cell_collision" size="0.12 0.004 0.03" pos="0 -0.124 0.04"/>
     </body>
 
     <site name="robot_mount" pos="0 0 0" size="0.001" group="4"/>

@@ -134,13 +134,16 @@ class Executor:
         out = set()
         if n:
             g1, g2 = d.contact.geom1[:n], d.contact.geom2[:n]
-            for i, (a, b) in enumerate(zip(g1, g2)):
-                ra, rb = self.robot_geoms[a], self.robot_geoms[b]
-                if ra != rb:
-                    out.add((int(a), int(b)) if ra else (int(b), int(a)))
-                    if self.watched[b if ra else a]:
-                        self._mj.mj_contactForce(self.model, d, i, self._wrench)
-                        self._peak = max(self._peak, abs(float(self._wrench[0])))
+            ra, rb = self.robot_geoms[g1], self.robot_geoms[g2]
+            mixed = np.flatnonzero(ra != rb)  # vectorised: a settled pile holds hundreds of contacts
+            if len(mixed) == 0:
+                return out
+            rob = np.where(ra[mixed], g1[mixed], g2[mixed])
+            other = np.where(ra[mixed], g2[mixed], g1[mixed])
+            out.update(zip(rob.tolist(), other.tolist()))
+            for i in mixed[self.watched[other]]:
+                self._mj.mj_contactForce(self.model, d, int(i), self._wrench)
+                self._peak = max(self._peak, abs(float(self._wrench[0])))
         return out
 
     # --- arm ------------------------------------------------------------

@@ -13,7 +13,7 @@ CELL_XML = ASSETS / "cell" / "cell.xml"
 # Must agree with assets/cell/cell.xml.
 # GRASP_BIN is the tray's flat floor (objects are dropped and placed over it).
 GRASP_BIN = (0.27 - 0.100, 0.27 + 0.100, -0.120, 0.120, 0.010)
-PLACE_BIN = (-0.02 - 0.090, -0.02 + 0.090, 0.30 - 0.090, 0.30 + 0.090, 0.010)
+PLACE_BIN = (-0.02 - 0.120, -0.02 + 0.120, 0.30 - 0.120, 0.30 + 0.120, 0.010)
 GRASP_BIN_WALL_TOP = 0.055
 GRASP_BIN_FLARE = 0.045  # m: 45-degree walls reach this far out beyond the floor at their top
 # An object is "in the grasping bin" anywhere over the tray, flared walls included.
