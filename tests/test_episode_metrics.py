@@ -38,3 +38,14 @@ def test_summary_by_hand():
     assert s["failures"] == {"slip": 1, "empty_grasp": 1}
     assert s["per_difficulty"]["easy"]["CR"] == 100.0 and s["per_difficulty"]["hard"]["CR"] == 0.0
     assert s["pushed_out"] == 1 and s["objects_left"] == 1
+
+
+def test_slips_by_phase_and_objects_placed():
+    lift, release = att("slip"), att("slip")
+    lift["lost_at"], release["lost_at"] = "lift", "release"
+    e = ep([att("success"), lift, release, att("success")], 4, 2)
+    e["objects_left"] = 0  # two objects lost outside both bins
+    s = summarize([e])
+    assert s["slips_lost_at"] == {"lift": 1, "release": 1}
+    assert s["objects_placed"] == 2 and s["objects_total"] == 4
+    assert s["cleared"] == 0
