@@ -123,6 +123,9 @@ class PickLoop:
         self.pad_geoms = {self.model.geom(n).id for n in robot.PAD_GEOMS}
         # fingertips may brush the floor (the labels allow it); the rest of the robot must clear the cell
         self.finger_bodies = [self.model.geom_bodyid[g] for g in self.pad_geoms]
+        # which finger each colliding finger geom belongs to (pad or the finger's own box)
+        self.finger_of = {g: int(self.model.geom_bodyid[g]) for g in range(self.model.ngeom)
+                          if self.model.geom_bodyid[g] in self.finger_bodies and self.model.geom_contype[g]}
         self.tcp_site = self.model.site(robot.TCP_SITE).id
         self.static_geoms = self._static_geoms()
         self.executor.watch(self.static_geoms)
@@ -154,14 +157,15 @@ class PickLoop:
         return self.objects_in(cellmod.GRASP_BIN_TRAY)
 
     def _held_object(self) -> int:
-        """Object touched by both pads (-1 if none)."""
+        """Object touched by both fingers, pads or finger bodies (-1 if none): what the jaws hold,
+        whichever part of them holds it."""
         d, n = self.data, self.data.ncon
         touch: dict = {}
         for a, b in zip(d.contact.geom1[:n], d.contact.geom2[:n]):
-            for pad, other in ((a, b), (b, a)):
-                if pad in self.pad_geoms and other in self.scene.geom_to_object:
-                    touch.setdefault(self.scene.geom_to_object[other], set()).add(pad)
-        both = [o for o, pads in touch.items() if len(pads) == 2]
+            for g, other in ((a, b), (b, a)):
+                if g in self.finger_of and other in self.scene.geom_to_object:
+                    touch.setdefault(self.scene.geom_to_object[other], set()).add(self.finger_of[g])
+        both = [o for o, fingers in touch.items() if len(fingers) == 2]
         return both[0] if both else -1
 
     # --- observe ----------------------------------------------------------
