@@ -194,7 +194,8 @@ class MotionPlanner:
     Args:
         checker: the collision checker (its state is the planning scene).
         planner: 'rrtstar' (the paper's) or 'rrtconnect'.
-        time_limit: wall-clock cap per planner run [s] (a safety net only).
+        time_limit: nominal planning time [s]; the wall-clock cap per run is
+            max(120 s, 20 x this), a safety net against a hung query only.
         check_budget: validity checks per planner run. Runs end on this
             budget (or on the first solution for RRTConnect), not on the
             clock, so the same seed gives the same path on any machine.
@@ -273,7 +274,9 @@ class MotionPlanner:
         ss.setPlanner(planner)
         ss.setup()
         start_checks = self.checker.checks
-        deadline = time.perf_counter() + self.time_limit * 20
+        # The clock only guards against a hung query: at 20 x time_limit it cut runs short on a loaded
+        # machine and made results depend on the load (1 vs 2 workers differed under CI contention).
+        deadline = time.perf_counter() + max(120.0, self.time_limit * 20)
         pdef = ss.getProblemDefinition()
 
         def stop() -> bool:
