@@ -146,6 +146,8 @@ def write_plots(summary: dict, episodes: list, out: Path) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)  # e.g. a new --plots folder for pooled runs
     orders = summary["config"]["orders"]
     scenes = sorted(summary["scenes"], key=int)
     files = []

@@ -98,3 +98,12 @@ def test_seed_table_pools_runs(one_worker_run):
     text = format_seed_table([(cfg, s), (dict(cfg, seed=1), s)])
     assert "mean+-sd" in text and "GSR detector" in text
     assert f"{s['orders']['detector']['GSR']:.2f}+-0.00" in text
+
+
+def test_plots_go_to_a_new_folder(one_worker_run, tmp_path):
+    from grare_sim.report import write_plots
+
+    src, _ = one_worker_run
+    cfg, eps = load_run(src)
+    files = write_plots(summarize_run(cfg, eps), eps, tmp_path / "pooled" / "plots")
+    assert len(files) == 3 and all(p.is_file() for p in map(__import__("pathlib").Path, files))
