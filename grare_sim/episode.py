@@ -120,12 +120,12 @@ class PickLoop:
         self.empty_streak = 0
         self.done = False
         self.end_reason = ""
-        self.pad_geoms = {self.model.geom(n).id for n in robot.PAD_GEOMS}
-        # fingertips may brush the floor (the labels allow it); the rest of the robot must clear the cell
-        self.finger_bodies = [self.model.geom_bodyid[g] for g in self.pad_geoms]
-        # which finger each colliding finger geom belongs to (pad or the finger's own box)
-        self.finger_of = {g: int(self.model.geom_bodyid[g]) for g in range(self.model.ngeom)
-                          if self.model.geom_bodyid[g] in self.finger_bodies and self.model.geom_contype[g]}
+        # the two finger bodies: fingertips may brush the floor (the labels allow it), the rest of the
+        # robot must clear the cell; each colliding geom on them (pad or finger box) maps to its finger
+        m = self.model
+        self.finger_bodies = [int(m.geom_bodyid[m.geom(n).id]) for n in robot.PAD_GEOMS]
+        self.finger_of = {g: int(m.geom_bodyid[g]) for g in range(m.ngeom)
+                          if m.geom_bodyid[g] in self.finger_bodies and m.geom_contype[g]}
         self.tcp_site = self.model.site(robot.TCP_SITE).id
         self.static_geoms = self._static_geoms()
         self.executor.watch(self.static_geoms)
