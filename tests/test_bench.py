@@ -29,8 +29,6 @@ def one_worker_run(tmp_path_factory):
     return out, run_bench(CFG, out, workers=1, progress=False)
 
 
-@pytest.mark.xfail(strict=False, reason="known defect: OMPL seeds its samplers once per process, so plans depend "
-                   "on the process's earlier plans; see the issue #6 note. Remove this marker with the fix.")
 def test_one_and_two_workers_give_identical_results(one_worker_run, tmp_path):
     _, eps1 = one_worker_run
     eps2 = run_bench(CFG, tmp_path, workers=2, progress=False)
@@ -38,8 +36,6 @@ def test_one_and_two_workers_give_identical_results(one_worker_run, tmp_path):
     assert _strip(eps1) == _strip(eps2)
 
 
-@pytest.mark.xfail(strict=False, reason="known defect: OMPL seeds its samplers once per process, so plans depend "
-                   "on the process's earlier plans; see the issue #6 note. Remove this marker with the fix.")
 def test_resume_after_a_kill_reruns_only_the_lost_episode(one_worker_run, tmp_path, monkeypatch):
     src, eps = one_worker_run
     # a run killed while writing: the first episode finished, the second's line is torn

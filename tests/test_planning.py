@@ -123,3 +123,18 @@ def test_planner_moves_away_from_an_object_resting_on_the_arm(ik_solver):
     plan = MotionPlanner(checker, "rrtconnect").plan(start.q, robot.OBSERVE_Q)
     assert plan.success, plan.reason
     assert checker.allowed == set()  # the allowance lasts one query
+
+
+def test_plans_depend_on_the_seed_only(ik_solver):
+    """Same seed, same path, whatever was planned before in the process; other seeds differ."""
+    model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
+    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True)
+    mp = MotionPlanner(CollisionChecker(model, data, margin=0.01), "rrtconnect")
+    first = mp.plan(robot.OBSERVE_Q, goal.q, seeds=(0,))
+    other = mp.plan(robot.OBSERVE_Q, goal.q, seeds=(3,))
+    again = mp.plan(robot.OBSERVE_Q, goal.q, seeds=(0,))
+    assert first.success and other.success and again.success
+    assert len(first.path) == len(again.path)
+    assert all(np.array_equal(a, b) for a, b in zip(first.path, again.path))
+    assert len(first.path) != len(other.path) or any(
+        not np.allclose(a, b) for a, b in zip(first.path, other.path))

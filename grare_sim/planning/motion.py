@@ -20,6 +20,7 @@ PLANNERS = ("rrtstar", "rrtconnect")
 SEEDS = (0, 1, 2, 3, 4, 5)  # the paper's planning trace shows seeds 0-5
 RRTSTAR_GOAL_BIAS = 0.2  # OMPL default 0.05: a single tree must hit the exact goal state
 RRTSTAR_RANGE = 0.6  # rad per extension (OMPL default: 20 % of the space's extent)
+SIMPLIFY_BUDGET = 2000  # validity checks for shortcutting (about what 0.05 s of OMPL's timed default did)
 
 
 @dataclass
@@ -288,6 +289,10 @@ class MotionPlanner:
         ss.solve(ob.PlannerTerminationCondition(stop))
         if not ss.haveExactSolutionPath():
             return None
-        ss.simplifySolution(0.05)
+        # OMPL's simplifySolution(seconds) stops on the clock: a budget of checks keeps it reproducible
+        simplify_from = self.checker.checks
+        ss.simplifySolution(ob.PlannerTerminationCondition(
+            lambda: self.checker.checks - simplify_from >= SIMPLIFY_BUDGET))
         p = ss.getSolutionPath()
         return [np.array([p.getState(i)[j] for j in range(6)]) for i in range(p.getStateCount())]
+
