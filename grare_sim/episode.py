@@ -32,6 +32,11 @@ MIN_PLACE_HEIGHT = 0.06  # m: lowest release height (the fingers stay clear of t
 RELEASE_CLEARANCE = 0.02  # m between the held object's lowest point and the bin floor at release
 # release spots over the placement bin (offsets from its centre [m]), tried in turn
 PLACE_SPOTS = ((0.0, 0.0), (0.045, 0.045), (-0.045, 0.045), (0.045, -0.045), (-0.045, -0.045))
+# release grid over the placement bin, nearest its centre first, and the wrist turns tried there
+PLACE_GRID = tuple(sorted(((dx, dy) for dx in (-0.06, -0.03, 0.0, 0.03, 0.06) for dy in (-0.06, -0.03, 0.0, 0.03, 0.06)),
+                          key=lambda p: (round(p[0] ** 2 + p[1] ** 2, 6), p)))
+PLACE_YAWS = (0.0, np.pi / 2, -np.pi / 2)
+PLACE_WALL_MARGIN = 0.005  # m: a released object's footprint keeps this far inside the placement bin's walls
 EMPTY_GAP = 0.002  # m: jaws closer than this hold nothing
 APPROACH_FORCE_LIMIT = 20.0  # N against the cell during the approach counts as a collision
 GUARD_FORCE = 5.0  # N against the cell halts the straight approach (a guarded move)
@@ -371,11 +376,33 @@ class PickLoop:
 
     def _place_config(self, obj: int, checker) -> np.ndarray:
         """Release pose: the held object's lowest point RELEASE_CLEARANCE above the placement-bin
-        floor (a drop from the fixed PLACE_HEIGHT bounced objects out of the bin), over the first
-        spot of the bin where it clears the objects already placed (checked with the object held)."""
+        floor (a drop from the fixed PLACE_HEIGHT bounced objects out of the bin), at the first spot
+        of a grid over the bin (nearest the centre first, the wrist turned 0 or +-90 degrees) where
+        the object's footprint lies inside the bin's walls (a 20 cm wrench released over a corner
+        toppled over the wall) and the pose clears the objects already placed (checked with the
+        object held). If none fits, the first clear spot of PLACE_SPOTS, overhang or not."""
         floor = cellmod.PLACE_BIN[4]
-        hang = float(self.data.site_xpos[self.tcp_site][2]) - self._lowest_point(obj)
+        corners = self._object_corners(obj)
+        R_tcp = self.data.site_xmat[self.tcp_site].reshape(3, 3)
+        p_tcp = self.data.site_xpos[self.tcp_site]
+        in_tcp = (corners - p_tcp) @ R_tcp  # corners in the TCP frame (the object is held rigidly)
+        hang = float(p_tcp[2] - corners[:, 2].min())
         base = self.ik.fk(self.q_place)
+        for lift in (0.0, 0.05, 0.10):
+            height = float(np.clip(hang + RELEASE_CLEARANCE + lift, MIN_PLACE_HEIGHT, PLACE_HEIGHT))
+            for yaw in PLACE_YAWS:
+                c, s_ = np.cos(yaw), np.sin(yaw)
+                R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ base[:3, :3]
+                for dx, dy in PLACE_GRID:
+                    t = base[:3, 3] + [dx, dy, 0.0]
+                    t[2] = floor + height
+                    if not _inside_xy(in_tcp @ R.T + t, cellmod.PLACE_BIN, PLACE_WALL_MARGIN):
+                        continue
+                    T = np.eye(4)
+                    T[:3, :3], T[:3, 3] = R, t
+                    res = self.ik.solve(T, self.q_place)
+                    if res.success and checker.valid(res.q):
+                        return res.q
         for lift in (0.0, 0.05, 0.10):
             height = float(np.clip(hang + RELEASE_CLEARANCE + lift, MIN_PLACE_HEIGHT, PLACE_HEIGHT))
             for dx, dy in PLACE_SPOTS:
@@ -387,17 +414,14 @@ class PickLoop:
                     return res.q
         return self.q_place
 
-    def _lowest_point(self, obj: int) -> float:
-        """World z of the lowest corner of the object's geom bounding boxes [m]."""
+    def _object_corners(self, obj: int) -> np.ndarray:
+        """(8 G, 3) world corners of the object's geom bounding boxes [m]."""
         m, d = self.model, self.data
         geoms = np.flatnonzero(m.geom_bodyid == self.scene.body_ids[obj])
-        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-        low = np.inf
-        for g in geoms:
-            c, h = m.geom_aabb[g, :3], m.geom_aabb[g, 3:]
-            pts = (c + corners * h) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
-            low = min(low, float(pts[:, 2].min()))
-        return low
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+        pts = [(m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+               for g in geoms]
+        return np.concatenate(pts, axis=0)
 
     def _retreat(self, line) -> None:
         ex = self.executor
@@ -426,3 +450,10 @@ class PickLoop:
 
     def close(self) -> None:
         self.camera.close()
+
+
+def _inside_xy(points: np.ndarray, region, margin: float) -> bool:
+    """Whether every point's (x, y) lies inside ``region`` shrunk by ``margin``."""
+    x0, x1, y0, y1 = region[:4]
+    x, y = points[:, 0], points[:, 1]
+    return bool(((x >= x0 + margin) & (x <= x1 - margin) & (y >= y0 + margin) & (y <= y1 - margin)).all())
