@@ -36,6 +36,7 @@ PLACE_SPOTS = ((0.0, 0.0), (0.045, 0.045), (-0.045, 0.045), (0.045, -0.045), (-0
 PLACE_GRID = tuple(sorted(((dx, dy) for dx in (-0.06, -0.03, 0.0, 0.03, 0.06) for dy in (-0.06, -0.03, 0.0, 0.03, 0.06)),
                           key=lambda p: (round(p[0] ** 2 + p[1] ** 2, 6), p)))
 PLACE_YAWS = (0.0, np.pi / 2, -np.pi / 2)
+_BOX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 PLACE_WALL_MARGIN = 0.005  # m: a released object's footprint keeps this far inside the placement bin's walls
 EMPTY_GAP = 0.002  # m: jaws closer than this hold nothing
 APPROACH_FORCE_LIMIT = 20.0  # N against the cell during the approach counts as a collision
@@ -381,45 +382,44 @@ class PickLoop:
         the object's footprint lies inside the bin's walls (a 20 cm wrench released over a corner
         toppled over the wall) and the pose clears the objects already placed (checked with the
         object held). If none fits, the first clear spot of PLACE_SPOTS, overhang or not."""
-        floor = cellmod.PLACE_BIN[4]
         corners = self._object_corners(obj)
         R_tcp = self.data.site_xmat[self.tcp_site].reshape(3, 3)
         p_tcp = self.data.site_xpos[self.tcp_site]
         in_tcp = (corners - p_tcp) @ R_tcp  # corners in the TCP frame (the object is held rigidly)
         hang = float(p_tcp[2] - corners[:, 2].min())
         base = self.ik.fk(self.q_place)
-        for lift in (0.0, 0.05, 0.10):
-            height = float(np.clip(hang + RELEASE_CLEARANCE + lift, MIN_PLACE_HEIGHT, PLACE_HEIGHT))
+        heights = [cellmod.PLACE_BIN[4] + float(np.clip(hang + RELEASE_CLEARANCE + lift, MIN_PLACE_HEIGHT,
+                                                         PLACE_HEIGHT)) for lift in (0.0, 0.05, 0.10)]
+
+        def clear(R, t):
+            T = np.eye(4)
+            T[:3, :3], T[:3, 3] = R, t
+            res = self.ik.solve(T, self.q_place)
+            return res.q if res.success and checker.valid(res.q) else None
+
+        for z in heights:
             for yaw in PLACE_YAWS:
                 c, s_ = np.cos(yaw), np.sin(yaw)
                 R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ base[:3, :3]
                 for dx, dy in PLACE_GRID:
                     t = base[:3, 3] + [dx, dy, 0.0]
-                    t[2] = floor + height
-                    if not _inside_xy(in_tcp @ R.T + t, cellmod.PLACE_BIN, PLACE_WALL_MARGIN):
-                        continue
-                    T = np.eye(4)
-                    T[:3, :3], T[:3, 3] = R, t
-                    res = self.ik.solve(T, self.q_place)
-                    if res.success and checker.valid(res.q):
-                        return res.q
-        for lift in (0.0, 0.05, 0.10):
-            height = float(np.clip(hang + RELEASE_CLEARANCE + lift, MIN_PLACE_HEIGHT, PLACE_HEIGHT))
+                    t[2] = z
+                    if _inside_xy(in_tcp @ R.T + t, cellmod.PLACE_BIN, PLACE_WALL_MARGIN):
+                        q = clear(R, t)
+                        if q is not None:
+                            return q
+        for z in heights:
             for dx, dy in PLACE_SPOTS:
-                T = base.copy()
-                T[:3, 3] += [dx, dy, 0.0]
-                T[2, 3] = floor + height
-                res = self.ik.solve(T, self.q_place)
-                if res.success and checker.valid(res.q):
-                    return res.q
+                q = clear(base[:3, :3], base[:3, 3] + [dx, dy, z - base[2, 3]])
+                if q is not None:
+                    return q
         return self.q_place
 
     def _object_corners(self, obj: int) -> np.ndarray:
         """(8 G, 3) world corners of the object's geom bounding boxes [m]."""
         m, d = self.model, self.data
         geoms = np.flatnonzero(m.geom_bodyid == self.scene.body_ids[obj])
-        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
-        pts = [(m.geom_aabb[g, :3] + signs * m.geom_aabb[g, 3:]) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+        pts = [(m.geom_aabb[g, :3] + _BOX_SIGNS * m.geom_aabb[g, 3:]) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
                for g in geoms]
         return np.concatenate(pts, axis=0)
 

@@ -101,9 +101,11 @@ def test_seed_table_pools_runs(one_worker_run):
 
 
 def test_plots_go_to_a_new_folder(one_worker_run, tmp_path):
+    from pathlib import Path
+
     from grare_sim.report import write_plots
 
     src, _ = one_worker_run
     cfg, eps = load_run(src)
     files = write_plots(summarize_run(cfg, eps), eps, tmp_path / "pooled" / "plots")
-    assert len(files) == 3 and all(p.is_file() for p in map(__import__("pathlib").Path, files))
+    assert len(files) == 3 and all(Path(p).is_file() for p in files)

@@ -295,4 +295,3 @@ class MotionPlanner:
             lambda: self.checker.checks - simplify_from >= SIMPLIFY_BUDGET))
         p = ss.getSolutionPath()
         return [np.array([p.getState(i)[j] for j in range(6)]) for i in range(p.getStateCount())]
-
