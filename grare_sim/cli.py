@@ -168,7 +168,8 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("eval", help="offline ranking metrics (GraspNet AP, DS@K, top-K) of orderings")
     _add_common(e, suite="test-seen")
     e.add_argument("--frames", type=int, default=30, help="frames to evaluate per suite")
-    e.add_argument("--orders", default="detector,oracle,random", help="comma list of detector,grare,oracle,random")
+    e.add_argument("--orders", default="detector,oracle,random",
+                   help="comma list of detector,grare,oracle,random (default: detector,oracle,random)")
     e.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     e.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
     e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
@@ -179,17 +180,18 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="the paper's closed-loop protocol: paired episodes, GSR / CR / MCF / LAT")
     _add_common(b)
-    b.add_argument("--orders", default="detector,grare", help="comma list of detector,grare,oracle,random")
+    b.add_argument("--orders", default="detector,grare",
+                   help="comma list of detector,grare,oracle,random (default: detector,grare)")
     b.add_argument("--episodes-per-scene", type=int, default=1, help="episodes per scene and order (default 1)")
     b.add_argument("--scenes", default=None, help="comma list of 1-based scene indices (default: all)")
     b.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
     b.add_argument("--out", default=None, help="run directory (default runs/<detector>-<suite>-s<seed>); "
                    "rerunning with the same --out resumes")
     b.add_argument("--json", default=None, help="write the summary figures to this JSON file")
-    b.add_argument("--planner", default="rrtstar", choices=["rrtstar", "rrtconnect"], help="OMPL planner")
+    b.add_argument("--planner", default="rrtstar", choices=["rrtstar", "rrtconnect"], help="OMPL planner (default: rrtstar, the paper's)")
     b.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     b.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
-    b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget")
+    b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget (default 300)")
     b.add_argument("--no-noise", action="store_true", help="exact depth (no D435 noise model)")
     b.add_argument("--rerun", action="store_true", help="write one Rerun .rrd per episode under the run dir")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
