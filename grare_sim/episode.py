@@ -410,7 +410,9 @@ class PickLoop:
                             return q
         for z in heights:
             for dx, dy in PLACE_SPOTS:
-                q = clear(base[:3, :3], base[:3, 3] + [dx, dy, z - base[2, 3]])
+                t = base[:3, 3] + [dx, dy, 0.0]
+                t[2] = z
+                q = clear(base[:3, :3], t)
                 if q is not None:
                     return q
         return self.q_place
