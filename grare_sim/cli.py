@@ -58,6 +58,10 @@ def cmd_eval(args) -> int:
     from grare_sim.ordering import make_order, parse_orders
 
     names = parse_orders(args.orders)
+    if args.card and "grare" not in names:
+        from grare_sim.errors import ConfigError
+
+        raise ConfigError("--card records GraRe's test AP: add grare to --orders (e.g. detector,grare,oracle)")
     det = _detector(args)
     orders = {n: make_order(n, seed=args.seed, detector=args.detector, checkpoint=args.checkpoint, lam=args.lam)
               for n in names}
@@ -82,7 +86,27 @@ def cmd_eval(args) -> int:
     if args.json:
         write_json(args.json, payload)
         print(f"wrote {args.json}")
+    if args.card:
+        _record_card(args, orders["grare"], results, payload.get("average"))
     return 0
+
+
+def _record_card(args, grare_order, results, average) -> None:
+    """Write the measured AP into the model card beside the evaluated checkpoint."""
+    from grare_sim.rerank.checkpoint import record_test_ap
+
+    main = [n for n in ("detector", "grare", "oracle", "random") if n in results[0]["orders"]]
+    ap = {r["suite"]: {n: round(r["orders"][n]["AP"], 2) for n in main} for r in results}
+    if average:
+        ap["Average"] = {n: round(average[n]["AP"], 2) for n in main}
+    cmd = (f"grare-sim eval --detector {args.detector} --suite {args.suite} --frames {args.frames} "
+           f"--seed {args.seed} --orders {args.orders} --lam {args.lam:g}")
+    if args.checkpoint:
+        cmd += f" --checkpoint {args.checkpoint}"
+    if args.max_candidates:
+        cmd += f" --max-candidates {args.max_candidates}"
+    card = record_test_ap(grare_order.path, ap, cmd)
+    print(f"wrote the test AP into {card}")
 
 
 def cmd_bench(args) -> int:
@@ -175,6 +199,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
     e.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
+    e.add_argument("--card", action="store_true",
+                   help="write the measured AP into the checkpoint's model card (needs grare in --orders)")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval)
 

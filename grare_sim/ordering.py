@@ -59,8 +59,8 @@ class GraReOrder:
     def __init__(self, checkpoint=None, lam: float = 1.0, detector: str = "antipodal", device: str = "cpu"):
         from grare_sim.rerank.checkpoint import default_checkpoint, load_checkpoint
 
-        path = checkpoint or default_checkpoint(detector)
-        self.model, self.cfg = load_checkpoint(path, device=device)
+        self.path = checkpoint or default_checkpoint(detector)
+        self.model, self.cfg = load_checkpoint(self.path, device=device)
         self.lam = float(lam)
         self.device = device
 

@@ -19,7 +19,7 @@ from grare_sim.errors import CheckpointError, GrareSimError
 from grare_sim.paths import POLICIES
 
 __all__ = ["FORMAT_VERSION", "save_checkpoint", "load_checkpoint", "checkpoint_meta", "default_checkpoint",
-           "train_command", "write_model_card", "card_info"]
+           "train_command", "write_model_card", "card_info", "record_test_ap"]
 
 #: Format version of the checkpoint file; bump on incompatible change.
 FORMAT_VERSION = 1
@@ -138,10 +138,7 @@ def default_checkpoint(detector: str) -> Path:
 def card_info(path, **extra) -> dict:
     """Model-card ``info`` rebuilt from a checkpoint's meta (plus ``extra``, e.g. ``test_ap={...}``).
 
-    Fill in the test AP later with::
-
-        write_model_card("policies/grare-antipodal.md",
-                         card_info("policies/grare-antipodal.pt", test_ap={"test-seen": 41.2}))
+    ``grare-sim eval --card`` fills in the measured test AP through :func:`record_test_ap`.
     """
     ckpt = _read(path)
     meta = dict(ckpt.get("meta") or {})
@@ -168,20 +165,66 @@ def _fmt(v, digits: int = 4) -> str:
     return str(v)
 
 
+def _ap_table(ap: dict) -> list[str]:
+    """Markdown rows: one per split, AP [%] per order, GraRe's share of the detector-to-oracle gap."""
+    orders = list(dict.fromkeys(o for v in ap.values() for o in v))
+    head = ["split", *orders]
+    gap = all(o in orders for o in ("detector", "grare", "oracle"))
+    if gap:
+        head.append("gap closed")
+    rows = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    for split, v in ap.items():
+        cells = [split] + [_fmt(v.get(o), 2) for o in orders]
+        if gap:
+            span = v["oracle"] - v["detector"]
+            cells.append(f"{100.0 * (v['grare'] - v['detector']) / span:.1f} %" if span > 0 else "n/a")
+        rows.append("| " + " | ".join(cells) + " |")
+    return rows
+
+
+def _notes(path: Path) -> list[str]:
+    """The hand-written ``## Notes`` section of an existing card (kept when the card is rewritten)."""
+    if not path.is_file():
+        return []
+    lines = path.read_text().splitlines()
+    if "## Notes" not in lines:
+        return []
+    out = []
+    for line in lines[lines.index("## Notes") + 1:]:
+        if line.startswith("## "):
+            break
+        out.append(line)
+    while out and not out[0].strip():
+        out.pop(0)
+    while out and not out[-1].strip():
+        out.pop()
+    return out
+
+
+def record_test_ap(checkpoint, test_ap: dict, command: str) -> Path:
+    """Rewrite the model card beside ``checkpoint`` with measured test AP (split -> order -> AP %)."""
+    path = Path(checkpoint)
+    return write_model_card(path.with_suffix(".md"), card_info(path, test_ap=test_ap, test_ap_command=command))
+
+
 def write_model_card(path, info: dict) -> Path:
     """Markdown model card (``policies/grare-<detector>.md``) from a training ``info`` dict.
 
     Keys used (missing ones print "(to be filled in)"): detector, checkpoint, variant, recipe,
     seed, data_dir, suites, frames, scenes, train_frames, val_frames, train_scenes, val_scenes,
     train_candidates, val_candidates, epochs_run, best_epoch, best_val_loss (validation
-    L_quality), best_val_total, train_seconds, parameters, device, test_ap (dict suite -> AP
-    or a number), command, deviations (list of str), config (GraReConfig dict).
+    L_quality), best_val_total, train_seconds, parameters, device, test_ap (dict suite -> AP,
+    dict suite -> order -> AP, or a number), test_ap_command, command, deviations (list of
+    str), config (GraReConfig dict). A ``## Notes`` section already in the card is kept.
     """
     path = Path(path)
     g = info.get
     detector = g("detector", "?")
     ap = g("test_ap")
-    if isinstance(ap, dict) and ap:
+    per_order = isinstance(ap, dict) and ap and all(isinstance(v, dict) for v in ap.values())
+    if per_order:
+        ap_text = "see Test AP below"
+    elif isinstance(ap, dict) and ap:
         ap_text = "; ".join(f"{k} {_fmt(v, 2)}" for k, v in ap.items())
     else:
         ap_text = _fmt(ap, 2)
@@ -210,6 +253,13 @@ def write_model_card(path, info: dict) -> Path:
              "selection by validation L_quality).", "",
              "| Field | Value |", "| --- | --- |"]
     lines += [f"| {k} | {_fmt(v) if not isinstance(v, str) else v} |" for k, v in rows]
+    if per_order:
+        lines += ["", "## Test AP", ""] + _ap_table(ap)
+        if g("test_ap_command"):
+            lines += ["", f"From `{g('test_ap_command')}`."]
+    notes = _notes(path)
+    if notes:
+        lines += ["", "## Notes", "", *notes]
     lines += ["", "## Reproduce", "", "```sh", g("command") or "(to be filled in)", "```", "",
               "## Deviations from the paper", ""]
     lines += [f"- {d}" for d in (g("deviations") or ["(none recorded)"])]

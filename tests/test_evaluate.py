@@ -1,0 +1,62 @@
+"""``grare-sim eval`` end to end on the smoke suite: the JSON figures and the model-card record."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+from grare_sim.cli import build_parser
+from grare_sim.errors import ConfigError
+from grare_sim.rerank.checkpoint import save_checkpoint
+from grare_sim.rerank.config import GraReConfig
+from grare_sim.rerank.model import GraReModel
+
+#: A small untrained network: the test checks the plumbing, not the ranking.
+TINY = dict(feature_dim=32, candidate_hidden=32, point_mlp=(16, 16), local_hidden=32, fusion_hidden=32,
+            object_dim=16, object_point_mlp=(8, 16), dropout=0.0)
+
+
+@pytest.fixture
+def tiny_checkpoint(tmp_path):
+    torch.manual_seed(0)
+    path = save_checkpoint(tmp_path / "grare-antipodal.pt", GraReModel(GraReConfig(**TINY)).eval(),
+                           meta={"variant": "full", "dataset": {"detector": "antipodal", "frames": 8}})
+    path.with_suffix(".md").write_text("# an older card\n\n## Notes\n\nwritten by hand\n\n## Config\n\n{}\n")
+    return path
+
+
+def test_eval_writes_figures_and_records_test_ap_in_the_card(tiny_checkpoint, tmp_path, capsys):
+    out = tmp_path / "eval.json"
+    p = build_parser()
+    args = p.parse_args(["eval", "--suite", "smoke", "--frames", "2", "--orders", "detector,grare,oracle",
+                         "--lams", "0,1", "--checkpoint", str(tiny_checkpoint), "--json", str(out), "--card",
+                         "--quiet"])
+    assert args.func(args) == 0
+    printed = capsys.readouterr().out
+    assert "suite smoke: 2 frames" in printed and "wrote the test AP into" in printed
+    res = json.loads(out.read_text())["suites"][0]
+    assert res["suite"] == "smoke" and res["frames"] == 2 and res["candidates_per_frame"] > 0
+    rows = res["orders"]
+    assert set(rows) == {"detector", "grare", "oracle", "grare@0", "grare@1"}
+    for row in rows.values():
+        assert 0.0 <= row["AP"] <= 100.0 and 0.0 <= row["DS@1"] <= 100.0
+    assert rows["grare@0"]["AP"] == rows["detector"]["AP"]  # lambda 0 is the detector's order
+    assert rows["grare@1"]["AP"] == rows["grare"]["AP"]  # the default lambda is 1
+    assert rows["oracle"]["AP"] >= rows["detector"]["AP"]
+    card = tiny_checkpoint.with_suffix(".md").read_text()
+    assert "## Test AP" in card and "| split | detector | grare | oracle | gap closed |" in card
+    assert f"| smoke | {rows['detector']['AP']:.2f} | {rows['grare']['AP']:.2f} | {rows['oracle']['AP']:.2f} |" in card
+    assert "grare-sim eval --detector antipodal --suite smoke --frames 2" in card
+    assert "## Notes\n\nwritten by hand\n" in card  # hand-written notes survive the rewrite
+    assert "an older card" not in card and "| Detector (frozen) | antipodal |" in card
+
+
+def test_eval_card_needs_the_grare_order(tiny_checkpoint):
+    p = build_parser()
+    args = p.parse_args(["eval", "--suite", "smoke", "--frames", "1", "--orders", "detector,oracle", "--card",
+                         "--checkpoint", str(tiny_checkpoint)])
+    with pytest.raises(ConfigError) as err:
+        args.func(args)
+    assert "add grare to --orders" in str(err.value) and "\n" not in str(err.value)
