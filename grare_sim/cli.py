@@ -93,12 +93,10 @@ def cmd_eval(args) -> int:
 
 def _record_card(args, grare_order, results, average) -> None:
     """Write the measured AP into the model card beside the evaluated checkpoint."""
+    from grare_sim.evaluate import ap_by_split
     from grare_sim.rerank.checkpoint import record_test_ap
 
-    main = [n for n in ("detector", "grare", "oracle", "random") if n in results[0]["orders"]]
-    ap = {r["suite"]: {n: round(r["orders"][n]["AP"], 2) for n in main} for r in results}
-    if average:
-        ap["Average"] = {n: round(average[n]["AP"], 2) for n in main}
+    ap = ap_by_split(results, average)
     cmd = (f"grare-sim eval --detector {args.detector} --suite {args.suite} --frames {args.frames} "
            f"--seed {args.seed} --orders {args.orders} --lam {args.lam:g}")
     if args.checkpoint:

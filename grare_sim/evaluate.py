@@ -98,6 +98,17 @@ def average_over_splits(results: list) -> dict:
     return {n: {"AP": float(np.mean([r["orders"][n]["AP"] for r in results]))} for n in names}
 
 
+def ap_by_split(results: list, average: dict | None = None) -> dict:
+    """split -> order -> AP [%]: detector, grare, oracle, random, then ``grare@lambda`` variants."""
+    first = results[0]["orders"]
+    names = [n for n in ("detector", "grare", "oracle", "random") if n in first]
+    names += [n for n in first if n.startswith("grare@")]  # the lambda sweep, in the order asked
+    out = {r["suite"]: {n: float(r["orders"][n]["AP"]) for n in names} for r in results}
+    if average:
+        out["Average"] = {n: float(average[n]["AP"]) for n in names}
+    return out
+
+
 def write_json(path: str, payload: dict) -> None:
     with open(path, "w") as fh:
         json.dump(payload, fh, indent=2, default=float)

@@ -48,6 +48,7 @@ def test_eval_writes_figures_and_records_test_ap_in_the_card(tiny_checkpoint, tm
     card = tiny_checkpoint.with_suffix(".md").read_text()
     assert "## Test AP" in card and "| split | detector | grare | oracle | gap closed |" in card
     assert f"| smoke | {rows['detector']['AP']:.2f} | {rows['grare']['AP']:.2f} | {rows['oracle']['AP']:.2f} |" in card
+    assert "| split | grare@0 | grare@1 |" in card  # the lambda sweep has its own table
     assert "grare-sim eval --detector antipodal --suite smoke --frames 2" in card
     assert "## Notes\n\nwritten by hand\n" in card  # hand-written notes survive the rewrite
     assert "an older card" not in card and "| Detector (frozen) | antipodal |" in card

@@ -167,7 +167,17 @@ def _fmt(v, digits: int = 4) -> str:
 
 def _ap_table(ap: dict) -> list[str]:
     """Markdown rows: one per split, AP [%] per order, GraRe's share of the detector-to-oracle gap."""
-    orders = list(dict.fromkeys(o for v in ap.values() for o in v))
+    seen = list(dict.fromkeys(o for v in ap.values() for o in v))
+    orders = [o for o in seen if not o.startswith("grare@")]
+    sweep = [o for o in seen if o.startswith("grare@")]
+    rows = _split_rows(ap, orders)
+    if sweep:
+        rows += ["", "GraRe at other fusion weights (lambda; 0 is the detector's order):", ""]
+        rows += _split_rows(ap, sweep)
+    return rows
+
+
+def _split_rows(ap: dict, orders: list) -> list[str]:
     head = ["split", *orders]
     gap = all(o in orders for o in ("detector", "grare", "oracle"))
     if gap:
