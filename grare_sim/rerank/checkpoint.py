@@ -144,7 +144,7 @@ def card_info(path, **extra) -> dict:
     meta = dict(ckpt.get("meta") or {})
     ds = meta.get("dataset") or {}
     recipe = meta.get("recipe") or {}
-    info = {**ds, "checkpoint": str(path), "variant": meta.get("variant", "full"),
+    info = {**ds, "checkpoint": _shown(path), "variant": meta.get("variant", "full"),
             "recipe": recipe.get("name") if isinstance(recipe, dict) else recipe, "seed": meta.get("seed"),
             "data_dir": meta.get("data_dir"), "epochs_run": meta.get("epochs_run", len(meta.get("history", []))),
             "best_epoch": meta.get("epoch"), "best_val_loss": meta.get("best_val_loss"),
@@ -153,6 +153,14 @@ def card_info(path, **extra) -> dict:
             "deviations": meta.get("deviations"), "config": ckpt.get("config"), "test_ap": meta.get("test_ap")}
     info.update(extra)
     return info
+
+
+def _shown(path) -> str:
+    """A checkpoint path as a card shows it: relative to the repository when inside it."""
+    from grare_sim.paths import ROOT
+
+    p = Path(path).resolve()
+    return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(path)
 
 
 def _fmt(v, digits: int = 4) -> str:
