@@ -61,3 +61,20 @@ def test_eval_card_needs_the_grare_order(tiny_checkpoint):
     with pytest.raises(ConfigError) as err:
         args.func(args)
     assert "add grare to --orders" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_shipped_checkpoints_load_and_carry_their_measured_cards():
+    from grare_sim.paths import POLICIES
+    from grare_sim.rerank.checkpoint import checkpoint_meta, load_checkpoint
+    from grare_sim.rerank.model import count_parameters
+
+    shipped = sorted(POLICIES.rglob("*.pt"))
+    assert POLICIES / "grare-antipodal.pt" in shipped
+    for ck in shipped:
+        model, cfg = load_checkpoint(ck)
+        meta = checkpoint_meta(ck)
+        card = ck.with_suffix(".md").read_text()
+        rel = ck.relative_to(POLICIES.parent)
+        assert f"| Checkpoint | {rel} |" in card and f"| Variant | {meta['variant']} |" in card, ck
+        assert f"| Trainable parameters | {count_parameters(model)} |" in card, ck
+        assert "## Test AP" in card and f"--out {rel}" in card, ck  # measured, and reproducible as named
