@@ -209,7 +209,7 @@ class GraReConfig:
 
     # --- variants and serialisation ---------------------------------------
     VARIANTS = ("full", "no_candidate", "no_local", "no_object", "concat", "no_aux", "binary",
-                "random_labels")
+                "random_labels", "random_labels_no_aux")
 
     @classmethod
     def variant(cls, name: str, **overrides) -> "GraReConfig":
@@ -227,6 +227,8 @@ class GraReConfig:
             "no_aux": {"aux_losses": False},
             "binary": {"target": "binary"},
             "random_labels": {"permute_targets": True},
+            # not in the paper: permuted targets with no true auxiliary labels to learn from
+            "random_labels_no_aux": {"permute_targets": True, "aux_losses": False},
         }
         if name not in presets:
             raise unknown("GraRe variant", name, presets)
