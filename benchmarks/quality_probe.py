@@ -39,6 +39,7 @@ def main(argv=None) -> int:
     from grare_sim.detectors.base import make_detector
     from grare_sim.frames import FrameSource, frame_slots
     from grare_sim.rerank.checkpoint import load_checkpoint
+    from grare_sim.rerank.model import quality_targets
     from grare_sim.rerank.predict import predict_quality
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -57,8 +58,7 @@ def main(argv=None) -> int:
         if len(lf.candidates) < 3:
             continue
         for p, model, cfg in models:
-            mu = np.asarray(lf.labels.mu, dtype=np.float64)
-            g = cfg.tau - np.where(np.isfinite(mu) & (mu > 0), mu, cfg.mu_worst)
+            g = quality_targets(lf.labels.mu, cfg.replace(target="continuous")).numpy()
             q = predict_quality(model, cfg, lf.frame, lf.candidates)
             rows[p].append([spearman(q, g), spearman(q, -lf.labels.collision.astype(float)),
                             spearman(q, lf.candidates.scores), float(np.std(q))])

@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 from grare_sim.errors import CheckpointError, GrareSimError
-from grare_sim.paths import POLICIES
+from grare_sim.paths import POLICIES, ROOT
 
 __all__ = ["FORMAT_VERSION", "save_checkpoint", "load_checkpoint", "checkpoint_meta", "default_checkpoint",
            "train_command", "write_model_card", "card_info", "record_test_ap"]
@@ -157,8 +157,6 @@ def card_info(path, **extra) -> dict:
 
 def _shown(path) -> str:
     """A checkpoint path as a card shows it: relative to the repository when inside it."""
-    from grare_sim.paths import ROOT
-
     p = Path(path).resolve()
     return str(p.relative_to(ROOT)) if p.is_relative_to(ROOT) else str(path)
 

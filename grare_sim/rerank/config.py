@@ -25,6 +25,21 @@ TARGETS = ("continuous", "binary")
 CONFIDENCE_NORMS = ("zscore", "raw")
 
 
+#: Ablation variants (paper Table ablation): the config fields each one changes.
+VARIANT_PRESETS = {
+    "full": {},
+    "no_candidate": {"use_candidate": False},
+    "no_local": {"use_local": False},
+    "no_object": {"use_object": False},
+    "concat": {"fusion": "concat", "use_object": False},
+    "no_aux": {"aux_losses": False},
+    "binary": {"target": "binary"},
+    "random_labels": {"permute_targets": True},
+    # not in the paper: permuted targets with no true auxiliary labels to learn from
+    "random_labels_no_aux": {"permute_targets": True, "aux_losses": False},
+}
+
+
 @dataclass(frozen=True, kw_only=True)
 class GraReConfig:
     """All GraRe hyperparameters (lengths in the names' units).
@@ -208,8 +223,7 @@ class GraReConfig:
         return out
 
     # --- variants and serialisation ---------------------------------------
-    VARIANTS = ("full", "no_candidate", "no_local", "no_object", "concat", "no_aux", "binary",
-                "random_labels", "random_labels_no_aux")
+    VARIANTS = tuple(VARIANT_PRESETS)
 
     @classmethod
     def variant(cls, name: str, **overrides) -> "GraReConfig":
@@ -218,21 +232,9 @@ class GraReConfig:
         ``concat`` is the capacity-matched Concat Fusion row, which (per the
         table caption) uses candidate and local features only.
         """
-        presets = {
-            "full": {},
-            "no_candidate": {"use_candidate": False},
-            "no_local": {"use_local": False},
-            "no_object": {"use_object": False},
-            "concat": {"fusion": "concat", "use_object": False},
-            "no_aux": {"aux_losses": False},
-            "binary": {"target": "binary"},
-            "random_labels": {"permute_targets": True},
-            # not in the paper: permuted targets with no true auxiliary labels to learn from
-            "random_labels_no_aux": {"permute_targets": True, "aux_losses": False},
-        }
-        if name not in presets:
-            raise unknown("GraRe variant", name, presets)
-        return cls(**{**presets[name], **overrides})
+        if name not in VARIANT_PRESETS:
+            raise unknown("GraRe variant", name, VARIANT_PRESETS)
+        return cls(**{**VARIANT_PRESETS[name], **overrides})
 
     def replace(self, **changes) -> "GraReConfig":
         return dataclasses.replace(self, **changes)

@@ -83,9 +83,9 @@ class TrainRecipe:
 #:   candidate and epoch), 2-4x that under the observed contention; features 7 ms per frame.
 #: fast = 1600 frames (400 scenes x 4 views, 300 candidates each, ~480 k candidates): data ~14 min,
 #: an epoch ~100 s uncontended, at most 26 epochs ~43 min -> ~53 min uncontended (20 epochs stopped
-#: still improving: best epoch 19 of 20). (The first
-#: fast recipe, 800 frames / 12 epochs, closed 22 % of the detector-to-oracle AP gap on test-novel,
-#: short of the 25 % target: more views of the same scenes and more epochs.)
+#: still improving: best epoch 19 of 20). (The first fast recipe, 800 frames / 12 epochs, closed
+#: 22 % of the detector-to-oracle AP gap on test-novel, short of the 25 % target: more views of the
+#: same scenes and more epochs.)
 RECIPES = {
     "paper": TrainRecipe("paper", max_epochs=40, patience=10, frames=4000),
     "fast": TrainRecipe("fast", max_epochs=26, patience=5, frames=1600),
