@@ -99,6 +99,8 @@ def _record_card(args, grare_order, results, average) -> None:
     ap = ap_by_split(results, average)
     cmd = (f"grare-sim eval --detector {args.detector} --suite {args.suite} --frames {args.frames} "
            f"--seed {args.seed} --orders {args.orders} --lam {args.lam:g}")
+    if args.lams:
+        cmd += f" --lams {args.lams}"
     if args.checkpoint:
         cmd += f" --checkpoint {args.checkpoint}"
     if args.max_candidates:
