@@ -11,7 +11,8 @@ from grare_sim.errors import GrareSimError
 
 def _add_common(p, detector=True, suite="paper10", seed=True):
     if detector:
-        p.add_argument("--detector", default="antipodal", help="frozen grasp detector (default: antipodal)")
+        p.add_argument("--detector", default="antipodal", help="frozen grasp detector: antipodal (built in, default), cgn (optional) "
+                       "or one registered through the grare_sim.detectors entry points")
     if suite is not None:
         p.add_argument("--suite", default=suite, help=f"scene suite from envs/*.toml (default: {suite})")
     if seed:
