@@ -46,6 +46,7 @@ APPROACH_STEPS = 6  # IK points along the straight approach
 PRESHAPE_MARGIN = 0.01  # m of jaw opening beyond the candidate's width during the approach
 APPROACH_CLEARANCE = 0.003  # m: wrist, palm and camera keep this far from the cell on approach and lift
 FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "physics")
+SCORE_QUANTILES = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)  # of the order's scores per cycle, for the figures
 
 
 @dataclass
@@ -79,6 +80,9 @@ class AttemptRecord:
     timings: dict = field(default_factory=dict)  # s: render, detect, order, filter, ik, plan, execute_wall, execute_sim
     label: dict = field(default_factory=dict)  # privileged labels of the executed candidate
     lost_at: str = ""  # for a slip: 'lift', 'transfer' or 'release' (bounced out of the placement bin)
+    # the order's score distribution this cycle (grare_sim.viz.figures): quantiles at SCORE_QUANTILES
+    # and the executed candidate's score (None: nothing executed); recorded only, never read by the loop
+    scores: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -291,6 +295,8 @@ class PickLoop:
             break
         rec.timings.setdefault("ik", t_ik)
         rec.timings.setdefault("plan", t_plan)
+        rec.scores = {"quantiles": np.quantile(scores, SCORE_QUANTILES).tolist(),
+                      "executed": float(scores[rec.executed_slot]) if rec.executed_slot >= 0 else None}
         if rec.executed_slot < 0:
             # every candidate was filtered or failed: the episode cannot go on
             kinds = [r.split(":")[0] for _, r in rec.skipped]
