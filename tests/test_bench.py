@@ -84,7 +84,7 @@ def test_rerun_recording_of_a_small_episode(tmp_path):
     eps = run_bench(cfg, tmp_path, workers=1, progress=False)
     path = eps[0]["rerun"]
     paths = {str(c.entity_path) for c in RrdReader(path).stream().to_chunks()}
-    for entity in ("/camera/rgb", "/camera/depth", "/camera/segmentation", "/world/cloud",
+    for entity in ("/world/camera/rgb", "/world/camera/depth", "/world/camera/segmentation", "/world/cloud",
                    "/world/candidates/detector", "/world/objects/obj0", "/log/attempt", "/metrics/success"):
         assert entity in paths, (entity, sorted(paths))
 
