@@ -26,3 +26,15 @@ def unknown(kind: str, name: object, choices) -> ConfigError:
     choices = sorted(str(c) for c in choices)
     shown = ", ".join(choices[:30]) + (f", ... ({len(choices)} in all)" if len(choices) > 30 else "")
     return ConfigError(f"unknown {kind} {name!r}; valid choices: {shown}")
+
+
+class ActionError(GrareSimError, ValueError):
+    """An env action of the wrong shape or dtype, non-finite, or outside the action space."""
+
+
+class EnvStateError(GrareSimError, RuntimeError):
+    """An env call in the wrong state: step() before reset() or after the episode ended."""
+
+
+class OrderError(GrareSimError, ValueError):
+    """An ordering policy's scores are unusable (wrong length, not numbers, non-finite)."""

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import grare_sim  # noqa: F401
-from grare_sim.errors import ConfigError
+from grare_sim.errors import ActionError, ConfigError, EnvStateError, GrareSimError
 
 KW = dict(suite="smoke", max_candidates=64)
 
@@ -50,10 +50,62 @@ def test_same_seed_same_observations_and_rewards():
 
 
 def test_async_vector_env_runs_two_copies():
-    # spawn: a forked child would inherit this process's GL contexts and torch threads
+    # spawn works too; the default (fork) is tested in test_env_vector.py
     envs = gym.vector.AsyncVectorEnv([lambda: gym.make("grare_sim:GraRePick-v0", **KW)] * 2, context="spawn")
     obs, infos = envs.reset(seed=[0, 1])
     assert obs["rgb"].shape == (2, 480, 640, 3)
     obs, rew, term, trunc, infos = envs.step(np.zeros((2, 64), np.float32))
     assert rew.shape == (2,)
     envs.close()
+
+
+BAD_ACTIONS = [
+    ("shape (63,)", np.zeros(63, np.float32)),
+    ("shape (65,)", np.zeros(65, np.float32)),
+    ("shape (1, 64)", np.zeros((1, 64), np.float32)),
+    ("shape ()", np.float32(0.0)),
+    ("shape (0,)", []),
+    ("dtype bool", np.ones(64, bool)),
+    ("dtype complex128", np.zeros(64, complex)),
+    ("dtype object", np.array([None] * 64)),
+    ("dtype <U1", np.array(["a"] * 64)),
+    ("unreadable", [[0.0], [0.0, 1.0]]),
+    ("non-finite value(s), first nan at slot 3", np.where(np.arange(64) == 3, np.nan, 0.0)),
+    ("non-finite value(s), first inf at slot 0", np.full(64, np.inf, np.float32)),
+    ("non-finite value(s), first -inf at slot 63", np.where(np.arange(64) == 63, -np.inf, 0.0)),
+    ("outside [-1, 1], first 1.5 at slot 0", np.full(64, 1.5)),
+    ("outside [-1, 1], first -1.0000001 at slot 7", np.where(np.arange(64) == 7, -1.0000001, 0.0)),
+    ("outside [-1, 1], first 1e+300 at slot 1", np.where(np.arange(64) == 1, 1e300, 0.0)),
+    ("outside [-1, 1], first 2.0 at slot 0", np.full(64, 2, np.int64)),
+]
+
+
+def test_bad_actions_fail_in_one_line_and_change_nothing():
+    env = gym.make("GraRePick-v0", **KW).unwrapped
+    obs, _ = env.reset(seed=0)
+    for what, action in BAD_ACTIONS:
+        with pytest.raises(ActionError) as err:
+            env.step(action)
+        msg = str(err.value)
+        assert what in msg and "\n" not in msg and "shape (64,)" in msg and "[-1, 1]" in msg, (what, msg)
+        assert isinstance(err.value, GrareSimError) and isinstance(err.value, ValueError)
+        assert env.loop.cycle == 0
+    again = env._obs()
+    assert all(np.array_equal(obs[k], again[k]) for k in obs)
+    # ints and float64 are scores too; the box edges are inside
+    obs, r, term, trunc, info = env.step(np.where(np.arange(64) % 2 == 0, 1, -1).astype(np.int16))
+    assert info["cycle"] == 1 and info["attempt"]["executed_slot"] in (-1, *range(0, 64, 2))
+    env.close()
+
+
+def test_step_before_reset_and_after_the_end_are_one_line_errors():
+    env = gym.make("GraRePick-v0", **KW).unwrapped
+    with pytest.raises(EnvStateError, match=r"^step\(\) called before reset\(\); call reset\(\) first$"):
+        env.step(np.zeros(64, np.float32))
+    env.reset(seed=0)
+    env.loop.done, env.loop.end_reason = True, "bin empty"  # as the loop marks a finished episode
+    with pytest.raises(EnvStateError, match=r"after the episode ended \(bin empty\); call reset\(\)$"):
+        env.step(np.zeros(64, np.float32))
+    env.reset(seed=0)  # a reset starts over
+    assert env.step(np.zeros(64, np.float32))[4]["cycle"] == 1
+    env.close()

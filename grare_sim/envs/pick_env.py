@@ -8,7 +8,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from grare_sim.errors import ConfigError
+from grare_sim.errors import ActionError, ConfigError, EnvStateError
+from grare_sim.sim import forksafe  # noqa: F401  (fork hooks: vector envs fork their workers)
 
 IMAGE_SHAPE = (480, 640)
 
@@ -63,7 +64,14 @@ class GraRePickEnv(gym.Env):
 
     Action:
         Box(-1, 1, (N,)): one score per candidate slot; candidates are tried in
-        descending score (invalid slots are ignored).
+        descending score (ties in slot order; invalid slots are ignored). Any
+        integer or float dtype is taken (compared as float64). An action of
+        another shape (a longer one included), a bool / complex / object /
+        string dtype, NaN or inf, or a value outside [-1, 1] raises
+        :class:`~grare_sim.errors.ActionError` before anything changes: the
+        cycle is not used up and the observation stays the same. ``step()``
+        before ``reset()`` or after the episode ended raises
+        :class:`~grare_sim.errors.EnvStateError`.
 
     Reward:
         1 for an object transferred into the placement bin, else 0.
@@ -152,9 +160,11 @@ class GraRePickEnv(gym.Env):
 
     def step(self, action):
         if self.loop is None:
-            raise RuntimeError("call reset() before step()")
+            raise EnvStateError("step() called before reset(); call reset() first")
+        if self.loop.done:
+            raise EnvStateError(f"step() called after the episode ended ({self.loop.end_reason}); call reset()")
         obs = self.obs_internal
-        scores = np.asarray(action, dtype=np.float64).reshape(-1)[: len(obs.candidates)]
+        scores = self._check_action(action)[: len(obs.candidates)]
         rec = self.loop.attempt(obs, scores, order_seconds=self.order_seconds)
         reward = 1.0 if rec.outcome == "success" else 0.0
         if not self.loop.done:
@@ -174,6 +184,31 @@ class GraRePickEnv(gym.Env):
             self.loop = None
 
     # --- helpers ------------------------------------------------------------
+    def _check_action(self, action) -> np.ndarray:
+        """The action as float64 scores, or ActionError before any state changes."""
+        want = f"an int or float array of shape ({self.n},) with finite values in [-1, 1]"
+        try:
+            a = np.asarray(action)
+        except Exception as exc:  # ragged nested lists and the like
+            raise ActionError(f"action must be {want}; got an unreadable {type(action).__name__} "
+                              f"({type(exc).__name__})") from None
+        if a.dtype.kind not in "iuf":  # bool, complex, object and strings carry no score
+            raise ActionError(f"action must be {want}; got dtype {a.dtype}")
+        if a.shape != (self.n,):
+            raise ActionError(f"action must be {want}; got shape {a.shape}")
+        scores = a.astype(np.float64)  # float64 keeps every given order (float32 could tie)
+        bad = ~np.isfinite(scores)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ActionError(f"action must be {want}; got {int(bad.sum())} non-finite value(s), "
+                              f"first {float(scores[i])} at slot {i}")
+        out = np.abs(scores) > 1.0
+        if out.any():
+            i = int(np.flatnonzero(out)[0])
+            raise ActionError(f"action must be {want}; got {int(out.sum())} value(s) outside [-1, 1], "
+                              f"first {float(scores[i])} at slot {i}")
+        return scores
+
     def _observe(self):
         """Observe, keeping the detector's first ``max_candidates`` rows (labels alike)."""
         obs = self.loop.observe()
