@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from grare_sim.sim import forksafe
 from grare_sim.types import RGBDFrame
 
 WIDTH, HEIGHT = 640, 480
@@ -88,6 +89,7 @@ class WristCamera:
         self.workspace = workspace  # world AABB handed to detectors in frame.meta
         self.K = intrinsics(model, camera, width, height)
         self._renderer = mujoco.Renderer(model, height, width)
+        forksafe.track(self)  # freed before a fork, rebuilt on the next render
         self._option = mujoco.MjvOption()
         # Render only the visual group (2): collision geoms (3) and sites (4) stay hidden.
         self._option.geomgroup[:] = [0, 0, 1, 0, 0, 0]
@@ -107,6 +109,8 @@ class WristCamera:
     def render(self, data, rng: np.random.Generator | None = None, rgb: bool = True,
                segmentation: bool = True) -> RGBDFrame:
         """Render one frame. ``rng`` seeds the depth noise (required if noise is on)."""
+        if self._renderer is None:
+            self._renderer = self._mujoco.Renderer(self.model, self.height, self.width)
         r = self._renderer
         r.update_scene(data, camera=self.cam_id, scene_option=self._option)
         color = r.render().copy() if rgb else np.zeros((self.height, self.width, 3), np.uint8)
@@ -128,5 +132,10 @@ class WristCamera:
         return RGBDFrame(rgb=color, depth=depth, intrinsics=self.K.copy(), T_world_cam=self.pose(data),
                          segmentation=seg, meta={"workspace": self.workspace} if self.workspace else {})
 
-    def close(self) -> None:
-        self._renderer.close()
+    def drop_renderer(self) -> None:
+        """Free the GL renderer; the next render builds a new one."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    close = drop_renderer
