@@ -28,6 +28,7 @@ Build recipe (see :data:`RECIPE`; changing any value rebuilds the cache):
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -405,6 +406,37 @@ def _load_cached(object_id: str, folder: Path, key: str) -> ObjectAsset | None:
         extents=tuple(float(e) for e in meta["extents"]), family=family,
         class_index=CLASS_INDEX[object_id if family == "ycb" else family],
     )
+
+
+# --------------------------------------------------------------------------- in-memory caches
+
+#: Collision meshes kept in memory, least recently used dropped (tens of kB
+#: each; one scene uses at most ten).
+COLLISION_MESH_CACHE_SIZE = 256
+#: Capacity of MuJoCo's process-wide compiler asset cache [MB]. Its default
+#: (500 MB) filled up over random scenes and the process grew by as much;
+#: 64 MB holds a few scenes' meshes. A compiled model is bit for bit the same
+#: from a hit or a miss. Set once on import; ``mujoco.mj_setCacheCapacity``
+#: overrides it.
+MUJOCO_ASSET_CACHE_MB = 64
+
+
+@functools.lru_cache(maxsize=COLLISION_MESH_CACHE_SIZE)
+def collision_mesh(asset: ObjectAsset) -> trimesh.Trimesh:
+    """``asset.collision_mesh()`` from a bounded LRU cache: shared, copy it before changing it."""
+    return asset.collision_mesh()
+
+
+def bound_mujoco_asset_cache(mb: float = MUJOCO_ASSET_CACHE_MB) -> None:
+    """Cap MuJoCo's compiler asset cache at ``mb`` megabytes (0 disables it)."""
+    import mujoco
+
+    get_cache = getattr(mujoco, "mj_getCache", None)  # absent before MuJoCo 3.3
+    if get_cache is not None:
+        mujoco.mj_setCacheCapacity(get_cache(), int(mb * 2**20))
+
+
+bound_mujoco_asset_cache()
 
 
 # --------------------------------------------------------------------------- build pipeline

@@ -98,14 +98,10 @@ class Scene:
         return SceneGeometry(object_meshes=meshes, boxes=static_boxes(self.model, data))
 
 
-_MESH_CACHE: dict = {}
-
-
 def _collision_mesh(asset):
-    key = asset.object_id
-    if key not in _MESH_CACHE:
-        _MESH_CACHE[key] = asset.collision_mesh()
-    return _MESH_CACHE[key]
+    from grare_sim.sim import objects
+
+    return objects.collision_mesh(asset)  # bounded LRU, shared: copy before changing it
 
 
 def static_boxes(model, data) -> list:
