@@ -1,16 +1,17 @@
 """``grare-sim bench``: the paper's closed-loop protocol, paired across orders, resumable.
 
 Every order runs on the same scenes from the same seeds; only the order
-changes. Results live in ``runs/NAME/``: ``config.json`` (the snapshot a
-resumed run must match), ``attempts.jsonl`` and ``episodes.jsonl``
-(append-only; an episode's line is written after its attempts and marks it
-finished), and ``summary.json``. A run killed at any point loses at most the
-episodes in flight.
+changes. Results live in ``runs/NAME/`` (see :mod:`grare_sim.rundir`):
+``config.json`` (the snapshot a resumed run must match), ``attempts.jsonl``
+and ``episodes.jsonl`` (append-only; an episode's line is written after its
+attempts and marks it finished), and ``summary.json``. One process writes a
+run directory at a time (a lock); a run killed at any point loses at most the
+episodes in flight, and resuming repairs what a kill or a damaged disk left.
 """
 
 from __future__ import annotations
 
-import json
+import math
 import os
 import time
 import zlib
@@ -21,9 +22,11 @@ import numpy as np
 
 import grare_sim
 from grare_sim.errors import ConfigError
+from grare_sim.rundir import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RunDir, config_hash, dumps, \
+    write_atomic
 
-CONFIG_FILE, ATTEMPTS_FILE, EPISODES_FILE, SUMMARY_FILE = "config.json", "attempts.jsonl", "episodes.jsonl", \
-    "summary.json"
+__all__ = ["BenchConfig", "run_bench", "load_run", "load_records", "repair_run", "CONFIG_FILE", "ATTEMPTS_FILE",
+           "EPISODES_FILE", "SUMMARY_FILE"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -47,6 +50,39 @@ class BenchConfig:
         d = asdict(self)
         d["orders"], d["scenes"] = list(self.orders), list(self.scenes)
         return d
+
+    def validate(self) -> None:
+        """Every option checked before any file is written (one line each)."""
+        from grare_sim.errors import unknown
+        from grare_sim.ordering import ORDERS
+        from grare_sim.planning.motion import PLANNERS
+        from grare_sim.sim.suites import load_suite
+
+        if not self.orders:
+            raise ConfigError(f"--orders is empty; valid choices: {', '.join(ORDERS)}")
+        for o in self.orders:
+            if o not in ORDERS:
+                raise unknown("order", o, ORDERS)
+        if len(set(self.orders)) != len(self.orders):
+            raise ConfigError(f"--orders lists an order twice: {','.join(self.orders)}")
+        if self.planner not in PLANNERS:
+            raise unknown("planner", self.planner, PLANNERS)
+        if not (isinstance(self.lam, (int, float)) and math.isfinite(self.lam) and 0.0 <= self.lam <= 1.0):
+            raise ConfigError(f"--lam must be a number in [0, 1] (the fusion weight), got {self.lam!r}")
+        for name, v, lo, hi in (("--episodes-per-scene", self.episodes_per_scene, 1, 1000),
+                                ("--max-candidates", self.max_candidates, 1, 1024),
+                                ("--max-cycles", self.max_cycles, 1, 1000)):
+            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+                raise ConfigError(f"{name} must be an integer in {lo}-{hi}, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**31:
+            raise ConfigError(f"--seed must be an integer in 0-{2**31 - 1}, got {self.seed!r}")
+        suite = load_suite(self.suite)
+        if len(set(self.scenes)) != len(self.scenes):
+            raise ConfigError(f"--scenes lists a scene twice: {','.join(map(str, self.scenes))}")
+        for sc in self.scenes:
+            if isinstance(sc, bool) or not isinstance(sc, int) or not 1 <= sc <= suite.num_scenes:
+                raise ConfigError(f"suite {self.suite!r} has no scene {sc!r}; valid scene indices: "
+                                  f"1-{suite.num_scenes}")
 
 
 @dataclass(frozen=True)
@@ -80,9 +116,60 @@ def _worker_init() -> None:
     torch.set_num_threads(1)  # results must not depend on thread scheduling
 
 
+def _pool_worker_init(parent: int) -> None:
+    """A pool worker dies with its parent (a killed bench must not leave episodes running)."""
+    _worker_init()
+    if hasattr(os, "getppid"):
+        try:
+            import ctypes
+            import signal
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
+        except (OSError, AttributeError):
+            pass
+        import threading
+
+        def watch():  # other systems, and a parent that died before prctl took effect
+            while os.getppid() == parent:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, daemon=True, name="grare-sim-parent-watch").start()
+
+
+def _preflight(cfg_dict: dict) -> str | None:
+    """Build the detector and orders as a worker would; the error text, or None."""
+    from grare_sim.errors import GrareSimError
+
+    try:
+        _components(_config(cfg_dict))
+    except GrareSimError as exc:
+        return str(exc)
+    return None
+
+
+def _config(cfg_dict: dict) -> BenchConfig:
+    return BenchConfig(**{**cfg_dict, "orders": tuple(cfg_dict["orders"]), "scenes": tuple(cfg_dict["scenes"])})
+
+
+def _components(cfg: BenchConfig) -> None:
+    """The detector and every order, built once per process."""
+    from grare_sim.detectors.base import make_detector
+    from grare_sim.ordering import make_order
+
+    key = ("detector", cfg.detector, cfg.max_candidates)
+    if key not in _WORKER_CACHE:
+        _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates)
+    for order in cfg.orders:
+        okey = ("order", order, cfg.checkpoint, cfg.lam)
+        if okey not in _WORKER_CACHE:
+            _WORKER_CACHE[okey] = make_order(order, seed=cfg.seed, detector=cfg.detector,
+                                             checkpoint=cfg.checkpoint, lam=cfg.lam)
+
+
 def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
     """Run one episode in physics and return its record (attempts included)."""
-    from grare_sim.detectors.base import make_detector
     from grare_sim.episode import PickLoop
     from grare_sim.ordering import make_order
     from grare_sim.sim import cell as cellmod
@@ -91,15 +178,9 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
     from grare_sim.viz.recorder import make_recorder
 
     t0 = time.perf_counter()
-    key = ("detector", cfg.detector, cfg.max_candidates)
-    if key not in _WORKER_CACHE:
-        _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates)
-    detector = _WORKER_CACHE[key]
-    okey = ("order", task.order, cfg.checkpoint, cfg.lam)
-    if okey not in _WORKER_CACHE:
-        _WORKER_CACHE[okey] = make_order(task.order, seed=cfg.seed, detector=cfg.detector,
-                                         checkpoint=cfg.checkpoint, lam=cfg.lam)
-    policy = _WORKER_CACHE[okey]
+    _components(cfg)
+    detector = _WORKER_CACHE[("detector", cfg.detector, cfg.max_candidates)]
+    policy = _WORKER_CACHE[("order", task.order, cfg.checkpoint, cfg.lam)]
     if hasattr(policy, "rng"):  # the random order restarts from the episode's seed
         policy.rng = np.random.default_rng([cfg.seed, task.scene_index, task.episode])
     sseed = scene_seed(cfg.seed, task.scene_index, task.episode)
@@ -149,122 +230,104 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
 
 def _run_task(args):
     cfg_dict, task, out_dir = args
-    cfg = BenchConfig(**{**cfg_dict, "orders": tuple(cfg_dict["orders"]), "scenes": tuple(cfg_dict["scenes"])})
     try:
-        return run_episode(cfg, task, out_dir)
+        return run_episode(_config(cfg_dict), task, out_dir)
     except Exception as exc:  # a crash in one episode is a recorded outcome, not the end of the run
-        return {"key": task.key, "error": f"{type(exc).__name__}: {exc}", "order": task.order,
+        msg = " ".join(str(exc).split())[:300]
+        return {"key": task.key, "error": f"{type(exc).__name__}: {msg}", "order": task.order,
                 "scene": task.scene_index, "episode": task.episode}
 
 
 # --- results files --------------------------------------------------------------
-def _append(path: Path, rows: list) -> None:
-    # a run killed mid-write leaves a torn last line: start on a fresh line so it stays alone
-    torn = False
-    if path.is_file() and path.stat().st_size:
-        with open(path, "rb") as fh:
-            fh.seek(-1, os.SEEK_END)
-            torn = fh.read(1) != b"\n"
-    with open(path, "a") as fh:
-        if torn:
-            fh.write("\n")
-        for r in rows:
-            fh.write(json.dumps(r, default=float) + "\n")
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def read_jsonl(path: Path) -> list:
-    """Rows of a JSON-lines file; a torn last line (killed mid-write) is skipped."""
-    rows = []
-    if not path.is_file():
-        return rows
-    for line in path.read_text().splitlines():
-        try:
-            rows.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return rows
+def load_records(out: Path):
+    """The checked records of a run directory (:class:`grare_sim.rundir.Records`); never writes."""
+    return RunDir(out).read()
 
 
 def load_run(out: Path) -> tuple[dict, list]:
     """(config dict, finished episodes with their attempts) of a run directory."""
-    cfg_path = out / CONFIG_FILE
-    if not cfg_path.is_file():
-        raise ConfigError(f"{out} is not a bench run directory (no {CONFIG_FILE}); run `grare-sim bench --out {out}`")
-    cfg = json.loads(cfg_path.read_text())
-    episodes = {e["key"]: e for e in read_jsonl(out / EPISODES_FILE) if "error" not in e}
-    attempts: dict = {}
-    for a in read_jsonl(out / ATTEMPTS_FILE):
-        attempts.setdefault(a["episode_key"], {})[a["cycle"]] = a  # a rerun episode overwrites its lines
-    for key, e in episodes.items():
-        e["attempts"] = [attempts.get(key, {})[c] for c in sorted(attempts.get(key, {}))]
-    return cfg, list(episodes.values())
+    recs = load_records(out)
+    return recs.config, recs.episodes
 
 
-def _check_config(out: Path, cfg: BenchConfig) -> None:
-    path = out / CONFIG_FILE
-    new = cfg.to_dict()
-    if path.is_file():
-        old = json.loads(path.read_text())
-        diff = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
-        if diff:
-            k = diff[0]
-            raise ConfigError(f"{out} holds a run with another configuration ({k}: {old.get(k)!r} there, "
-                              f"{new.get(k)!r} now); use a new --out or the same options")
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        tmp.write_text(json.dumps(new, indent=2))
-        tmp.replace(path)
+def repair_run(out: Path) -> tuple:
+    """Rewrite a run directory's records keeping only whole, unique, matching ones: (records, dropped)."""
+    rd = RunDir(out)
+    rd.lock()
+    try:
+        recs = rd.read()
+        return recs, rd.repair(recs)
+    finally:
+        rd.unlock()
 
 
-def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = True) -> list:
-    """Run (or resume) a bench; returns every finished episode."""
+def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = True, log=print) -> list:
+    """Run (or resume) a bench; returns every finished episode as stored.
+
+    Everything is checked before the run directory is touched; then the
+    directory is locked, its records checked (damaged lines are reported with
+    file and line and repaired, see :mod:`grare_sim.rundir`), and only the
+    missing episodes run. Errored episodes are recorded outcomes and are not
+    run again.
+    """
     from tqdm import tqdm
 
-    from grare_sim.ordering import ORDERS
     from grare_sim.sim.suites import load_suite
 
-    for o in cfg.orders:
-        if o not in ORDERS:
-            from grare_sim.errors import unknown
-
-            raise unknown("order", o, ORDERS)
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ConfigError(f"--workers must be an integer of at least 1, got {workers!r}")
+    cfg.validate()
     suite = load_suite(cfg.suite)
-    for s in cfg.scenes:
-        if not 1 <= s <= suite.num_scenes:
-            raise ConfigError(f"suite {cfg.suite!r} has no scene {s}; valid scene indices: 1-{suite.num_scenes}")
-    if "grare" in cfg.orders:  # fail now, not in a worker, when the checkpoint is missing or bad
-        from grare_sim.rerank.checkpoint import default_checkpoint, load_checkpoint
+    err = _preflight(cfg.to_dict())  # fail now, not in every worker (bad checkpoint, unknown detector)
+    if err:
+        raise ConfigError(err)
+    rd = RunDir(out)
+    rd.check_or_write_config(cfg.to_dict())
+    rd.lock()
+    try:
+        return _run_locked(cfg, rd, suite, workers, progress, log, tqdm)
+    finally:
+        rd.unlock()
 
-        load_checkpoint(cfg.checkpoint or default_checkpoint(cfg.detector))
-    from grare_sim.detectors.base import make_detector
 
-    make_detector(cfg.detector, max_candidates=cfg.max_candidates)
-    _check_config(out, cfg)
-    _, done = load_run(out)
-    finished = {e["key"] for e in done}
+def _run_locked(cfg, rd: RunDir, suite, workers, progress, log, tqdm) -> list:
+    out = rd.path
+    h = config_hash(cfg.to_dict())
+    recs = rd.read()
+    if rd.needs_repair(recs):
+        for p in recs.problems[:20]:
+            log(f"grare-sim: {out / p.file}:{p.line}: {p.reason}")
+        if len(recs.problems) > 20:
+            log(f"grare-sim: ... {len(recs.problems) - 20} more damaged records")
+        if recs.in_flight:
+            log(f"grare-sim: {len(recs.in_flight)} attempt line(s) of episodes in flight when the run stopped")
+        n = rd.repair(recs)
+        log(f"grare-sim: repaired {out}: kept {len(recs.episodes) + len(recs.errors)} episodes, moved {n} "
+            f"line(s) to {out / 'rejected.jsonl'}")
+        recs = rd.read()
+    finished = recs.keys
     todo = [t for t in tasks_for(cfg, suite.num_scenes) if t.key not in finished]
-    episodes = list(done)
+    episodes = list(recs.episodes)
+    errors = list(recs.errors)
     bar = tqdm(total=len(todo) + len(finished), initial=len(finished), desc="bench", unit="ep",
                disable=not progress, dynamic_ncols=True)
     args = [(cfg.to_dict(), t, str(out)) for t in todo]
 
     def record(result):
         if "error" in result:
-            _append(out / EPISODES_FILE, [result])
+            rd.append(EPISODES_FILE, [result], h)
+            errors.append(result)
             bar.write(f"episode {result['key']} failed: {result['error']}")
         else:
             atts = [dict(a, episode_key=result["key"]) for a in result.pop("attempts")]
-            _append(out / ATTEMPTS_FILE, atts)
-            _append(out / EPISODES_FILE, [result])
+            rd.append(ATTEMPTS_FILE, atts, h)
+            rd.append(EPISODES_FILE, [result], h)
             result["attempts"] = atts
             episodes.append(result)
         bar.update(1)
         bar.set_postfix_str(_running(episodes, result), refresh=True)
 
-    if workers <= 1:
+    if workers <= 1 or len(args) <= 1:
         _worker_init()
         for a in args:
             bar.set_description(f"bench {a[1].key}")
@@ -273,17 +336,21 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")  # MuJoCo's GL contexts do not survive fork
-        with ctx.Pool(workers, initializer=_worker_init) as pool:
+        with ctx.Pool(min(workers, len(args)), initializer=_pool_worker_init, initargs=(os.getpid(),)) as pool:
+            err = pool.apply(_preflight, (cfg.to_dict(),))
+            if err:
+                raise ConfigError(f"{err} in a worker process (a detector or order registered in a script's "
+                                  f"`if __name__ == '__main__'` block is not seen there: register it in an "
+                                  f"importable module or an entry point, or use --workers 1)")
             for result in pool.imap_unordered(_run_task, args):
                 record(result)
     bar.close()
     from grare_sim.report import summarize_run
 
-    summary = summarize_run(cfg.to_dict(), episodes)
-    tmp = out / (SUMMARY_FILE + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=2, default=float))
-    tmp.replace(out / SUMMARY_FILE)
-    return episodes
+    final = rd.read()
+    summary = summarize_run(cfg.to_dict(), final.episodes, errors=final.errors, skipped=final.skipped())
+    write_atomic(out / SUMMARY_FILE, dumps(summary, indent=2))
+    return final.episodes  # as stored: what a later report reads
 
 
 def _running(episodes: list, last: dict) -> str:

@@ -49,15 +49,40 @@ def _detector(args):
     from grare_sim.detectors.base import make_detector
 
     kw = {}
-    if getattr(args, "max_candidates", None):
+    if getattr(args, "max_candidates", None) is not None:
         kw["max_candidates"] = args.max_candidates
     return make_detector(args.detector, **kw)
+
+
+def _check_eval_args(args) -> None:
+    """Every eval option checked before any work starts (one line each)."""
+    import math
+
+    from grare_sim.errors import ConfigError
+    from grare_sim.sim.suites import list_suites, load_suite
+
+    if args.frames < 1:
+        raise ConfigError(f"--frames must be at least 1 (frames evaluated per suite), got {args.frames}")
+    if args.max_candidates is not None and not 1 <= args.max_candidates <= 1024:
+        raise ConfigError(f"--max-candidates must be in 1-1024, got {args.max_candidates}")
+    if not (math.isfinite(args.lam) and 0.0 <= args.lam <= 1.0):
+        raise ConfigError(f"--lam must be a number in [0, 1] (the fusion weight), got {args.lam}")
+    if not 0 <= args.seed < 2**31:
+        raise ConfigError(f"--seed must be an integer in 0-{2**31 - 1}, got {args.seed}")
+    if args.lams:
+        _float_list(args.lams, "--lams")
+    suites = [x.strip() for x in args.suite.split(",") if x.strip()]
+    if not suites:
+        raise ConfigError(f"--suite is empty; valid choices: {', '.join(list_suites())}")
+    for name in suites:
+        load_suite(name)
 
 
 def cmd_eval(args) -> int:
     from grare_sim.evaluate import average_over_splits, evaluate_suite, format_table, write_json
     from grare_sim.ordering import make_order, parse_orders
 
+    _check_eval_args(args)
     names = parse_orders(args.orders)
     if args.card and "grare" not in names:
         from grare_sim.errors import ConfigError
@@ -70,7 +95,7 @@ def cmd_eval(args) -> int:
         import copy
 
         base = orders.get("grare") or make_order("grare", detector=args.detector, checkpoint=args.checkpoint)
-        for lam in (float(x) for x in args.lams.split(",")):
+        for lam in _float_list(args.lams, "--lams"):
             variant = copy.copy(base)  # shares the model; only the fusion weight differs
             variant.lam = lam
             orders[f"grare@{lam:g}"] = variant
@@ -87,6 +112,10 @@ def cmd_eval(args) -> int:
     if args.json:
         write_json(args.json, payload)
         print(f"wrote {args.json}")
+    if args.plots:
+        from grare_sim.viz.figures import eval_figures
+
+        print("wrote " + ", ".join(str(f) for f in eval_figures(payload, args.plots)))
     if args.card:
         _record_card(args, orders["grare"], results, payload.get("average"))
     return 0
@@ -110,50 +139,93 @@ def _record_card(args, grare_order, results, average) -> None:
     print(f"wrote the test AP into {card}")
 
 
+def _int_list(text: str, option: str) -> tuple:
+    from grare_sim.errors import ConfigError
+
+    try:
+        return tuple(int(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise ConfigError(f"{option} takes a comma list of integers (e.g. 1,2,5), got {text!r}") from None
+
+
+def _float_list(text: str, option: str) -> tuple:
+    from grare_sim.errors import ConfigError
+
+    try:
+        vals = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        vals = ()
+    if not vals or not all(0.0 <= v <= 1.0 for v in vals):  # also rejects nan
+        raise ConfigError(f"{option} takes a comma list of numbers in [0, 1] (e.g. 0,0.5,1), got {text!r}")
+    return vals
+
+
 def cmd_bench(args) -> int:
     import json
     from pathlib import Path
 
-    from grare_sim.bench import BenchConfig, load_run, run_bench
+    from grare_sim.bench import BenchConfig, load_records, repair_run, run_bench
+    from grare_sim.errors import ConfigError
     from grare_sim.ordering import parse_orders
     from grare_sim.report import format_tables, summarize_run, write_plots
+    from grare_sim.rundir import dumps
 
+    if args.repair:
+        if not args.out:
+            raise ConfigError("--repair needs the run directory: --out runs/NAME")
+        recs, dropped = repair_run(Path(args.out))
+        for p in recs.problems + recs.in_flight:
+            print(f"{Path(args.out) / p.file}:{p.line}: {p.reason}")
+        print(f"repaired {args.out}: {len(recs.episodes)} finished and {len(recs.errors)} errored episodes kept, "
+              f"{dropped} line(s) moved to rejected.jsonl")
+        return 0
     if args.episodes_per_scene < 1 or args.workers < 1:
-        from grare_sim.errors import ConfigError
-
         raise ConfigError("--episodes-per-scene and --workers must be at least 1")
     cfg = BenchConfig(detector=args.detector, suite=args.suite, orders=tuple(parse_orders(args.orders)),
                       seed=args.seed, episodes_per_scene=args.episodes_per_scene,
-                      scenes=tuple(int(x) for x in args.scenes.split(",")) if args.scenes else (),
+                      scenes=_int_list(args.scenes, "--scenes") if args.scenes else (),
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
                       checkpoint=args.checkpoint, lam=args.lam, rerun=args.rerun)
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
-    run_bench(cfg, out, workers=args.workers, progress=not args.quiet)
-    cfg_dict, episodes = load_run(out)
-    summary = summarize_run(cfg_dict, episodes)
+    run_bench(cfg, out, workers=args.workers, progress=not args.quiet,
+              log=lambda m: print(m, file=sys.stderr))
+    recs = load_records(out)
+    summary = summarize_run(recs.config, recs.episodes, errors=recs.errors, skipped=recs.skipped())
     print(format_tables(summary))
-    files = write_plots(summary, episodes, out)
-    print(f"results in {out}/ ({', '.join(f.name for f in files)})")
+    files = write_plots(summary, recs.episodes, out) if recs.episodes else []
+    print(f"results in {out}/ ({', '.join(f.name for f in files) or 'no plots: no episode finished'})")
     if args.json:
-        Path(args.json).write_text(json.dumps(summary, indent=2, default=float))
+        Path(args.json).write_text(dumps(summary, indent=2))
         print(f"wrote {args.json}")
-    return 0
+    return 0 if recs.episodes else 1
 
 
 def cmd_report(args) -> int:
     from pathlib import Path
 
-    from grare_sim.bench import load_run
+    from grare_sim.bench import load_records
+    from grare_sim.errors import ConfigError
     from grare_sim.report import format_seed_table, format_tables, summarize_run, write_plots
 
-    runs = [load_run(Path(r)) for r in args.run]
+    runs = [load_records(Path(r)) for r in args.run]
+    if len({(r.config["detector"], r.config["suite"], tuple(r.config["orders"])) for r in runs}) > 1:
+        raise ConfigError("report pools runs of one detector, suite and order list; these differ: "
+                          + ", ".join(f"{p} ({r.config['detector']}, {r.config['suite']}, "
+                                      f"{','.join(r.config['orders'])})" for p, r in zip(args.run, runs)))
     if len(runs) > 1:
-        print(format_seed_table([(cfg, summarize_run(cfg, eps)) for cfg, eps in runs]))
+        print(format_seed_table([(r.config, summarize_run(r.config, r.episodes)) for r in runs]))
         print()
-    cfg = dict(runs[0][0], seed=",".join(str(c["seed"]) for c, _ in runs))
-    episodes = [e for _, eps in runs for e in eps]
-    summary = summarize_run(cfg, episodes)
+    cfg = dict(runs[0].config, seed=",".join(str(r.config["seed"]) for r in runs))
+    episodes = [e for r in runs for e in r.episodes]
+    skipped: dict = {}
+    for r in runs:
+        for k, n in r.skipped().items():
+            skipped[k] = skipped.get(k, 0) + n
+    summary = summarize_run(cfg, episodes, errors=[e for r in runs for e in r.errors], skipped=skipped)
     print(format_tables(summary))
+    if not episodes:
+        print("no plots: no episode finished")
+        return 1
     files = write_plots(summary, episodes, Path(args.run[0]) if len(runs) == 1 else Path(args.plots))
     print("wrote " + ", ".join(str(f) for f in files))
     return 0
@@ -163,11 +235,23 @@ def cmd_view(args) -> int:
     from pathlib import Path
 
     from grare_sim.errors import ConfigError
-    from grare_sim.viz.recorder import view
+    from grare_sim.viz.viewer import combine_scene, view
 
-    if not Path(args.file).is_file():
-        raise ConfigError(f"no such recording {args.file!r}; bench --rerun writes them under runs/NAME/rerun/")
-    view(args.file)
+    target = Path(args.target)
+    if target.is_dir():
+        if args.scene is None:
+            raise ConfigError(f"{target} is a run directory: name the scene to open with --scene N "
+                              f"(or pass one .rrd file from {target}/rerun/)")
+        path = combine_scene(target, args.scene, args.episode)
+        print(f"wrote {path} (every order's episode of scene {args.scene}, side by side)")
+        view(path)
+        return 0
+    if not target.is_file():
+        raise ConfigError(f"no such recording or run directory {args.target!r}; "
+                          f"bench --rerun writes them under runs/NAME/rerun/")
+    if args.scene is not None:
+        raise ConfigError("--scene needs a run directory, not a .rrd file")
+    view(target)
     return 0
 
 
@@ -202,6 +286,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
     e.add_argument("--card", action="store_true",
                    help="write the measured AP into the checkpoint's model card (needs grare in --orders)")
+    e.add_argument("--plots", default=None, help="write the figures (ranking curves, AP@mu, per-scene AP gain, "
+                   "lambda sweep) into this folder")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_eval)
 
@@ -221,6 +307,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget (default 300)")
     b.add_argument("--no-noise", action="store_true", help="exact depth (no D435 noise model)")
     b.add_argument("--rerun", action="store_true", help="write one Rerun .rrd per episode under the run dir")
+    b.add_argument("--repair", action="store_true", help="only check and repair the run directory --out: keep "
+                   "whole, unique, matching records, move the rest to rejected.jsonl (resuming does this too)")
     b.add_argument("--quiet", action="store_true", help="no progress bar")
     b.set_defaults(func=cmd_bench)
 
@@ -229,8 +317,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--plots", default=".", help="where pooled plots go when several runs are given")
     r.set_defaults(func=cmd_report)
 
-    v = sub.add_parser("view", help="open an episode's .rrd in the Rerun viewer")
-    v.add_argument("file", help="a .rrd file written by bench --rerun")
+    v = sub.add_parser("view", help="open an episode's .rrd, or every order's episode of one scene of a run, "
+                       "in the Rerun viewer")
+    v.add_argument("target", help="a .rrd file written by bench --rerun, or a run directory (with --scene)")
+    v.add_argument("--scene", type=int, default=None, help="run directory: the 1-based scene whose episodes "
+                   "(one per order) open side by side")
+    v.add_argument("--episode", type=int, default=0, help="run directory: which episode of the scene (default 0)")
     v.set_defaults(func=cmd_view)
     return p
 

@@ -16,6 +16,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from grare_sim import gripper as gspec
+from grare_sim.errors import OrderError
 from grare_sim.planning.executor import Executor, PhysicsError
 from grare_sim.sim import cell as cellmod
 from grare_sim.sim import robot
@@ -71,6 +72,7 @@ class AttemptRecord:
     object: int = -1  # object index grasped (-1: none)
     num_candidates: int = 0
     num_filtered: int = 0  # removed by the observed-cloud collision filter
+    rejected: dict = field(default_factory=dict)  # detector rows dropped as unusable, counted by reason
     skipped: list = field(default_factory=list)  # (slot, reason) of candidates passed over
     plans: int = 0  # planner queries
     failed_plans: int = 0
@@ -206,13 +208,22 @@ class PickLoop:
 
     # --- one cycle --------------------------------------------------------
     def attempt(self, obs: Observation, scores: np.ndarray, order_seconds: float = 0.0) -> AttemptRecord:
-        """Try candidates in descending ``scores`` until one is executed."""
+        """Try candidates in descending ``scores`` until one is executed.
+
+        Raises:
+            OrderError: ``scores`` is not one finite number per candidate (checked
+                before any state changes).
+        """
         from grare_sim.planning.cloud_filter import gripper_collides
         from grare_sim.planning.motion import CollisionChecker, MotionPlanner
 
+        if self.done:
+            raise OrderError(f"the episode has ended ({self.end_reason}); start a new one")
+        scores = check_scores(scores, len(obs.candidates))
         self.cycle += 1
         cands = obs.candidates
-        rec = AttemptRecord(cycle=self.cycle, outcome="no_candidate", num_candidates=len(cands))
+        rec = AttemptRecord(cycle=self.cycle, outcome="no_candidate", num_candidates=len(cands),
+                            rejected=dict(obs.detector_reasons))
         rec.timings = dict(obs.timings, order=order_seconds)
         if obs.objects_in_bin:
             self.empty_streak = 0
@@ -224,7 +235,6 @@ class PickLoop:
             rec.outcome = "no_candidate" if len(cands) == 0 else "bin_empty"
             self._after_cycle(rec, before)
             return rec
-        scores = np.asarray(scores, dtype=np.float64)
         order = np.argsort(-scores, kind="stable")
         rank_order = np.empty(len(cands), dtype=np.int64)
         rank_order[order] = np.arange(len(cands))
@@ -458,6 +468,22 @@ class PickLoop:
 
     def close(self) -> None:
         self.camera.close()
+
+
+def check_scores(scores, n: int) -> np.ndarray:
+    """``scores`` as a float64 vector of one finite score per candidate, or one OrderError line."""
+    try:
+        arr = np.asarray(scores)
+    except Exception:
+        arr = None
+    if arr is None or arr.dtype.kind not in "biuf" or arr.shape != (n,):
+        what = "not numbers" if arr is None or arr.dtype.kind not in "biuf" else f"shape {arr.shape}"
+        raise OrderError(f"an order must give one number per candidate, shape ({n},); got {what}")
+    arr = arr.astype(np.float64)
+    if not np.all(np.isfinite(arr)):
+        raise OrderError(f"an order gave {int((~np.isfinite(arr)).sum())} non-finite score(s) of {n}; "
+                         f"scores must be finite numbers")
+    return arr
 
 
 def _inside_xy(points: np.ndarray, region, margin: float) -> bool:

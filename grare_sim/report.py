@@ -7,32 +7,73 @@ from pathlib import Path
 import numpy as np
 
 import grare_sim
-from grare_sim.metrics import LATENCY_PARTS, cleared, executed, successes, summarize
+from grare_sim.metrics import LATENCY_PARTS, cleared, executed, max_consecutive_failures, successes, summarize
 
 DIFFICULTIES = ("easy", "medium", "hard")
 
 
-def summarize_run(cfg: dict, episodes: list) -> dict:
-    """Every figure of the run, per order and per scene, plus the configuration."""
+def summarize_run(cfg: dict, episodes: list, errors: list | None = None, skipped: dict | None = None) -> dict:
+    """Every figure of the run, per order and per scene, the paired statistics, plus the configuration.
+
+    ``errors`` (episodes that raised) are counted per order; the paired
+    statistics use only scene-episodes that finished under every order.
+    ``skipped`` counts records the reader left out, by reason.
+    """
     orders = list(cfg["orders"])
-    out = {"version": grare_sim.__version__, "config": cfg, "orders": {}, "scenes": {}}
+    errors = list(errors or [])
+    out = {"version": grare_sim.__version__, "config": cfg, "orders": {}, "scenes": {},
+           "errors": {o: sum(e["order"] == o for e in errors) for o in orders},
+           "error_messages": sorted({e.get("error", "") for e in errors})[:10],
+           "skipped_records": dict(skipped or {})}
     for o in orders:
         eps = [e for e in episodes if e["order"] == o]
         out["orders"][o] = summarize(eps) if eps else None
     for e in sorted(episodes, key=lambda e: (e["scene"], e["episode"], e["order"])):
         sc = out["scenes"].setdefault(str(e["scene"]), {"difficulty": e["difficulty"], "orders": {}})
         row = sc["orders"].setdefault(e["order"], {"episodes": 0, "attempts": 0, "successes": 0, "cleared": 0,
-                                                   "objects_total": 0, "objects_placed": 0})
+                                                   "objects_total": 0, "objects_placed": 0, "MCF": 0})
         row["episodes"] += 1
         row["attempts"] += len(executed(e["attempts"]))
         row["successes"] += successes(e["attempts"])
         row["cleared"] += int(cleared(e))
         row["objects_total"] += e["objects_total"]
         row["objects_placed"] += e["objects_placed"]
+        row["MCF"] = max(row["MCF"], max_consecutive_failures(e["attempts"]))
     for sc in out["scenes"].values():
         for row in sc["orders"].values():
             row["GSR"] = 100.0 * row["successes"] / row["attempts"] if row["attempts"] else float("nan")
             row["CR"] = 100.0 * row["cleared"] / row["episodes"]
+    out["paired"] = paired_stats(orders, episodes, errors, seed=int(str(cfg.get("seed", 0)).split(",")[0]))
+    return out
+
+
+def _unit(e: dict) -> tuple:
+    """A scene-episode: the same scene drawn from the same seed under every order."""
+    return (e.get("scene_seed"), e["scene"], e["episode"]) if "scene_seed" in e else (e["scene"], e["episode"])
+
+
+def paired_stats(orders: list, episodes: list, errors: list, seed: int = 0) -> dict:
+    """Each order against the detector order: paired bootstrap over scene-episodes of GSR, CR and MCF."""
+    from grare_sim.stats import paired_bootstrap
+
+    if "detector" not in orders or len(orders) < 2:
+        return {}
+    by = {o: {} for o in orders}
+    for e in episodes:
+        exe = executed(e["attempts"])
+        by[e["order"]][_unit(e)] = {
+            "GSR": 100.0 * successes(e["attempts"]) / len(exe) if exe else float("nan"),
+            "CR": 100.0 * cleared(e), "MCF": float(max_consecutive_failures(e["attempts"]))}
+    units = set().union(*(by[o].keys() for o in orders)) | {_unit(e) for e in errors}
+    common = sorted((u for u in units if all(u in by[o] for o in orders)), key=str)
+    out = {"units": len(common), "excluded": len(units) - len(common)}
+    for o in orders:
+        if o == "detector":
+            continue
+        out[o] = {}
+        for m in ("GSR", "CR", "MCF"):
+            d = [by[o][u][m] - by["detector"][u][m] for u in common]
+            out[o][m] = paired_bootstrap(d, seed=seed)
     return out
 
 
@@ -40,9 +81,26 @@ def _pair(summary: dict, key, fmt="{:.1f}") -> str:
     vals = []
     for o in summary["config"]["orders"]:
         s = summary["orders"].get(o)
-        v = key(s) if s else float("nan")
-        vals.append(fmt.format(v))
+        v = key(s) if s else None
+        vals.append("-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else fmt.format(v))
     return " / ".join(vals)
+
+
+def format_paired(summary: dict) -> list:
+    """Lines of the paired comparison against the detector order."""
+    from grare_sim.stats import format_interval
+
+    p = summary.get("paired") or {}
+    if not p:
+        return []
+    L = ["", f"Paired against the detector order (bootstrap over {p['units']} scene-episodes, 10,000 resamples; "
+             f"{p['excluded']} excluded: not finished under every order)"]
+    for o, ms in p.items():
+        if not isinstance(ms, dict):
+            continue
+        for m, unit in (("GSR", " pts"), ("CR", " pts"), ("MCF", "")):
+            L.append(f"  {o:<10} {m:<4} {format_interval(ms[m], unit)}")
+    return L
 
 
 def _stat(s: dict) -> str:
@@ -59,6 +117,18 @@ def format_tables(summary: dict) -> str:
     L.append(f"{'Detector':<12}{'GSR %':>18}{'CR %':>18}{'MCF':>12}{'LAT s':>16}")
     L.append(f"{cfg['detector']:<12}{_pair(summary, lambda s: s['GSR']):>18}{_pair(summary, lambda s: s['CR']):>18}"
              f"{_pair(summary, lambda s: s['MCF'], '{:d}'):>12}{_pair(summary, lambda s: s['LAT'], '{:.2f}'):>16}")
+    L.append(f"MCF is the longest failure run of any scene-episode; mean over scene-episodes "
+             f"{_pair(summary, lambda s: s['MCF_mean'], '{:.1f}')}")
+    errs = summary.get("errors") or {}
+    if any(errs.values()):
+        L.append("Errored episodes (counted, not in the figures above): "
+                 + ", ".join(f"{o} {errs.get(o, 0)}" for o in orders))
+        L += [f"  {m}" for m in summary.get("error_messages", [])]
+    skipped = summary.get("skipped_records") or {}
+    if skipped:
+        L.append("Records skipped when reading the run directory: "
+                 + ", ".join(f"{n} {k}" for k, n in sorted(skipped.items())))
+    L += format_paired(summary)
     L += ["", "Successes / attempts and cleared / total episodes"]
     for o in orders:
         s = summary["orders"].get(o)

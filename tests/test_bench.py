@@ -108,4 +108,6 @@ def test_plots_go_to_a_new_folder(one_worker_run, tmp_path):
     src, _ = one_worker_run
     cfg, eps = load_run(src)
     files = write_plots(summarize_run(cfg, eps), eps, tmp_path / "pooled" / "plots")
-    assert len(files) == 3 and all(Path(p).is_file() for p in files)
+    names = {Path(p).name for p in files}
+    assert {"completion_matrix.png", "rank_scatter.png", "difficulty.png"} <= names
+    assert all(Path(p).is_file() and Path(p).stat().st_size for p in files)

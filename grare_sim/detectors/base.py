@@ -34,6 +34,7 @@ ENTRY_POINT_GROUP = "grare_sim.detectors"
 #: Tolerances of :func:`validate_candidates`.
 ORTHONORMAL_TOL = 1e-4  # max |R R^T - I| entry
 WIDTH_TOL = 1e-3  # widths in (MAX_WIDTH, MAX_WIDTH + tol] are clipped, beyond rejected [m]
+MIN_WIDTH = 1e-3  # m: a narrower grasp closes on nothing (every built-in detector adds a jaw margin)
 
 
 @runtime_checkable
@@ -131,9 +132,9 @@ def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[s
     * ``"nonfinite"``: NaN/inf in rotation, translation, width, height, depth
       or score;
     * ``"non_orthonormal"``: ``max |R R^T - I| > 1e-4`` or ``det R < 0``;
-    * ``"width_out_of_range"``: width ``< -1e-3`` or ``> MAX_WIDTH + 1e-3``.
+    * ``"width_out_of_range"``: width ``< MIN_WIDTH`` (1 mm) or ``> MAX_WIDTH + 1e-3``.
 
-    Widths within 1 mm outside ``[0, MAX_WIDTH]`` are clipped, not rejected.
+    Widths up to 1 mm beyond ``MAX_WIDTH`` are clipped, not rejected.
     An empty set is valid. The detector order of the kept rows is preserved.
     """
     k = len(cands)
@@ -152,7 +153,7 @@ def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[s
     ok &= ortho
 
     w = np.where(finite, cands.widths, 0.0)
-    wide = ok & ((w < -WIDTH_TOL) | (w > MAX_WIDTH + WIDTH_TOL))
+    wide = ok & ((w < MIN_WIDTH) | (w > MAX_WIDTH + WIDTH_TOL))
     ok &= ~wide
 
     for key, mask in (("nonfinite", ~finite), ("non_orthonormal", bad_rot), ("width_out_of_range", wide)):

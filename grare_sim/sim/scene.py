@@ -161,8 +161,32 @@ def _load_part(path):
     return trimesh.load(path, force="mesh", process=False)
 
 
+class _NoPackedLayout(ConfigError):
+    """A packed draw whose objects fit by area but not side by side."""
+
+
+LAYOUT_REDRAWS = 8
+
+
 def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool = False) -> Scene:
-    """Compile the scene of ``recipe`` and settle its objects in physics."""
+    """Compile the scene of ``recipe`` and settle its objects in physics.
+
+    A packed draw that no layout can place is replaced by the recipe's next
+    draw from the same seed stream (``recipe.draw`` counts them), so every
+    (suite, index, seed) gives a scene.
+    """
+    from grare_sim.sim.suites import recipe as draw_recipe
+
+    for _ in range(LAYOUT_REDRAWS):
+        try:
+            return _build_scene(recipe, use_cache=use_cache, progress=progress)
+        except _NoPackedLayout:
+            recipe = draw_recipe(recipe.suite, recipe.index, recipe.seed, skip=recipe.draw + 1)
+    raise ConfigError(f"scene {recipe.suite}/{recipe.index} seed {recipe.seed}: no side-by-side layout in "
+                      f"{LAYOUT_REDRAWS} draws; use mode 'pile' or fewer objects")
+
+
+def _build_scene(recipe: SceneRecipe, *, use_cache: bool, progress: bool) -> Scene:
     from grare_sim.sim import objects
 
     assets = [objects.get_object(o, progress=progress) for o in recipe.object_ids]
@@ -194,7 +218,7 @@ def _cache_key(recipe: SceneRecipe, assets) -> str:
 
     cell = hashlib.sha1(cellmod.CELL_XML.read_bytes()).hexdigest()  # the bin's shape decides where objects rest
     blob = json.dumps([SETTLE_VERSION, mujoco.__version__, recipe.suite, recipe.index, recipe.seed, recipe.mode,
-                       list(recipe.object_ids), [a.mass for a in assets], cell])
+                       list(recipe.object_ids), [a.mass for a in assets], cell] + ([recipe.draw] if recipe.draw else []))
     return f"{recipe.suite}-{recipe.index}-{recipe.seed}-" + hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
@@ -353,7 +377,7 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
         if recipe.mode == "packed":
             layout = _packed_layout(scene, rng)
             if layout is None:
-                raise ConfigError(
+                raise _NoPackedLayout(
                     f"scene {recipe.suite}/{recipe.index}: {n} objects do not fit side by side in the "
                     f"{x1 - x0:.2f} x {y1 - y0:.2f} m grasping bin; use mode 'pile' or fewer objects")
             for i, pos, R in layout:

@@ -77,6 +77,7 @@ class SceneRecipe:
     mode: str
     split: str
     object_ids: tuple[str, ...]
+    draw: int = 0  # feasible draws skipped before this one (a packed layout that could not be placed)
 
 
 def list_suites() -> list[str]:
@@ -205,10 +206,19 @@ def _draw_objects(suite: Suite, pool: list, count: int, mode: str, rng: np.rando
     return chosen if len(chosen) == count else None
 
 
-def recipe(suite_name: str, index: int, seed: int = 0) -> SceneRecipe:
-    """Draw the scene recipe for (suite, 1-based index, seed)."""
+REDRAWS = 32  # further draws from the same stream before a group is declared impossible
+
+
+def recipe(suite_name: str, index: int, seed: int = 0, *, skip: int = 0) -> SceneRecipe:
+    """Draw the scene recipe for (suite, 1-based index, seed).
+
+    A draw that cannot be packed is followed by the next draw of the same
+    generator, so every (suite, index, seed) gives a scene. ``skip`` passes
+    over that many feasible draws; the scene builder uses it when the objects
+    of a draw fit by area but no side-by-side layout places them.
+    """
     suite = load_suite(suite_name)
-    if not isinstance(index, (int, np.integer)) or not 1 <= index <= suite.num_scenes:
+    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or not 1 <= index <= suite.num_scenes:
         raise ConfigError(f"suite {suite.name!r} has no scene {index!r}; valid scene indices: 1-{suite.num_scenes}")
     group = suite.group(int(index))
     rng = scene_rng(suite.name, int(index), seed)
@@ -221,10 +231,18 @@ def recipe(suite_name: str, index: int, seed: int = 0) -> SceneRecipe:
     if chosen is None and group.mode == "mixed":
         mode = "pile"  # a mixed group falls back to a pile when the draw cannot lie side by side
         chosen = _draw_objects(suite, pool, count, mode, rng)
-    if chosen is None:
-        raise ConfigError(f"suite {suite.name!r} scene {index}: {count} objects do not fit side by side in the "
-                          f"grasping bin (packed mode); use mode 'pile' or fewer objects")
+    found = 0 if chosen is not None else -1
+    for _ in range(REDRAWS + skip):
+        if found == skip:
+            break
+        chosen = _draw_objects(suite, pool, count, mode, rng)
+        found += chosen is not None
+    if found != skip:
+        raise ConfigError(f"suite {suite.name!r} scene {index}: {count} objects never fit side by side in the "
+                          f"grasping bin ({mode} mode, {REDRAWS} draws); use mode 'pile' or fewer objects")
     return SceneRecipe(
         suite=suite.name, index=int(index), seed=int(seed), difficulty=group.difficulty, mode=mode,
-        split=suite.split, object_ids=tuple(chosen),
+        split=suite.split, object_ids=tuple(chosen), draw=int(skip),
     )
+
+

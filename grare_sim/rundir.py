@@ -1,0 +1,273 @@
+"""A bench run directory: its config, an exclusive lock, and records that are checked on read.
+
+``config.json`` is the snapshot a resumed run must match; every record in
+``attempts.jsonl`` and ``episodes.jsonl`` carries the config's hash (``run``).
+Reading never drops a line silently: each damaged, foreign, duplicate or
+incomplete record is a :class:`Problem` naming its file and line, and
+:meth:`RunDir.repair` rewrites both files atomically with only whole, unique,
+matching records, moving the rest to ``rejected.jsonl`` so nothing is lost.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from grare_sim.errors import ConfigError
+
+CONFIG_FILE, ATTEMPTS_FILE, EPISODES_FILE, SUMMARY_FILE = "config.json", "attempts.jsonl", "episodes.jsonl", \
+    "summary.json"
+REJECTED_FILE, LOCK_FILE = "rejected.jsonl", ".lock"
+
+
+def config_hash(cfg: dict) -> str:
+    return hashlib.sha1(json.dumps(cfg, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def strict(obj):
+    """``obj`` with every non-finite float as None: strict JSON readers reject NaN and Infinity."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict(v) for v in obj]
+    if hasattr(obj, "item") and getattr(obj, "ndim", None) == 0:  # numpy scalars
+        return strict(obj.item())
+    if hasattr(obj, "tolist"):
+        return strict(obj.tolist())
+    return obj
+
+
+def dumps(obj, **kw) -> str:
+    return json.dumps(strict(obj), allow_nan=False, **kw)
+
+
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    tmp.replace(path)
+
+
+@dataclass(frozen=True)
+class Problem:
+    file: str
+    line: int
+    reason: str
+    text: str = ""
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}: {self.reason}"
+
+
+@dataclass
+class Records:
+    """What a run directory holds, checked."""
+
+    config: dict
+    episodes: list  # finished episodes (attempts attached), file order
+    errors: list  # episodes that raised: recorded outcomes, counted in every table
+    problems: list = field(default_factory=list)  # damaged, foreign, duplicate, incomplete records
+    in_flight: list = field(default_factory=list)  # attempt lines of episodes a stopped run had not finished
+    keep: dict = field(default_factory=dict)  # file name -> the raw lines a repair keeps
+
+    @property
+    def keys(self) -> set:
+        return {e["key"] for e in self.episodes} | {e["key"] for e in self.errors}
+
+    def skipped(self) -> dict:
+        """Counts of records left out, by reason (summaries print them)."""
+        out: dict = {}
+        for p in self.problems:
+            kind = p.reason.split(":")[0]
+            out[kind] = out.get(kind, 0) + 1
+        if self.in_flight:
+            out["attempt of an unfinished episode"] = len(self.in_flight)
+        return out
+
+
+def _parse_lines(path: Path, cfg_hash: str, required: tuple) -> tuple[list, list]:
+    """(kept (line number, raw, record), problems) of one JSON-lines file."""
+    rows, problems = [], []
+    if not path.is_file():
+        return rows, problems
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    torn_last = bool(lines) and lines[-1] != b""
+    if not torn_last:
+        lines = lines[:-1]
+    for i, raw in enumerate(lines, start=1):
+        text = raw.decode("utf-8", errors="replace")
+        if not text.strip():
+            continue
+        try:
+            rec = json.loads(text)
+        except json.JSONDecodeError:
+            why = "torn last line (a write cut short)" if torn_last and i == len(lines) else "damaged: not valid JSON"
+            problems.append(Problem(path.name, i, why, text))
+            continue
+        if not isinstance(rec, dict) or any(k not in rec for k in required):
+            problems.append(Problem(path.name, i, f"damaged: not a record (needs {', '.join(required)})", text))
+            continue
+        if rec.get("run", cfg_hash) != cfg_hash:  # records of older versions carry no hash
+            problems.append(Problem(path.name, i, f"foreign: written under another configuration "
+                                                  f"(hash {rec['run']}, this run {cfg_hash})", text))
+            continue
+        rows.append((i, text, rec))
+    return rows, problems
+
+
+class RunDir:
+    """One run directory. ``lock()`` before writing; reading needs no lock."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+        self._lock_fh = None
+
+    # --- config --------------------------------------------------------------
+    def read_config(self) -> dict:
+        p = self.path / CONFIG_FILE
+        if not p.is_file():
+            if self.has_records():
+                raise ConfigError(f"{self.path} holds records but no {CONFIG_FILE}: refusing to adopt them "
+                                  f"under a new configuration; restore {CONFIG_FILE} or use a new --out")
+            raise ConfigError(f"{self.path} is not a bench run directory (no {CONFIG_FILE}); "
+                              f"run `grare-sim bench --out {self.path}`")
+        try:
+            cfg = json.loads(p.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{p} is damaged ({exc.__class__.__name__}: not valid JSON); "
+                              f"restore it or use a new --out") from None
+        if not isinstance(cfg, dict) or not {"detector", "suite", "orders", "seed"} <= set(cfg):
+            raise ConfigError(f"{p} is not a bench configuration (an object with detector, suite, orders, seed); "
+                              f"restore it or use a new --out")
+        return cfg
+
+    def has_records(self) -> bool:
+        return any((self.path / f).is_file() and (self.path / f).stat().st_size
+                   for f in (ATTEMPTS_FILE, EPISODES_FILE))
+
+    def check_or_write_config(self, new: dict) -> None:
+        """A new directory gets ``new``; an existing run must have been made with the same options."""
+        if (self.path / CONFIG_FILE).is_file() or self.has_records():
+            old = self.read_config()
+            diff = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
+            if diff:
+                k = diff[0]
+                raise ConfigError(f"{self.path} holds a run with another configuration ({k}: {old.get(k)!r} there, "
+                                  f"{new.get(k)!r} now); use a new --out or the same options")
+            return
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.path / CONFIG_FILE, json.dumps(new, indent=2))
+
+    # --- lock ------------------------------------------------------------------
+    def lock(self) -> None:
+        """Hold the directory exclusively until :meth:`unlock` or process exit (kill -9 included)."""
+        self.path.mkdir(parents=True, exist_ok=True)
+        fh = open(self.path / LOCK_FILE, "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "unknown"
+            fh.close()
+            raise ConfigError(f"{self.path} is in use by another grare-sim process (PID {holder}); wait for it "
+                              f"to finish or use another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(str(os.getpid()))
+        fh.flush()
+        self._lock_fh = fh
+
+    def unlock(self) -> None:
+        if self._lock_fh is not None:
+            self._lock_fh.close()  # closing releases the flock
+            self._lock_fh = None
+
+    # --- records -----------------------------------------------------------------
+    def read(self) -> Records:
+        cfg = self.read_config()
+        h = config_hash(cfg)
+        ep_rows, problems = _parse_lines(self.path / EPISODES_FILE, h, ("key", "order", "scene", "episode"))
+        at_rows, at_problems = _parse_lines(self.path / ATTEMPTS_FILE, h, ("episode_key", "cycle"))
+        problems += at_problems
+        first_ep: dict = {}
+        for i, text, rec in ep_rows:
+            if rec["key"] in first_ep:
+                problems.append(Problem(EPISODES_FILE, i, f"duplicate: episode {rec['key']} already on line "
+                                                          f"{first_ep[rec['key']][0]}", text))
+            else:
+                first_ep[rec["key"]] = (i, text, rec)
+        by_key: dict = {}
+        for i, text, rec in at_rows:
+            cycles = by_key.setdefault(rec["episode_key"], {})
+            if rec["cycle"] in cycles:
+                problems.append(Problem(ATTEMPTS_FILE, i, f"duplicate: cycle {rec['cycle']} of {rec['episode_key']} "
+                                                          f"already on line {cycles[rec['cycle']][0]}", text))
+            else:
+                cycles[rec["cycle"]] = (i, text, rec)
+        episodes, errors, keep_ep, keep_at = [], [], [], []
+        for key, (i, text, rec) in first_ep.items():
+            cycles = by_key.pop(key, {})
+            if "error" in rec:
+                errors.append(rec)
+                keep_ep.append((i, text))
+                problems += [Problem(ATTEMPTS_FILE, j, f"incomplete: attempt of errored episode {key}", t)
+                             for j, t, _ in cycles.values()]
+                continue
+            want = rec.get("cycles", len(cycles))
+            if sorted(cycles) != list(range(1, want + 1)):
+                problems.append(Problem(EPISODES_FILE, i, f"incomplete: episode {key} has {len(cycles)} of its "
+                                                          f"{want} attempt lines; it runs again", text))
+                problems += [Problem(ATTEMPTS_FILE, j, f"incomplete: attempt of episode {key} (line {i})", t)
+                             for j, t, _ in cycles.values()]
+                continue
+            rec = dict(rec, attempts=[cycles[c][2] for c in sorted(cycles)])
+            episodes.append(rec)
+            keep_ep.append((i, text))
+            keep_at += [(cycles[c][0], cycles[c][1]) for c in sorted(cycles)]
+        in_flight = [Problem(ATTEMPTS_FILE, i, f"in flight: attempt of unfinished episode {key}", t)
+                     for key, cycles in by_key.items() for i, t, _ in cycles.values()]
+        keep = {EPISODES_FILE: [t for _, t in sorted(keep_ep)], ATTEMPTS_FILE: [t for _, t in sorted(keep_at)]}
+        problems.sort(key=lambda p: (p.file, p.line))
+        return Records(cfg, episodes, errors, problems, in_flight, keep)
+
+    def needs_repair(self, recs: Records) -> bool:
+        return bool(recs.problems or recs.in_flight)
+
+    def repair(self, recs: Records) -> int:
+        """Rewrite both record files with the kept lines; dropped lines go to rejected.jsonl. Needs the lock."""
+        dropped = recs.problems + recs.in_flight
+        if not dropped:
+            return 0
+        with open(self.path / REJECTED_FILE, "a") as fh:
+            for p in dropped:
+                fh.write(json.dumps({"file": p.file, "line": p.line, "reason": p.reason, "text": p.text}) + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        for name, lines in recs.keep.items():
+            if (self.path / name).is_file() or lines:
+                write_atomic(self.path / name, "".join(line + "\n" for line in lines))
+        return len(dropped)
+
+    def append(self, name: str, rows: list, cfg_hash: str) -> None:
+        """Append whole records (one fsync'd write); a torn last line is first closed off."""
+        path = self.path / name
+        torn = False
+        if path.is_file() and path.stat().st_size:
+            with open(path, "rb") as fh:
+                fh.seek(-1, os.SEEK_END)
+                torn = fh.read(1) != b"\n"
+        text = ("\n" if torn else "") + "".join(dumps(dict(r, run=cfg_hash)) + "\n" for r in rows)
+        with open(path, "a") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
