@@ -235,7 +235,8 @@ def _run_task(args):
     except Exception as exc:  # a crash in one episode is a recorded outcome, not the end of the run
         msg = " ".join(str(exc).split())[:300]
         return {"key": task.key, "error": f"{type(exc).__name__}: {msg}", "order": task.order,
-                "scene": task.scene_index, "episode": task.episode}
+                "scene": task.scene_index, "episode": task.episode,
+                "scene_seed": scene_seed(cfg_dict["seed"], task.scene_index, task.episode)}
 
 
 # --- results files --------------------------------------------------------------

@@ -111,3 +111,107 @@ def test_plots_go_to_a_new_folder(one_worker_run, tmp_path):
     names = {Path(p).name for p in files}
     assert {"completion_matrix.png", "rank_scatter.png", "difficulty.png"} <= names
     assert all(Path(p).is_file() and Path(p).stat().st_size for p in files)
+
+
+def _copy_run(src, dst):
+    import shutil
+
+    for name in ("config.json", "attempts.jsonl", "episodes.jsonl"):
+        shutil.copy(src / name, dst / name)
+
+
+def test_damaged_middle_line_is_repaired_on_resume_and_records_equal_an_uninterrupted_run(one_worker_run, tmp_path,
+                                                                                         capsys):
+    src, eps = one_worker_run
+    _copy_run(src, tmp_path)
+    lines = (tmp_path / "attempts.jsonl").read_text().splitlines()
+    lines[0] = lines[0][:-7]  # the first episode's first attempt loses its end
+    (tmp_path / "attempts.jsonl").write_text("\n".join(lines) + "\n")
+    key = json.loads((src / "attempts.jsonl").read_text().splitlines()[0])["episode_key"]
+    calls = []
+    real = bench.run_episode
+    bench.run_episode = lambda cfg, task, out_dir=None: calls.append(task.key) or real(cfg, task, out_dir)
+    try:
+        resumed = run_bench(CFG, tmp_path, workers=1, progress=False, log=print)
+    finally:
+        bench.run_episode = real
+    out = capsys.readouterr().out
+    assert f"attempts.jsonl:1: damaged" in out and "repaired" in out
+    assert calls == [key]
+    assert _strip(resumed) == _strip(eps)
+    recs = bench.load_records(tmp_path)
+    assert not recs.problems and not recs.in_flight
+
+
+def test_kill_9_at_a_random_point_then_resume_equals_an_uninterrupted_run(one_worker_run, tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import numpy as np
+
+    src, eps = one_worker_run
+    script = (f"from grare_sim.bench import BenchConfig, run_bench\n"
+              f"cfg = BenchConfig(**{{**{CFG.to_dict()!r}, 'orders': {CFG.orders!r}, 'scenes': {CFG.scenes!r}}})\n"
+              f"run_bench(cfg, {str(tmp_path)!r}, workers=1, progress=False)\n")
+    proc = subprocess.Popen([sys.executable, "-c", script])
+    delay = float(np.random.default_rng(17).uniform(3.0, 15.0))  # a fixed "random" point: reproducible
+    time.sleep(delay)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    resumed = run_bench(CFG, tmp_path, workers=1, progress=False, log=lambda m: None)
+    assert _strip(resumed) == _strip(eps)
+    assert not bench.load_records(tmp_path).problems
+
+
+def test_deleted_config_is_refused_and_nothing_is_relabelled(one_worker_run, tmp_path):
+    src, _ = one_worker_run
+    _copy_run(src, tmp_path)
+    (tmp_path / "config.json").unlink()
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    other = BenchConfig(**{**CFG.to_dict(), "seed": 7, "orders": CFG.orders, "scenes": CFG.scenes})
+    with pytest.raises(ConfigError, match="holds records but no config.json"):
+        run_bench(other, tmp_path, workers=1, progress=False)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+
+
+def test_an_errored_episode_is_counted_and_excluded_from_pairing(one_worker_run, tmp_path, monkeypatch):
+    from grare_sim.report import format_tables, summarize_run
+
+    src, eps = one_worker_run
+    real = bench.run_episode
+
+    def failing(cfg, task, out_dir=None):
+        if task.order == "random":
+            raise RuntimeError("injected failure")
+        return real(cfg, task, out_dir)
+
+    monkeypatch.setattr(bench, "run_episode", failing)
+    run_bench(CFG, tmp_path, workers=1, progress=False)
+    recs = bench.load_records(tmp_path)
+    assert [e["key"] for e in recs.errors] == ["random/s1/e0"] and len(recs.episodes) == 1
+    s = summarize_run(recs.config, recs.episodes, errors=recs.errors)
+    assert s["errors"] == {"detector": 0, "random": 1}
+    assert s["paired"]["units"] == 0 and s["paired"]["excluded"] == 1
+    text = format_tables(s)
+    assert "Errored episodes" in text and "random 1" in text and "1 excluded" in text
+    # an error is a recorded outcome: resuming does not run it again
+    monkeypatch.setattr(bench, "run_episode", lambda *a, **k: pytest.fail("re-ran a finished episode"))
+    run_bench(CFG, tmp_path, workers=1, progress=False)
+
+
+def test_paired_statistics_in_the_table(one_worker_run):
+    from grare_sim.report import format_tables, summarize_run
+
+    out, _ = one_worker_run
+    recs = bench.load_records(out)
+    s = summarize_run(recs.config, recs.episodes)
+    p = s["paired"]
+    assert p["units"] == 1 and p["excluded"] == 0
+    assert set(p["random"]) == {"GSR", "CR", "MCF"} and p["random"]["GSR"]["resamples"] == 10_000
+    text = format_tables(s)
+    assert "Paired against the detector order" in text
+    if not p["random"]["GSR"]["significant"]:
+        assert "no significant difference" in text

@@ -86,3 +86,50 @@ def test_unknown_object_id_lists_choices():
 
     with pytest.raises(ConfigError, match="valid choices"):
         get_object("ycb/999_unicorn")
+
+
+def test_every_seed_gives_a_scene_recipe():
+    """Packed draws that do not fit are re-drawn from the same stream (seeds that failed before)."""
+    from grare_sim.bench import scene_seed
+
+    for base in (28, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10):
+        for index in (1, 2):
+            r = recipe("paper10", index, scene_seed(base, index, 0))
+            assert len(r.object_ids) >= 3 and r.mode == "packed"
+    assert recipe("paper10", 1, scene_seed(28, 1, 0)) == recipe("paper10", 1, scene_seed(28, 1, 0))
+
+
+def test_a_packed_layout_that_cannot_be_placed_takes_the_next_draw(monkeypatch):
+    from grare_sim.sim import scene as scenemod
+
+    real = scenemod._packed_layout
+    calls = []
+
+    def first_fails(scene, rng, restarts=30):
+        calls.append(scene.recipe.draw)
+        return None if len(calls) == 1 else real(scene, rng, restarts)
+
+    monkeypatch.setattr(scenemod, "_packed_layout", first_fails)
+    r = recipe("smoke", 1, 0)
+    s = build_scene(r, use_cache=False)
+    assert calls == [0, 1] and s.recipe.draw == 1
+    assert s.recipe == recipe("smoke", 1, 0, skip=1)
+
+
+def test_malformed_suite_files_are_one_line(tmp_path):
+    bad = {
+        "scenes-as-strings": 'split="seen"\n[[groups]]\ndifficulty="easy"\nscenes=["1"]\ncount=[1,2]\nmode="pile"\n',
+        "unknown-key": 'split="seen"\n[[groups]]\ndifficulty="easy"\nscnes=[1,2]\ncount=[1,2]\nmode="pile"\n',
+        "group-not-table": 'split="seen"\ngroups=[1]\n',
+        "no-groups": 'split="seen"\ngroups=[]\n',
+        "bool-count": 'split="seen"\n[[groups]]\ndifficulty="easy"\nscenes=[1,2]\ncount=[true,2]\nmode="pile"\n',
+        "sources-string": 'split="seen"\nsources="ycb"\n[[groups]]\ndifficulty="easy"\nscenes=[1,2]\ncount=[1,2]\n'
+                          'mode="pile"\n',
+        "binary": "\xff\xfe",
+    }
+    for name, text in bad.items():
+        p = tmp_path / f"{name}.toml"
+        p.write_bytes(text.encode("latin-1"))
+        with pytest.raises(ConfigError) as err:
+            load_suite(str(p))
+        assert "\n" not in str(err.value), name

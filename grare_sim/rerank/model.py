@@ -334,10 +334,26 @@ class GraReModel(nn.Module):
         if not isinstance(ckpt, dict) or ckpt.get("format") != "grare-model":
             raise CheckpointError("not a GraRe checkpoint (format != 'grare-model'); valid choices: grare-model")
         model = cls(GraReConfig.from_dict(ckpt["config"]))
+        have, want = ckpt["state_dict"], model.state_dict()
+        missing = [k for k in want if k not in have]
+        unexpected = [k for k in have if k not in want]
+        shapes = [k for k in want if k in have and tuple(getattr(have[k], "shape", ())) != tuple(want[k].shape)]
+        if missing or unexpected or shapes:
+            parts = []
+            if shapes:
+                k = shapes[0]
+                parts.append(f"{len(shapes)} tensor(s) of another shape (first {k}: "
+                             f"{tuple(getattr(have[k], 'shape', ()))} stored, {tuple(want[k].shape)} expected)")
+            if missing:
+                parts.append(f"{len(missing)} missing (first {missing[0]})")
+            if unexpected:
+                parts.append(f"{len(unexpected)} unexpected (first {unexpected[0]})")
+            raise CheckpointError("state dict does not match the config: " + "; ".join(parts))
         try:
-            model.load_state_dict(ckpt["state_dict"])
-        except RuntimeError as exc:
-            raise CheckpointError(f"GraRe checkpoint does not match its config: {str(exc).splitlines()[0]}") from exc
+            model.load_state_dict(have)
+        except (RuntimeError, TypeError) as exc:
+            raise CheckpointError(f"state dict does not match the config: {' '.join(str(exc).split())[:300]}") \
+                from exc
         return model
 
 

@@ -87,13 +87,15 @@ def list_suites() -> list[str]:
 @lru_cache(maxsize=None)
 def load_suite(name: str) -> Suite:
     """Load envs/<name>.toml (or a path to a .toml file) and validate it."""
+    if not isinstance(name, str) or not name:
+        raise unknown("suite", name, list_suites())
     path = Path(name) if name.endswith(".toml") else SUITES / f"{name}.toml"
     if not path.is_file():
         raise unknown("suite", name, list_suites())
     try:
         raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"malformed suite file {path}: {exc}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"malformed suite file {path}: {' '.join(str(exc).split())[:200]}") from None
     return _parse(raw, path)
 
 
@@ -112,20 +114,52 @@ def _choice(value, choices, what: str, path: Path):
     return value
 
 
+SUITE_KEYS = ("name", "description", "split", "sources", "ycb_fraction", "groups")
+GROUP_KEYS = ("difficulty", "scenes", "count", "mode")
+
+
+def _int_pair(g: dict, key: str, path: Path) -> tuple[int, int]:
+    v = _field(g, key, path)
+    if (not isinstance(v, list) or len(v) != 2
+            or not all(isinstance(x, int) and not isinstance(x, bool) for x in v)):
+        raise ConfigError(f"suite file {path}: {key!r} must be two integers [first, last], got {v!r}")
+    return int(v[0]), int(v[1])
+
+
+def _no_unknown_keys(raw: dict, valid: tuple, where: str, path: Path) -> None:
+    extra = sorted(set(raw) - set(valid))
+    if extra:
+        raise ConfigError(f"suite file {path}: unknown key {extra[0]!r} in {where}; valid keys: {', '.join(valid)}")
+
+
 def _parse(raw: dict, path: Path) -> Suite:
+    _no_unknown_keys(raw, SUITE_KEYS, "the suite", path)
     split = _choice(_field(raw, "split", path, str), SPLIT_CHOICES, "split", path)
-    sources = tuple(raw.get("sources", list(SOURCE_CHOICES)))
+    sources = raw.get("sources", list(SOURCE_CHOICES))
+    if not isinstance(sources, list) or not sources:
+        raise ConfigError(f"suite file {path}: 'sources' must be a non-empty list of {', '.join(SOURCE_CHOICES)}")
+    sources = tuple(sources)
     for s in sources:
         _choice(s, SOURCE_CHOICES, "source", path)
+    for key in ("name", "description"):
+        if key in raw and not isinstance(raw[key], str):
+            raise ConfigError(f"suite file {path}: {key!r} must be a string, got {raw[key]!r}")
     groups = []
-    for g in _field(raw, "groups", path, list):
-        first, last = _field(g, "scenes", path, list)
-        lo, hi = _field(g, "count", path, list)
-        if not (1 <= first <= last and 1 <= lo <= hi):
-            raise ConfigError(f"suite file {path}: bad group ranges scenes={[first, last]} count={[lo, hi]}")
+    raw_groups = _field(raw, "groups", path, list)
+    if not raw_groups:
+        raise ConfigError(f"suite file {path}: 'groups' is empty; add at least one [[groups]] table")
+    for g in raw_groups:
+        if not isinstance(g, dict):
+            raise ConfigError(f"suite file {path}: each entry of 'groups' must be a [[groups]] table, got {g!r}")
+        _no_unknown_keys(g, GROUP_KEYS, "a [[groups]] table", path)
+        first, last = _int_pair(g, "scenes", path)
+        lo, hi = _int_pair(g, "count", path)
+        if not (1 <= first <= last <= 100_000 and 1 <= lo <= hi <= 40):
+            raise ConfigError(f"suite file {path}: bad group ranges scenes={[first, last]} count={[lo, hi]} "
+                              f"(need 1 <= first <= last and 1 <= low <= high <= 40)")
         groups.append(Group(
             difficulty=_choice(_field(g, "difficulty", path, str), DIFFICULTIES, "difficulty", path),
-            first=int(first), last=int(last), count=(int(lo), int(hi)),
+            first=first, last=last, count=(lo, hi),
             mode=_choice(_field(g, "mode", path, str), MODE_CHOICES, "mode", path),
         ))
     groups.sort(key=lambda g: g.first)
@@ -142,7 +176,7 @@ def _parse(raw: dict, path: Path) -> Suite:
 
 
 def _fraction(value, path: Path) -> float:
-    if not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
         raise ConfigError(f"suite file {path}: ycb_fraction must be a number in [0, 1], got {value!r}")
     return float(value)
 
