@@ -11,6 +11,7 @@ from grare_sim.labels import metrics as M
 
 DS_KS = (1, 5, 10, 50)
 TOPK = (1, 50)
+CURVE_KS = tuple(range(1, 51))  # K of the stored DS@K and top-K curves (the figures' ranking analysis)
 
 
 def order_scores(name: str, policy, lf) -> np.ndarray:
@@ -32,6 +33,7 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
     src = FrameSource(suite, seed, detector)
     slots = sorted(frame_slots(src.suite.num_scenes, frames))
     prec = {o: [] for o in orders}
+    frame_ap = {o: [] for o in orders}
     ranked_success = {o: [] for o in orders}
     order_time = {o: [] for o in orders}
     n_cands, t_label, t_detect = [], [], []
@@ -46,11 +48,12 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
             order_time[name].append(time.perf_counter() - t)
             res = M.graspnet_ap_frame(lf.candidates, s, lf.labels, object_points=lf.object_points)
             prec[name].append(res["precision"])
+            frame_ap[name].append(res["AP"])
             ranked_success[name].append(M.success_in_order(lf.labels, s))
     src.close()
     out = {"suite": suite, "frames": len(slots), "candidates_per_frame": float(np.mean(n_cands)),
            "label_seconds_per_frame": float(np.mean(t_label)), "detect_seconds_per_frame": float(np.mean(t_detect)),
-           "orders": {}}
+           "frame_scenes": [int(index) for index, _ in slots], "orders": {}}
     for name in orders:
         summ = M.ap_summary(prec[name])
         fr = ranked_success[name]
@@ -61,6 +64,10 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
             row[f"DS@{k}"] = float(np.mean([M.discounted_success_at_k(f, k) for f in fr]))
         for k in TOPK:
             row[f"Top{k}"] = M.topk_frame_success(fr, k)
+        # per-K curves and per-frame AP (paired with frame_scenes) for the figures and paired statistics
+        row["DS@K"] = [float(np.mean([M.discounted_success_at_k(f, k) for f in fr])) for k in CURVE_KS]
+        row["TopK"] = [M.topk_frame_success(fr, k) for k in CURVE_KS]
+        row["AP_frames"] = [float(a) for a in frame_ap[name]]
         out["orders"][name] = row
         out["orders"][name]["_top1"] = np.array([bool(f[0]) if len(f) else False for f in fr])
     base = out["orders"].get("detector")

@@ -282,4 +282,8 @@ def write_plots(summary: dict, episodes: list, out: Path) -> list:
     files.append(out / "difficulty.png")
     fig.savefig(files[-1], dpi=120)
     plt.close(fig)
+    # the paper's figures: per-scene GSR gain with the paired bootstrap, one instrumented scene
+    from grare_sim.viz.figures import bench_figures
+
+    files += bench_figures(summary["config"], episodes, out)
     return files

@@ -56,7 +56,7 @@ class DevTools:
     def __init__(self, ws_url: str):
         from websockets.sync.client import connect
 
-        self.ws = connect(ws_url, max_size=None, open_timeout=20)
+        self.ws = connect(ws_url, max_size=None, open_timeout=20).__enter__()
         self.next_id = 0
 
     def call(self, method: str, timeout: float = 60.0, **params) -> dict:
@@ -74,8 +74,21 @@ class DevTools:
         self.ws.close()
 
 
-def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000, wait: float = 45.0,
-               chromium: str = "chromium", fragment: str = "") -> None:
+def settle(cdp: DevTools, limit: float, every: float = 8.0) -> None:
+    """Wait until two screenshots ``every`` s apart are identical (the viewer has loaded and drawn), at most
+    ``limit`` s: a fixed wait is too short on a loaded machine and wasteful on an idle one."""
+    end, last = time.monotonic() + limit, None
+    time.sleep(every)
+    while time.monotonic() < end:
+        shot = cdp.call("Page.captureScreenshot", format="png", timeout=120)["data"]
+        if shot == last:
+            return
+        last = shot
+        time.sleep(every)
+
+
+def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000, wait: float = 240.0,
+               chromium: str = "chromium", cycle: int | None = None) -> None:
     rerun_exe = shutil.which("rerun") or sys.exit("screenshot_rerun: no `rerun` CLI on PATH (pip install rerun-sdk)")
     chrome_exe = shutil.which(chromium) or sys.exit(f"screenshot_rerun: no {chromium!r} (apt-get install -y chromium)")
     web, grpc, devtools = free_port(), free_port(), free_port()
@@ -94,9 +107,20 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000, w
             page = next(t for t in json.load(fh) if t["type"] == "page")
         cdp = DevTools(page["webSocketDebuggerUrl"])
         cdp.call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
-        source = urllib.parse.quote(f"rerun+http://127.0.0.1:{grpc}/proxy" + fragment, safe="")
-        cdp.call("Page.navigate", url=f"http://127.0.0.1:{web}/?url={source}&renderer=webgl")
-        time.sleep(wait)  # the wasm viewer loads, fetches the recording and draws (SwiftShader is slow)
+        proxy = f"rerun+http://127.0.0.1:{grpc}/proxy"
+        cdp.call("Page.navigate", url=f"http://127.0.0.1:{web}/?url={urllib.parse.quote(proxy, safe='')}"
+                                      f"&renderer=webgl")
+        settle(cdp, wait)  # the wasm viewer loads, ingests the recording and draws (SwiftShader is slow)
+        if cycle is not None:
+            # the viewer opens at the latest data and its control API is not served through the web
+            # viewer's proxy: step the time cursor with its keyboard shortcuts (Home, then one
+            # right-arrow per step of the active 'cycle' timeline)
+            for key, code, n in (("Home", 36, 1), ("ArrowRight", 39, cycle)):
+                for _ in range(n):
+                    for kind in ("rawKeyDown", "keyUp"):
+                        cdp.call("Input.dispatchKeyEvent", type=kind, key=key, code=key, windowsVirtualKeyCode=code)
+                    time.sleep(0.5)
+            settle(cdp, wait)
         shot = cdp.call("Page.captureScreenshot", format="png", timeout=120)
         cdp.close()
         png.parent.mkdir(parents=True, exist_ok=True)
@@ -117,15 +141,17 @@ def main(argv=None) -> int:
     ap.add_argument("png", type=Path, help="where the screenshot goes")
     ap.add_argument("--width", type=int, default=1600)
     ap.add_argument("--height", type=int, default=1000)
-    ap.add_argument("--wait", type=float, default=45.0, help="seconds to let the viewer load and draw (default 45)")
+    ap.add_argument("--wait", type=float, default=240.0, help="at most this many seconds for the viewer to load and "
+                    "draw, and again after moving the time cursor (default 240)")
     ap.add_argument("--chromium", default="chromium", help="browser executable (default: chromium)")
-    ap.add_argument("--fragment", default="", help="URL fragment for the data source, e.g. '#when=cycle@3'")
+    ap.add_argument("--cycle", type=int, default=None, help="move the time cursor to this cycle (default: the "
+                    "viewer's own choice, the latest data)")
     args = ap.parse_args(argv)
     if not args.rrd.is_file():
         print(f"screenshot_rerun: no such recording {args.rrd}", file=sys.stderr)
         return 2
     screenshot(args.rrd, args.png, width=args.width, height=args.height, wait=args.wait, chromium=args.chromium,
-               fragment=args.fragment)
+               cycle=args.cycle)
     print(f"wrote {args.png}")
     return 0
 

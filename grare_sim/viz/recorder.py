@@ -44,6 +44,7 @@ from grare_sim.viz.geometry import body_visual_mesh, gripper_outlines, score_col
 APPLICATION_ID = "grare-sim"
 TOP_K = 50  # candidates drawn per order
 PHYSICS_BATCH = 256  # physics samples buffered per send_columns
+JPEG_QUALITY = 90
 CLOUD_STRIDE = 3  # pixel stride of the logged point cloud (640x480 -> <= 34k points)
 
 
@@ -171,11 +172,15 @@ class EpisodeRecorder:
         # camera frame x right, y down, z forward (RDF): the pinhole's default convention
         s.log(e("world/camera"), rr.Transform3D(translation=T[:3, 3], mat3x3=T[:3, :3]),
               rr.Pinhole(image_from_camera=f.intrinsics, resolution=[w, h], image_plane_distance=0.12))
-        s.log(e("world/camera/rgb"), rr.Image(f.rgb))
-        s.log(e("world/camera/depth"), rr.DepthImage(np.asarray(f.depth, np.float32), meter=1.0))
+        # JPEG colour, millimetre uint16 depth (what a D435 streams) and uint8 classes keep a cycle
+        # near 1 MB instead of 2.7, so recordings load fast in the (web) viewer
+        s.log(e("world/camera/rgb"), rr.Image(f.rgb).compress(jpeg_quality=JPEG_QUALITY))
+        depth_mm = np.clip(np.nan_to_num(np.asarray(f.depth) * 1000.0, nan=0.0), 0, 65535).round()
+        s.log(e("world/camera/depth"), rr.DepthImage(depth_mm.astype(np.uint16), meter=1000.0))
         if f.segmentation is not None:
+            seg = np.asarray(f.segmentation) + 1
             s.log(e("world/camera/segmentation"),
-                  rr.SegmentationImage((np.asarray(f.segmentation) + 1).astype(np.uint16), opacity=0.35))
+                  rr.SegmentationImage(seg.astype(np.uint8 if seg.max(initial=0) < 256 else np.uint16), opacity=0.35))
         pts, pix = f.point_cloud(stride=CLOUD_STRIDE)
         s.log(e("world/cloud"), rr.Points3D(pts @ T[:3, :3].T + T[:3, 3], colors=f.rgb[pix[:, 0], pix[:, 1]],
                                              radii=0.0015))
