@@ -35,6 +35,8 @@ ENTRY_POINT_GROUP = "grare_sim.detectors"
 ORTHONORMAL_TOL = 1e-4  # max |R R^T - I| entry
 WIDTH_TOL = 1e-3  # widths in (MAX_WIDTH, MAX_WIDTH + tol] are clipped, beyond rejected [m]
 MIN_WIDTH = 1e-3  # m: a narrower grasp closes on nothing (every built-in detector adds a jaw margin)
+REACH_LIMIT = 5.0  # m: a grasp point farther from the camera on any axis is outside the cell (the obs box)
+JAW_LIMIT = 0.1  # m: |height| or |depth| beyond this is no 2F-85 grasp (and overflowed the labeller)
 
 
 @runtime_checkable
@@ -132,7 +134,9 @@ def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[s
     * ``"nonfinite"``: NaN/inf in rotation, translation, width, height, depth
       or score;
     * ``"non_orthonormal"``: ``max |R R^T - I| > 1e-4`` or ``det R < 0``;
-    * ``"width_out_of_range"``: width ``< MIN_WIDTH`` (1 mm) or ``> MAX_WIDTH + 1e-3``.
+    * ``"width_out_of_range"``: width ``< MIN_WIDTH`` (1 mm) or ``> MAX_WIDTH + 1e-3``;
+    * ``"geometry_out_of_range"``: a translation component beyond ``REACH_LIMIT``
+      (5 m) or a height or depth beyond ``JAW_LIMIT`` (0.1 m) in magnitude.
 
     Widths up to 1 mm beyond ``MAX_WIDTH`` are clipped, not rejected.
     An empty set is valid. The detector order of the kept rows is preserved.
@@ -156,7 +160,12 @@ def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[s
     wide = ok & ((w < MIN_WIDTH) | (w > MAX_WIDTH + WIDTH_TOL))
     ok &= ~wide
 
-    for key, mask in (("nonfinite", ~finite), ("non_orthonormal", bad_rot), ("width_out_of_range", wide)):
+    far = ok & ((np.abs(cands.translations).max(axis=1) > REACH_LIMIT) | (np.abs(cands.heights) > JAW_LIMIT)
+                | (np.abs(cands.depths) > JAW_LIMIT))
+    ok &= ~far
+
+    for key, mask in (("nonfinite", ~finite), ("non_orthonormal", bad_rot), ("width_out_of_range", wide),
+                      ("geometry_out_of_range", far)):
         n = int(mask.sum())
         if n:
             reasons[key] = n

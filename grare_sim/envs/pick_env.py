@@ -132,6 +132,7 @@ class GraRePickEnv(gym.Env):
         self.loop = None
         self.obs_internal = None
         self._scene_cache: dict = {}
+        self._stale = "step() called before reset()"  # why step() cannot run now; None when it can
 
     # --- gym API ----------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -141,6 +142,7 @@ class GraRePickEnv(gym.Env):
         from grare_sim.sim.suites import recipe
 
         options = options or {}
+        self._stale = "step() called after a reset() that failed"  # until this one succeeds
         index = options.get("scene_index", self.scene_index)
         if index is None:
             index = int(self.np_random.integers(1, self.suite.num_scenes + 1))
@@ -156,19 +158,24 @@ class GraRePickEnv(gym.Env):
         self.loop = PickLoop(self._scene_cache[key], self.detector, planner=self.planner, seed=loop_seed,
                              depth_noise=self.depth_noise, label=self.privileged)
         self.obs_internal = self._observe()
+        self._stale = None
         return self._obs(), self._info(None)
 
     def step(self, action):
-        if self.loop is None:
-            raise EnvStateError("step() called before reset(); call reset() first")
+        if self._stale:
+            raise EnvStateError(f"{self._stale}; call reset() first")
         if self.loop.done:
             raise EnvStateError(f"step() called after the episode ended ({self.loop.end_reason}); call reset()")
         obs = self.obs_internal
         scores = self._check_action(action)[: len(obs.candidates)]
-        rec = self.loop.attempt(obs, scores, order_seconds=self.order_seconds)
+        try:
+            rec = self.loop.attempt(obs, scores, order_seconds=self.order_seconds)
+            if not self.loop.done:
+                self.obs_internal = self._observe()
+        except Exception as exc:  # e.g. a DetectorError: the loop moved on, its observation did not
+            self._stale = f"step() called after a step() that failed ({type(exc).__name__})"
+            raise
         reward = 1.0 if rec.outcome == "success" else 0.0
-        if not self.loop.done:
-            self.obs_internal = self._observe()
         terminated = self.loop.done and self.loop.end_reason != "max cycles"
         truncated = self.loop.done and self.loop.end_reason == "max cycles"
         return self._obs(), reward, terminated, truncated, self._info(rec)
@@ -182,6 +189,7 @@ class GraRePickEnv(gym.Env):
         if self.loop is not None:
             self.loop.close()
             self.loop = None
+        self._stale = "step() called after close()"
 
     # --- helpers ------------------------------------------------------------
     def _check_action(self, action) -> np.ndarray:

@@ -82,8 +82,11 @@ class IKSolver:
             err = self.task.compute_error(self.config)
             if np.linalg.norm(err[:3]) < 1e-4 and np.linalg.norm(err[3:]) < 1e-3:
                 break
-            vel = mink.solve_ik(self.config, [self.task, self.posture], self.dt, "daqp", damping=1e-3,
-                                limits=self.limits)
+            try:
+                vel = mink.solve_ik(self.config, [self.task, self.posture], self.dt, "daqp", damping=1e-3,
+                                    limits=self.limits)
+            except mink.NoSolutionFound:  # an infeasible step (a target far out of reach): judged below
+                break
             self.config.integrate_inplace(vel, self.dt)
         q_arm = self.config.q[self.arm_qadr].copy()
         T = self.fk(q_arm)
