@@ -81,6 +81,11 @@ class GraRePickEnv(gym.Env):
         observations (the paper's rule), when no candidate can be executed,
         or on a physics blow-up; truncated after 30 cycles.
 
+    Vector envs:
+        ``gym.make_vec("GraRePick-v0", num_envs=N, vectorization_mode="async")``
+        works with the default fork context, also after envs rendered in the
+        parent (:mod:`grare_sim.sim.forksafe`).
+
     Info:
         ``attempt`` (the last :class:`AttemptRecord` as a dict), ``scene``,
         ``remaining``, and under ``privileged_labels`` the ground-truth labels
