@@ -111,6 +111,9 @@ def env_phase(resets: int, seed: int, suite: str) -> dict:
             key = f"{tag}{type(exc).__name__}: {' '.join(str(exc).split())[:120]}"
             errors[key] = errors.get(key, 0) + 1
         s.sample(i + 1)
+        if (i + 1) % max(1, resets // 10) == 0:  # progress on stderr; the table comes at the end
+            print(f"  env {i + 1}/{resets}: RSS {s.rows[-1][2]:.0f} MB, {sum(errors.values())} errors",
+                  file=sys.stderr, flush=True)
     env.close()
     return {"rows": s.rows, "total": resets, "finished": done, "errors": errors,
             "dropped": resets - done - sum(errors.values()), "steps": steps, "rewards": rewards}
