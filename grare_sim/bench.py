@@ -11,6 +11,7 @@ episodes in flight, and resuming repairs what a kill or a damaged disk left.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
@@ -275,6 +276,7 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
 
     from grare_sim.sim.suites import load_suite
 
+    out = Path(out)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"--workers must be an integer of at least 1, got {workers!r}")
     cfg.validate()
@@ -283,15 +285,29 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     if err:
         raise ConfigError(err)
     rd = RunDir(out)
-    rd.check_or_write_config(cfg.to_dict())
-    rd.lock()
-    try:
-        return _run_locked(cfg, rd, suite, workers, progress, log, tqdm)
-    finally:
-        rd.unlock()
+    if (out / CONFIG_FILE).is_file() or rd.has_records():
+        rd.check_or_write_config(cfg.to_dict())  # a mismatched run fails before workers start
+    with contextlib.ExitStack() as stack:
+        pool = None
+        if workers > 1:
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")  # MuJoCo's GL contexts do not survive fork
+            pool = stack.enter_context(ctx.Pool(workers, initializer=_pool_worker_init, initargs=(os.getpid(),)))
+            err = pool.apply(_preflight, (cfg.to_dict(),))
+            if err:
+                raise ConfigError(f"{err} in a worker process (a detector or order registered in a script's "
+                                  f"`if __name__ == '__main__'` block is not seen there: register it in an "
+                                  f"importable module or an entry point, or use --workers 1)")
+        rd.check_or_write_config(cfg.to_dict())
+        rd.lock()
+        try:
+            return _run_locked(cfg, rd, suite, pool, progress, log, tqdm)
+        finally:
+            rd.unlock()
 
 
-def _run_locked(cfg, rd: RunDir, suite, workers, progress, log, tqdm) -> list:
+def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
     out = rd.path
     h = config_hash(cfg.to_dict())
     recs = rd.read()
@@ -328,23 +344,14 @@ def _run_locked(cfg, rd: RunDir, suite, workers, progress, log, tqdm) -> list:
         bar.update(1)
         bar.set_postfix_str(_running(episodes, result), refresh=True)
 
-    if workers <= 1 or len(args) <= 1:
+    if pool is None:
         _worker_init()
         for a in args:
             bar.set_description(f"bench {a[1].key}")
             record(_run_task(a))
     else:
-        import multiprocessing as mp
-
-        ctx = mp.get_context("spawn")  # MuJoCo's GL contexts do not survive fork
-        with ctx.Pool(min(workers, len(args)), initializer=_pool_worker_init, initargs=(os.getpid(),)) as pool:
-            err = pool.apply(_preflight, (cfg.to_dict(),))
-            if err:
-                raise ConfigError(f"{err} in a worker process (a detector or order registered in a script's "
-                                  f"`if __name__ == '__main__'` block is not seen there: register it in an "
-                                  f"importable module or an entry point, or use --workers 1)")
-            for result in pool.imap_unordered(_run_task, args):
-                record(result)
+        for result in pool.imap_unordered(_run_task, args):
+            record(result)
     bar.close()
     from grare_sim.report import summarize_run
 
