@@ -109,6 +109,10 @@ def cmd_eval(args) -> int:
     if len(results) > 1:
         payload["average"] = average_over_splits(results)
         print("Average AP: " + ", ".join(f"{n} {v['AP']:.2f}" for n, v in payload["average"].items()))
+        from grare_sim.evaluate import format_paired, paired_offline
+
+        payload["paired_average"] = paired_offline(results, seed=args.seed)
+        print("\n".join(format_paired(payload["paired_average"], "all suites pooled")))
     if args.json:
         write_json(args.json, payload)
         print(f"wrote {args.json}")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np
@@ -68,6 +67,8 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
         row["DS@K"] = [float(np.mean([M.discounted_success_at_k(f, k) for f in fr])) for k in CURVE_KS]
         row["TopK"] = [M.topk_frame_success(fr, k) for k in CURVE_KS]
         row["AP_frames"] = [float(a) for a in frame_ap[name]]
+        row["DS1_frames"] = [float(M.discounted_success_at_k(f, 1)) for f in fr]
+        row["Top1_frames"] = [float(bool(f[0])) if len(f) else 0.0 for f in fr]
         out["orders"][name] = row
         out["orders"][name]["_top1"] = np.array([bool(f[0]) if len(f) else False for f in fr])
     base = out["orders"].get("detector")
@@ -81,7 +82,54 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
             if name not in ("detector", "oracle"):
                 row["gap_closed"] = M.gap_closed(row["AP"], out["orders"]["detector"]["AP"],
                                                  out["orders"]["oracle"]["AP"])
+    out["paired"] = paired_offline([out], seed=seed)
     return out
+
+
+# (metric, per-frame key, scale to percentage points): per-frame AP and DS@1 are stored in percent
+PAIRED_METRICS = (("AP", "AP_frames", 1.0), ("DS@1", "DS1_frames", 1.0), ("Top1", "Top1_frames", 100.0))
+
+
+def paired_offline(results: list, seed: int = 0) -> dict:
+    """Each order against the detector order, paired by scene (frames of a scene averaged first, as the
+    paper's scene bootstrap): the difference of AP, DS@1 and top-1 success with its 95 % interval.
+    Several suites pool their scenes."""
+    from grare_sim.stats import paired_bootstrap
+
+    first = results[0]["orders"]
+    if "detector" not in first:
+        return {}
+    out: dict = {"units": 0}
+    for name in first:
+        if name == "detector":
+            continue
+        out[name] = {}
+        for metric, key, scale in PAIRED_METRICS:
+            diffs = []
+            for r in results:
+                det, row = r["orders"]["detector"].get(key), r["orders"][name].get(key)
+                if det is None or row is None:
+                    continue
+                by: dict = {}
+                for sc, a, b in zip(r["frame_scenes"], det, row):
+                    by.setdefault(sc, []).append(scale * (b - a))
+                diffs += [float(np.mean(v)) for v in by.values()]
+            out[name][metric] = paired_bootstrap(diffs, seed=seed)
+            out["units"] = len(diffs)
+    return out
+
+
+def format_paired(paired: dict, where: str) -> list:
+    from grare_sim.stats import format_interval
+
+    if not paired or not paired.get("units"):
+        return []
+    lines = [f"paired against the detector order over {paired['units']} scenes ({where}; 10,000 resamples)"]
+    for name, ms in paired.items():
+        if isinstance(ms, dict):
+            for metric, _, _ in PAIRED_METRICS:
+                lines.append(f"  {name:<12}{metric:<6}{format_interval(ms[metric], ' pts')}")
+    return lines
 
 
 def format_table(result: dict) -> str:
@@ -96,6 +144,7 @@ def format_table(result: dict) -> str:
         lines.append(f"{name:<12}" + "".join(f"{row[c]:8.2f}" for c in cols)
                      + (f"{gap:8.1f}" if gap is not None else f"{'':>8}")
                      + (f"{tr['failure_to_success']:7.1f}{tr['success_to_failure']:7.1f}" if tr else ""))
+    lines += format_paired(result.get("paired"), result["suite"])
     return "\n".join(lines)
 
 
@@ -117,5 +166,7 @@ def ap_by_split(results: list, average: dict | None = None) -> dict:
 
 
 def write_json(path: str, payload: dict) -> None:
+    from grare_sim.rundir import dumps
+
     with open(path, "w") as fh:
-        json.dump(payload, fh, indent=2, default=float)
+        fh.write(dumps(payload, indent=2))

@@ -78,3 +78,31 @@ def test_shipped_checkpoints_load_and_carry_their_measured_cards():
         assert f"| Checkpoint | {rel} |" in card and f"| Variant | {meta['variant']} |" in card, ck
         assert f"| Trainable parameters | {count_parameters(model)} |" in card, ck
         assert "## Test AP" in card and f"--out {rel}" in card, ck  # measured, and reproducible as named
+
+
+def test_offline_paired_statistics_average_frames_per_scene_then_bootstrap_scenes():
+    from grare_sim.evaluate import format_table, paired_offline
+
+    def order(ap, top1):
+        return {"AP_frames": ap, "DS1_frames": [100.0 * t for t in top1], "Top1_frames": top1}
+
+    res = {"suite": "x", "frames": 4, "frame_scenes": [1, 1, 2, 2],
+           "orders": {"detector": order([10.0, 20.0, 30.0, 40.0], [0.0, 0.0, 1.0, 0.0]),
+                      "grare": order([15.0, 25.0, 35.0, 45.0], [1.0, 0.0, 1.0, 1.0])}}
+    p = paired_offline([res], seed=0)
+    assert p["units"] == 2
+    ap = p["grare"]["AP"]
+    assert ap["mean"] == ap["low"] == ap["high"] == 5.0 and ap["significant"] and ap["positive"] == 1.0
+    top = p["grare"]["Top1"]  # scene 1: +50 pts, scene 2: +50 pts
+    assert top["mean"] == 50.0 and p["grare"]["DS@1"]["mean"] == 50.0
+    pooled = paired_offline([res, dict(res, suite="y")], seed=0)
+    assert pooled["units"] == 4
+    res["paired"] = p
+    for k in ("AP", "AP@0.4", "AP@0.8", "DS@5", "DS@10", "DS@50", "Top50"):
+        for o in res["orders"].values():
+            o[k] = 0.0
+    for o in res["orders"].values():
+        o["DS@1"], o["Top1"] = 0.0, 0.0
+    res.update(candidates_per_frame=1.0, label_seconds_per_frame=0.0, detect_seconds_per_frame=0.0)
+    text = format_table(res)
+    assert "paired against the detector order over 2 scenes" in text and "+5.00 pts" in text
