@@ -263,14 +263,20 @@ def repair_run(out: Path) -> tuple:
         rd.unlock()
 
 
-def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = True, log=print) -> list:
+BACKENDS = ("local", "ray")
+
+
+def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = True, log=print,
+              backend: str = "local", address: str | None = None) -> list:
     """Run (or resume) a bench; returns every finished episode as stored.
 
     Everything is checked before the run directory is touched; then the
     directory is locked, its records checked (damaged lines are reported with
     file and line and repaired, see :mod:`grare_sim.rundir`), and only the
     missing episodes run. Errored episodes are recorded outcomes and are not
-    run again.
+    run again. ``backend`` 'local' runs ``workers`` processes here; 'ray' runs
+    each episode as a Ray task (a local instance of ``workers`` CPUs, or the
+    cluster at ``address``); the records are the same either way.
     """
     from tqdm import tqdm
 
@@ -279,6 +285,12 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     out = Path(out)
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"--workers must be an integer of at least 1, got {workers!r}")
+    if backend not in BACKENDS:
+        from grare_sim.errors import unknown
+
+        raise unknown("backend", backend, BACKENDS)
+    if address and backend != "ray":
+        raise ConfigError("--address names a Ray cluster: use it with --backend ray")
     cfg.validate()
     suite = load_suite(cfg.suite)
     err = _preflight(cfg.to_dict())  # fail now, not in every worker (bad checkpoint, unknown detector)
@@ -289,11 +301,16 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
         rd.check_or_write_config(cfg.to_dict())  # a mismatched run fails before workers start
     with contextlib.ExitStack() as stack:
         pool = None
-        if workers > 1:
+        if backend == "ray":
+            from grare_sim.ray_backend import RayPool
+
+            pool = stack.enter_context(RayPool(address, num_cpus=workers))
+        elif workers > 1:
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")  # MuJoCo's GL contexts do not survive fork
             pool = stack.enter_context(ctx.Pool(workers, initializer=_pool_worker_init, initargs=(os.getpid(),)))
+        if pool is not None:
             err = pool.apply(_preflight, (cfg.to_dict(),))
             if err:
                 raise ConfigError(f"{err} in a worker process (a detector or order registered in a script's "

@@ -192,7 +192,7 @@ def cmd_bench(args) -> int:
                       checkpoint=args.checkpoint, lam=args.lam, rerun=args.rerun)
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
     run_bench(cfg, out, workers=args.workers, progress=not args.quiet,
-              log=lambda m: print(m, file=sys.stderr))
+              log=lambda m: print(m, file=sys.stderr), backend=args.backend, address=args.address)
     recs = load_records(out)
     summary = summarize_run(recs.config, recs.episodes, errors=recs.errors, skipped=recs.skipped())
     print(format_tables(summary))
@@ -301,7 +301,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma list of detector,grare,oracle,random (default: detector,grare)")
     b.add_argument("--episodes-per-scene", type=int, default=1, help="episodes per scene and order (default 1)")
     b.add_argument("--scenes", default=None, help="comma list of 1-based scene indices (default: all)")
-    b.add_argument("--workers", type=int, default=2, help="local worker processes (default 2)")
+    b.add_argument("--workers", type=int, default=2, help="local worker processes, or the CPUs of a local Ray "
+                   "instance (default 2)")
+    b.add_argument("--backend", default="local", choices=["local", "ray"], help="where episodes run: local "
+                   "processes (default) or Ray tasks (pip install 'grare-sim[ray]')")
+    b.add_argument("--address", default=None, help="with --backend ray: an existing Ray cluster "
+                   "(e.g. auto, or ray://head:10001); default: a local instance")
     b.add_argument("--out", default=None, help="run directory (default runs/<detector>-<suite>-s<seed>); "
                    "rerunning with the same --out resumes")
     b.add_argument("--json", default=None, help="write the summary figures to this JSON file")

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One-command install of grare-sim on a fresh Debian/Ubuntu machine without a display:
 # system libraries for headless MuJoCo rendering (EGL, with OSMesa as fallback), then
-# the package in editable mode with its pinned CPU PyTorch and the test extra.
+# the package in editable mode with its pinned CPU PyTorch, the test extra and the Ray extra.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SUDO=""
@@ -14,5 +14,5 @@ fi
 PY=${PYTHON:-python3}
 # torch==2.13.0 is pinned in pyproject.toml; on a machine with pip's extra index for the CPU
 # build this avoids the multi-GB CUDA wheel.
-"$PY" -m pip install -q -e ".[dev]"
+"$PY" -m pip install -q -e ".[dev,ray]"
 "$PY" -c "import grare_sim, mujoco, torch, mink, ompl, rerun, coacd, trimesh; print('grare-sim installed:', grare_sim.__version__, '| MUJOCO_GL =', __import__('os').environ['MUJOCO_GL'])"

@@ -215,3 +215,18 @@ def test_paired_statistics_in_the_table(one_worker_run):
     assert "Paired against the detector order" in text
     if not p["random"]["GSR"]["significant"]:
         assert "no significant difference" in text
+
+
+def test_ray_tasks_give_the_records_of_one_local_worker(one_worker_run, tmp_path):
+    pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'grare-sim[ray]')")
+    _, eps1 = one_worker_run
+    eps = run_bench(CFG, tmp_path, workers=2, progress=False, backend="ray")
+    assert _strip(eps) == _strip(eps1)
+
+
+def test_backend_options_are_checked(tmp_path):
+    with pytest.raises(ConfigError, match="unknown backend 'slurm'; valid choices: local, ray"):
+        run_bench(CFG, tmp_path / "a", progress=False, backend="slurm")
+    with pytest.raises(ConfigError, match="--address names a Ray cluster"):
+        run_bench(CFG, tmp_path / "b", progress=False, address="auto")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
