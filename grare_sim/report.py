@@ -73,8 +73,17 @@ def paired_stats(orders: list, episodes: list, errors: list, seed: int = 0) -> d
         out[o] = {}
         for m in ("GSR", "CR", "MCF"):
             d = [by[o][u][m] - by["detector"][u][m] for u in common]
-            out[o][m] = paired_bootstrap(d, seed=seed)
+            out[o][m] = dict(paired_bootstrap(d, seed=seed), units_to_decide=units_to_decide(d))
     return out
+
+
+def units_to_decide(diffs) -> int | None:
+    """Scene-episodes a 95 % interval needs to exclude zero if the mean difference and its spread stay
+    as measured (normal approximation, n = (1.96 sd / mean)^2); None when it cannot be told."""
+    d = np.asarray([x for x in diffs if np.isfinite(x)], float)
+    if len(d) < 2 or d.mean() == 0 or d.std(ddof=1) == 0:
+        return None
+    return int(np.ceil((1.96 * d.std(ddof=1) / abs(d.mean())) ** 2))
 
 
 def _pair(summary: dict, key, fmt="{:.1f}") -> str:
@@ -100,6 +109,10 @@ def format_paired(summary: dict) -> list:
             continue
         for m, unit in (("GSR", " pts"), ("CR", " pts"), ("MCF", "")):
             L.append(f"  {o:<10} {m:<4} {format_interval(ms[m], unit)}")
+        need = ms["GSR"].get("units_to_decide")
+        if need is not None and not ms["GSR"]["significant"]:
+            L.append(f"  {'':<10} at this GSR difference and spread, about {need} scene-episodes would give an "
+                     f"interval that excludes zero (--episodes-per-scene, --suite sim100)")
     return L
 
 

@@ -24,6 +24,9 @@ def test_shipped_suites():
     p10 = load_suite("paper10")
     assert p10.num_scenes == 10
     assert [p10.group(i).difficulty for i in range(1, 11)] == ["easy"] * 2 + ["medium"] * 5 + ["hard"] * 3
+    s100 = load_suite("sim100")
+    assert [s100.group(i).difficulty for i in range(1, 101)] == ["easy"] * 20 + ["medium"] * 50 + ["hard"] * 30
+    assert s100.split == p10.split == "mixed"  # similar + novel objects: never the training split
 
 
 @pytest.mark.parametrize("index", range(1, 11))
