@@ -80,7 +80,7 @@ def settle(cdp: DevTools, limit: float, every: float = 8.0) -> None:
     end, last = time.monotonic() + limit, None
     time.sleep(every)
     while time.monotonic() < end:
-        shot = cdp.call("Page.captureScreenshot", format="png", timeout=120)["data"]
+        shot = cdp.call("Page.captureScreenshot", format="png", timeout=300)["data"]
         if shot == last:
             return
         last = shot
@@ -121,7 +121,7 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000, w
                         cdp.call("Input.dispatchKeyEvent", type=kind, key=key, code=key, windowsVirtualKeyCode=code)
                     time.sleep(0.5)
             settle(cdp, wait)
-        shot = cdp.call("Page.captureScreenshot", format="png", timeout=120)
+        shot = cdp.call("Page.captureScreenshot", format="png", timeout=300)
         cdp.close()
         png.parent.mkdir(parents=True, exist_ok=True)
         png.write_bytes(base64.b64decode(shot["data"]))

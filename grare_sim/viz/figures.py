@@ -71,7 +71,9 @@ def fig_ranking(payload: dict):
     for ax, what in zip(axes, ("discounted success DS@K (%)", "frames with a success in the top K (%)")):
         ax.set_xlabel("K: rank cut-off (candidates)")
         ax.set_ylabel(what)
+        ax.set_xscale("log")  # the orders part at small K
         ax.set_xlim(1, 50)
+        ax.set_xticks([1, 2, 5, 10, 20, 50], ["1", "2", "5", "10", "20", "50"])
         ax.set_ylim(0, 102)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
@@ -294,7 +296,8 @@ def fig_scene(cfg: dict, episodes: list, scene: int, episode: int = 0):
         ax.autoscale_view()
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("cycle")
-        ax.set_ylabel(f"{order} order score (-)")
+        # the detector order scores a candidate by minus its detector rank
+        ax.set_ylabel("detector order score: -rank (-)" if order == "detector" else f"{order} order score (-)")
         ax.set_title(f"{order} order: score distribution per cycle" + ("" if with_scores else " (not recorded)"),
                      fontsize=10)
         ax.grid(alpha=0.3)
