@@ -44,3 +44,43 @@ def test_release_footprint_must_fit_inside_the_placement_bin():
             for dx, dy in PLACE_SPOTS]
     assert fits[0]  # over the centre it lies inside the walls
     assert not any(fits[1:])  # over a corner spot one end overhangs a wall
+
+
+class _Poisoned:
+    """The antipodal detector's output with its first rows made unusable (NaN, zero width)."""
+
+    name = "poisoned"
+
+    def __init__(self):
+        self.inner = make_detector("antipodal", max_candidates=60)
+
+    def detect(self, frame):
+        c = self.inner.detect(frame)
+        c.translations[:3] = np.nan
+        c.widths[3:5] = 0.0
+        return c
+
+
+def test_rejected_detector_rows_are_counted_in_the_attempt_record_and_bad_scores_change_nothing():
+    import json
+
+    import pytest
+
+    from grare_sim.errors import OrderError
+    from grare_sim.rundir import dumps
+
+    loop = PickLoop(build_scene(recipe("smoke", 2, 0)), _Poisoned(), seed=0, max_cycles=1)
+    obs = loop.observe()
+    n = len(obs.candidates)
+    for bad in (np.full(n, np.nan), np.zeros(n + 1), np.zeros((n, 1)), ["a"] * n):
+        with pytest.raises(OrderError):
+            loop.attempt(obs, bad)
+    assert loop.cycle == 0  # a refused order uses up no cycle
+    rec = loop.attempt(obs, obs.candidates.scores)
+    assert rec.rejected == {"nonfinite": 3, "width_out_of_range": 2}
+    assert rec.num_candidates == n
+    text = dumps(rec.to_dict())
+    assert "NaN" not in text and json.loads(text)["rejected"]["nonfinite"] == 3
+    with pytest.raises(OrderError, match="episode has ended"):
+        loop.attempt(obs, obs.candidates.scores)
+    loop.close()
