@@ -136,3 +136,12 @@ def test_malformed_suite_files_are_one_line(tmp_path):
         with pytest.raises(ConfigError) as err:
             load_suite(str(p))
         assert "\n" not in str(err.value), name
+
+
+def test_env_reset_on_a_seed_whose_first_packed_draw_does_not_fit():
+    import gymnasium as gym
+
+    env = gym.make("GraRePick-v0")
+    _, info = env.reset(seed=27)  # paper10 scene 1: its first draw cannot be packed
+    assert info["scene"]["index"] == 1 and len(info["scene"]["objects"]) >= 3
+    env.close()
