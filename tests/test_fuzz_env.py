@@ -131,7 +131,6 @@ class _FuzzDetector:
         return out() if callable(out) else out
 
 
-detectors.register("fuzz", lambda **kw: _FuzzDetector(), overwrite=True)
 
 finite = st.floats(-1.0, 1.0)
 weird = st.one_of(st.sampled_from([np.nan, np.inf, -np.inf, 0.0, -0.0, 1e300, -1e-300]), st.floats())
@@ -203,9 +202,13 @@ outputs = st.one_of(
 
 @pytest.fixture(scope="module")
 def fuzz_env():
+    detectors.register("fuzz", lambda **kw: _FuzzDetector(), overwrite=True)
     e = gym.make("GraRePick-v0", detector="fuzz", **KW).unwrapped
     yield e
     e.close()
+    from grare_sim.detectors import base
+
+    base._REGISTRY.pop("fuzz", None)  # other tests list the registered detectors
 
 
 def _row_class(c: GraspCandidates) -> tuple[np.ndarray, np.ndarray]:
