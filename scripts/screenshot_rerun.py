@@ -4,7 +4,8 @@ The SDK's bundled web viewer serves the recording (``rerun FILE --web-viewer``);
 headless Chromium draws it (WebGL through SwiftShader, no GPU, no display),
 driven over the DevTools protocol so the shot waits in real time for the
 viewer's wasm and the data to load (``--screenshot`` with a virtual time
-budget fires before the wasm is fetched).
+budget fires before the wasm is fetched). The viewer opens at the latest data,
+so the shot shows the episodes' last cycle, as a user first sees them.
 
     python3 scripts/screenshot_rerun.py runs/NAME/rerun/antipodal-s1-e0-orders.rrd docs/rerun_episode.png
 
@@ -88,7 +89,7 @@ def settle(cdp: DevTools, limit: float, every: float = 8.0) -> None:
 
 
 def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000, wait: float = 240.0,
-               chromium: str = "chromium", cycle: int | None = None) -> None:
+               chromium: str = "chromium") -> None:
     rerun_exe = shutil.which("rerun") or sys.exit("screenshot_rerun: no `rerun` CLI on PATH (pip install rerun-sdk)")
     chrome_exe = shutil.which(chromium) or sys.exit(f"screenshot_rerun: no {chromium!r} (apt-get install -y chromium)")
     web, grpc, devtools = free_port(), free_port(), free_port()
@@ -111,16 +112,6 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000, w
         cdp.call("Page.navigate", url=f"http://127.0.0.1:{web}/?url={urllib.parse.quote(proxy, safe='')}"
                                       f"&renderer=webgl")
         settle(cdp, wait)  # the wasm viewer loads, ingests the recording and draws (SwiftShader is slow)
-        if cycle is not None:
-            # the viewer opens at the latest data and its control API is not served through the web
-            # viewer's proxy: step the time cursor with its keyboard shortcuts (Home, then one
-            # right-arrow per step of the active 'cycle' timeline)
-            for key, code, n in (("Home", 36, 1), ("ArrowRight", 39, cycle)):
-                for _ in range(n):
-                    for kind in ("rawKeyDown", "keyUp"):
-                        cdp.call("Input.dispatchKeyEvent", type=kind, key=key, code=key, windowsVirtualKeyCode=code)
-                    time.sleep(0.5)
-            settle(cdp, wait)
         shot = cdp.call("Page.captureScreenshot", format="png", timeout=300)
         cdp.close()
         png.parent.mkdir(parents=True, exist_ok=True)
@@ -144,14 +135,11 @@ def main(argv=None) -> int:
     ap.add_argument("--wait", type=float, default=240.0, help="at most this many seconds for the viewer to load and "
                     "draw, and again after moving the time cursor (default 240)")
     ap.add_argument("--chromium", default="chromium", help="browser executable (default: chromium)")
-    ap.add_argument("--cycle", type=int, default=None, help="move the time cursor to this cycle (default: the "
-                    "viewer's own choice, the latest data)")
     args = ap.parse_args(argv)
     if not args.rrd.is_file():
         print(f"screenshot_rerun: no such recording {args.rrd}", file=sys.stderr)
         return 2
-    screenshot(args.rrd, args.png, width=args.width, height=args.height, wait=args.wait, chromium=args.chromium,
-               cycle=args.cycle)
+    screenshot(args.rrd, args.png, width=args.width, height=args.height, wait=args.wait, chromium=args.chromium)
     print(f"wrote {args.png}")
     return 0
 
