@@ -91,9 +91,19 @@ def print_table(title: str, rows, total: int, lines: int = 11) -> None:
         print(f"{done:>4}/{total:<4} {t:>10.0f} {rss:>8.0f} {fds:>9d}")
 
 
+def built_objects() -> int:
+    """Objects in the asset cache: building one (coacd) leaves native memory behind, so a phase
+    that builds many measures the builds, not the env (``grare-sim assets`` builds them up front)."""
+    from grare_sim.paths import cache_dir
+
+    d = cache_dir() / "objects"
+    return sum(1 for p in d.iterdir() if (p / "meta.json").is_file()) if d.is_dir() else 0
+
+
 def env_phase(resets: int, seed: int, suite: str) -> dict:
     import gymnasium as gym
 
+    built0 = built_objects()
     env = gym.make("GraRePick-v0", suite=suite)
     s = Sampler()
     s.sample(0)
@@ -116,7 +126,8 @@ def env_phase(resets: int, seed: int, suite: str) -> dict:
                   file=sys.stderr, flush=True)
     env.close()
     return {"rows": s.rows, "total": resets, "finished": done, "errors": errors,
-            "dropped": resets - done - sum(errors.values()), "steps": steps, "rewards": rewards}
+            "dropped": resets - done - sum(errors.values()), "steps": steps, "rewards": rewards,
+            "built": built_objects() - built0}
 
 
 def read_episode_lines(path) -> list[dict]:
@@ -192,6 +203,8 @@ def report(name: str, res: dict) -> bool:
     print(f"  tasks {res['total']}: finished {res['finished']}, errors {sum(res['errors'].values())}, "
           f"silently dropped {res['dropped']}" + (f", duplicate records {res['duplicates']}" if "duplicates" in res
                                                   else "") + f": {'ok' if ok_drop else 'FAIL'}")
+    if res.get("built"):
+        print(f"  {res['built']} objects were built during the phase (their builds are in the RSS figures)")
     for msg, n in sorted(res["errors"].items(), key=lambda kv: -kv[1]):
         print(f"    {n} x {msg}")
     if res.get("crashed"):
