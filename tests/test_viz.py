@@ -237,10 +237,11 @@ def smoke_runs(tmp_path_factory):
 
 
 def _results(episodes):
+    # wall-clock fields, the recording's path and the config hash ('run': --rerun is part of the config) differ
     keep = []
     for e in sorted(episodes, key=lambda e: e["key"]):
-        e = {k: v for k, v in e.items() if k not in ("wall_seconds", "rerun")}
-        e["attempts"] = [{k: v for k, v in a.items() if k != "timings"} for a in e["attempts"]]
+        e = {k: v for k, v in e.items() if k not in ("wall_seconds", "rerun", "run")}
+        e["attempts"] = [{k: v for k, v in a.items() if k not in ("timings", "run")} for a in e["attempts"]]
         keep.append(e)
     return keep
 
