@@ -189,7 +189,7 @@ def cmd_bench(args) -> int:
                       seed=args.seed, episodes_per_scene=args.episodes_per_scene,
                       scenes=_int_list(args.scenes, "--scenes") if args.scenes else (),
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
-                      checkpoint=args.checkpoint, lam=args.lam, rerun=args.rerun)
+                      checkpoint=args.checkpoint, lam=args.lam, rerun=args.rerun, max_cycles=args.max_cycles)
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
     run_bench(cfg, out, workers=args.workers, progress=not args.quiet,
               log=lambda m: print(m, file=sys.stderr), backend=args.backend, address=args.address)
@@ -314,6 +314,8 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     b.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
     b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget (default 300)")
+    b.add_argument("--max-cycles", type=int, default=30, help="cycles per episode (default 30, the paper's "
+                   "stopping rule; fewer only for quick checks)")
     b.add_argument("--no-noise", action="store_true", help="exact depth (no D435 noise model)")
     b.add_argument("--rerun", action="store_true", help="write one Rerun .rrd per episode under the run dir")
     b.add_argument("--repair", action="store_true", help="only check and repair the run directory --out: keep "
