@@ -6,8 +6,16 @@
 -->
 <mujoco model="grare_cell">
   <compiler angle="radian" autolimits="true"/>
-  <!-- contact settings measured in shared/reference/mujoco_grasping.md -->
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="3"/>
+  <!-- contact settings measured in shared/reference/mujoco_grasping.md. Sleeping (MuJoCo's
+       islands): still objects leave the pipeline until an awake tree (the robot, whose actuators
+       keep it awake) or a woken object touches their island; sleep_tolerance is MuJoCo 4.0's
+       default, 1 mm/s (rotations scaled by the geoms' size): settled paper10 piles sleep within
+       10-34 steps at it and not within 2 s at 0.1 or 0.3 mm/s (contact jitter), and a slowly
+       sliding object sleeps only once it has stopped (benchmarks/bench_loop.py, README Deviations) -->
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10" noslip_iterations="3"
+          sleep_tolerance="0.001">
+    <flag sleep="enable"/>
+  </option>
   <size memory="64M"/>
   <statistic center="0.15 0.1 0.15" extent="0.8"/>
 

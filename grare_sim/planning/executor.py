@@ -23,6 +23,10 @@ CLOSE_SPEED = 0.10  # m/s of total finger travel (2F-85 datasheet: 20-150 mm/s)
 STALL_SPEED = 0.002  # m/s: fingers slower than this ...
 STALL_TIME = 0.06  # s: ... for this long have stalled
 GUARD_CHECK_STEPS = 3  # contact checks of a guarded move every 3 steps (6 ms, under 1 mm of approach)
+CONTACT_CHECK_STEPS = 10  # contact bookkeeping of an unguarded move every 10 steps (20 ms)
+# NaN / blow-up check every 10 steps (20 ms) instead of every step: MuJoCo counts its bad-state
+# warnings, so none is missed, and with sleeping piles the per-step check cost as much as the physics
+STABILITY_CHECK_STEPS = 10
 
 
 class PhysicsError(RuntimeError):
@@ -92,6 +96,10 @@ class Executor:
         self.grip_act = model.actuator(robot.GRIPPER_ACTUATOR).id
         self.finger_qadr = np.array([model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS])
         self.finger_dadr = np.array([model.joint(j).dofadr[0] for j in robot.FINGER_JOINTS])
+        # views into the state: no index copies per step
+        self._q_arm = _view(data.qpos, self.arm_qadr)
+        self._ctrl_arm = _view(data.ctrl, self.arm_act)
+        self._v_fingers = _view(data.qvel, self.finger_dadr)
         self.robot_geoms = robot.robot_geom_mask(model)
         self.watched = np.zeros(model.ngeom, dtype=bool)  # e.g. the cell: table and bins
         self._peak = 0.0
@@ -109,18 +117,34 @@ class Executor:
         return float(gspec.MAX_WIDTH - self.data.qpos[self.finger_qadr].sum())
 
     def step(self, n: int = 1) -> None:
+        """``n`` physics steps with the current controls (one call into MuJoCo when nobody watches)."""
         mj = self._mj
-        for _ in range(n):
-            mj.mj_step(self.model, self.data)
-            self.steps += 1
-            if self.on_step is not None and self.steps % self.callback_every == 0:
-                self.on_step(self.data)
+        if self.on_step is None:
+            mj.mj_step(self.model, self.data, n)
+            self.steps += n
+        else:
+            for _ in range(n):
+                mj.mj_step(self.model, self.data)
+                self.steps += 1
+                if self.steps % self.callback_every == 0:
+                    self.on_step(self.data)
         self.sim_time += n * self.model.opt.timestep
         self.check_stable()
 
+    def _step1(self, k: int) -> None:
+        """One step of a trajectory loop (its ``k``-th), checked every STABILITY_CHECK_STEPS."""
+        self._mj.mj_step(self.model, self.data)
+        self.steps += 1
+        if self.on_step is not None and self.steps % self.callback_every == 0:
+            self.on_step(self.data)
+        self.sim_time += self.model.opt.timestep
+        if k % STABILITY_CHECK_STEPS == STABILITY_CHECK_STEPS - 1:
+            self.check_stable()
+
     def check_stable(self) -> None:
-        d = self.data
-        bad = d.warning[self._mj.mjtWarning.mjWARN_BADQACC].number
+        d, w = self.data, self._mj.mjtWarning
+        # MuJoCo resets the state on a bad position, velocity or acceleration and counts a warning
+        bad = sum(d.warning[k].number for k in (w.mjWARN_BADQACC, w.mjWARN_BADQVEL, w.mjWARN_BADQPOS))
         if bad or not np.all(np.isfinite(d.qpos)) or np.abs(d.qvel).max(initial=0.0) > 1e3:
             raise PhysicsError("physics instability (NaN state or bad acceleration)")
 
@@ -159,20 +183,33 @@ class Executor:
             dq = q_next - q_prev
             T = segment_duration(dq, scale=self.speed_scale)
             n = max(1, int(np.ceil(T / dt)))
-            s = trapezoid_profile(np.arange(1, n + 1) * dt, n * dt)
-            for k in range(n):
-                ref = q_prev + s[k] * dq
-                self.data.ctrl[self.arm_act] = ref
-                self.step()
-                track = max(track, float(np.abs(self.q - ref).max()))
-                if k % 10 == 0:
-                    contacts |= self._contacts()
+            refs = q_prev + trapezoid_profile(np.arange(1, n + 1) * dt, n * dt)[:, None] * dq
+            track = max(track, self._track(refs, CONTACT_CHECK_STEPS, contacts)[0])
             q_prev = q_next
         if settle:
             self.settle_arm(q_prev)
         contacts |= self._contacts()
         return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - q_prev).max()), contacts,
                           self._peak)
+
+    def _track(self, refs: np.ndarray, every: int, contacts: set, stop_force: float | None = None):
+        """Servo the arm along ``refs`` (n, 6), one row per step; contacts every ``every`` steps.
+
+        Returns (max tracking error [rad], whether a guarded move halted on ``stop_force``).
+        """
+        ctrl, q = self._ctrl_arm, self._q_arm
+        qs = np.empty_like(refs)
+        for k, ref in enumerate(refs):
+            ctrl[:] = ref
+            self._step1(k)
+            qs[k] = q
+            if k % every == 0:
+                contacts |= self._contacts()
+                if stop_force is not None and self._peak > stop_force:
+                    self.check_stable()
+                    return float(np.abs(qs[:k + 1] - refs[:k + 1]).max()), True
+        self.check_stable()
+        return float(np.abs(qs - refs).max()), False
 
     def move_polyline(self, path, settle: bool = True, stop_force: float | None = None) -> MoveResult:
         """Track a dense, nearly straight joint path (e.g. IK points of a Cartesian line)
@@ -193,20 +230,15 @@ class Executor:
         n = max(1, int(np.ceil(T / dt)))
         s = trapezoid_profile(np.arange(1, n + 1) * dt, n * dt) * arc[-1]
         refs = np.stack([np.interp(s, arc, pts[:, j]) for j in range(6)], axis=1)
-        track, contacts = 0.0, set()
-        every = 10 if stop_force is None else GUARD_CHECK_STEPS
-        for k, ref in enumerate(refs):
-            self.data.ctrl[self.arm_act] = ref
-            self.step()
-            track = max(track, float(np.abs(self.q - ref).max()))
-            if k % every == 0:
-                contacts |= self._contacts()
-                if stop_force is not None and self._peak > stop_force:
-                    hold = self.q.copy()
-                    self.settle_arm(hold)
-                    contacts |= self._contacts()
-                    return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - pts[-1]).max()),
-                                      contacts, self._peak, stopped=True)
+        contacts = set()
+        every = CONTACT_CHECK_STEPS if stop_force is None else GUARD_CHECK_STEPS
+        track, stopped = self._track(refs, every, contacts, stop_force)
+        if stopped:
+            hold = self.q.copy()
+            self.settle_arm(hold)
+            contacts |= self._contacts()
+            return MoveResult(self.sim_time - t_start, track, float(np.abs(self.q - pts[-1]).max()),
+                              contacts, self._peak, stopped=True)
         if settle:
             self.settle_arm(pts[-1])
         contacts |= self._contacts()
@@ -215,11 +247,11 @@ class Executor:
 
     def settle_arm(self, q_goal: np.ndarray, tol: float = SETTLE_TOL, timeout: float = SETTLE_TIMEOUT) -> float:
         """Hold ``q_goal`` until every joint is within ``tol`` and at rest (or timeout)."""
-        self.data.ctrl[self.arm_act] = q_goal
+        self._ctrl_arm[:] = q_goal
         t0 = self.sim_time
         while self.sim_time - t0 < timeout:
             self.step(10)
-            err = np.abs(self.q - q_goal).max()
+            err = np.abs(self._q_arm - q_goal).max()
             if err < tol and np.abs(self.data.qvel[self.arm_dadr]).max() < 0.01:
                 break
         return float(np.abs(self.q - q_goal).max())
@@ -236,15 +268,18 @@ class Executor:
         """
         dt = self.model.opt.timestep
         target = float(self.data.ctrl[self.grip_act])
-        still, t0 = 0.0, self.sim_time
+        still, t0, k = 0.0, self.sim_time, 0
+        ctrl, v_fingers = self.data.ctrl, self._v_fingers
         while self.sim_time - t0 < timeout:
             target = min(gspec.MAX_WIDTH, target + speed * dt)
-            self.data.ctrl[self.grip_act] = target
-            self.step()
-            v = float(np.abs(self.data.qvel[self.finger_dadr]).sum())
+            ctrl[self.grip_act] = target
+            self._step1(k)
+            k += 1
+            v = float(np.abs(v_fingers).sum())
             still = still + dt if v < STALL_SPEED and self.sim_time - t0 > 0.05 else 0.0
             if still >= STALL_TIME:
                 break
+        self.check_stable()
         # Command full closure: the bounded actuator force is the grip force.
         self.data.ctrl[self.grip_act] = gspec.MAX_WIDTH
         self.step(int(0.1 / dt))
@@ -256,9 +291,21 @@ class Executor:
         goal = gspec.MAX_WIDTH - float(np.clip(width, 0.0, gspec.MAX_WIDTH))  # ctrl = total finger travel
         target = float(self.data.ctrl[self.grip_act])
         step = speed * dt
+        k = 0
         while abs(target - goal) > 1e-9:
             target = goal if abs(goal - target) <= step else target + np.sign(goal - target) * step
             self.data.ctrl[self.grip_act] = target
-            self.step()
+            self._step1(k)
+            k += 1
+        self.check_stable()
         self.step(int(settle / dt))
         return self.gap()
+
+
+def _view(arr: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """``arr[idx]`` as a writable view; ``idx`` must be a contiguous run (cell_spec attaches the
+    robot first, so its joints, dofs and actuators are)."""
+    idx = np.asarray(idx)
+    if not (len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx)))):
+        raise ValueError(f"robot state indices are not contiguous: {idx.tolist()}")
+    return arr[idx[0]:idx[0] + len(idx)]

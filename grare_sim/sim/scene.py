@@ -354,7 +354,11 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     import mujoco
 
     model, recipe = scene.model, scene.recipe
-    data = mujoco.MjData(model)
+    # Settling runs without sleeping (the cell enables it for episodes), so settled poses are
+    # those of SETTLE_VERSION 6 bit for bit: the settle loop's own stop test ends the drop.
+    flags0 = model.opt.enableflags
+    model.opt.enableflags = flags0 & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
+    data = mujoco.MjData(model)  # the flag counts at MjData creation (MuJoCo docs, "sleep")
     arm_q = [model.joint(j).qposadr[0] for j in robot.ARM_JOINTS]
     data.qpos[arm_q] = robot.HOME_Q
     set_arm_ctrl(model, data, robot.HOME_Q, gripper=0.0)
@@ -405,6 +409,7 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
                 break
     finally:
         model.body_gravcomp[:] = gravcomp0
+        model.opt.enableflags = flags0
     lin, ang = _max_speeds(model, data, scene)
     inside = [cellmod.in_region(data.xpos[b], cellmod.GRASP_BIN_TRAY) for b in scene.body_ids]
     # an object leaning on the robot (a big one spilled over the near wall) leaves no valid start
