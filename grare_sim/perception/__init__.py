@@ -1,0 +1,32 @@
+"""Perception from what the robot sees (RGB, depth, intrinsics, camera pose).
+
+Mask providers for GraRe's object context, by name:
+
+- ``truth``: :class:`grare_sim.rerank.features.SegmentationMaskProvider`, the
+  simulator's segmentation (privileged; an upper bound).
+- ``own``: :class:`grare_sim.perception.segmenter.GeometricMaskProvider`, a
+  geometric promptable segmenter on RGB-D (never reads ``frame.segmentation``).
+"""
+
+from __future__ import annotations
+
+from grare_sim.errors import unknown
+
+#: Mask-provider names accepted by :func:`make_mask_provider` (``--masks``).
+MASK_PROVIDERS = ("own", "truth")
+
+
+def make_mask_provider(name: str, cfg=None):
+    """A mask provider by name (one of :data:`MASK_PROVIDERS`); ``cfg`` a GraReConfig."""
+    if name == "truth":
+        from grare_sim.rerank.features import SegmentationMaskProvider
+
+        return SegmentationMaskProvider(cfg)
+    if name == "own":
+        from grare_sim.perception.segmenter import GeometricMaskProvider
+
+        return GeometricMaskProvider(cfg)
+    raise unknown("mask provider", name, MASK_PROVIDERS)
+
+
+__all__ = ["MASK_PROVIDERS", "make_mask_provider"]

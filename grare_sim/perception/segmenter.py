@@ -1,0 +1,444 @@
+"""A promptable object segmenter that sees only what the robot sees.
+
+It stands in for the paper's MobileSAM without reading the simulator's
+segmentation: inputs are the RGB image, the depth image, the intrinsics and
+the camera pose (for the tray's floor and walls). Method, once per frame:
+
+1. **Support removal.** Every pixel is back-projected; its signed distance to
+   the tray (the floor plane, whose height is estimated from the depth as the
+   mode of the observed world heights, and the flared wall planes of
+   ``frame.meta["workspace"]``) is a multiply-add per pixel. Pixels less than
+   ``max(min_height, k * sigma(z))`` above every tray face, outside the tray
+   opening, or without depth, are background.
+2. **Boundaries.** Between 4-neighbours: a depth jump (larger than what a
+   steep surface and the stereo noise explain), or a chroma step in CIELAB
+   a*/b* (objects differ in colour; shading changes mostly L*, which is
+   ignored). Both pixels of a step are marked.
+3. **Segments.** 4-connected components of foreground minus boundaries;
+   fragments below ``min_segment_px`` are dropped, then boundary and fragment
+   pixels of the foreground join the nearest segment within a few pixels
+   (distance transform), so masks keep their rims.
+4. **Merge.** Adjacent segments whose shared boundary has no depth jump and
+   whose mean chroma is close are one surface split by shading or a
+   highlight: they are merged (union-find over the adjacency pairs).
+
+Prompts (projected grasp centres) then pick a segment: the segment under the
+prompt pixel; where that pixel has none (dropout, boundary, floor), the
+majority segment among the scene points within the prompt radius (30 mm) of
+the grasp centre, the rule the ground-truth provider uses.
+
+Known limits: two touching objects of the same colour at the same height
+become one segment; an object whose parts have different colours and a
+depth step between them (e.g. a mug's rim and its dark inside) may split.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from grare_sim.errors import ConfigError
+from grare_sim.rerank.config import GraReConfig
+from grare_sim.rerank.features import vote_object_ids
+from grare_sim.sim.camera import DepthNoise
+from grare_sim.types import RGBDFrame
+
+__all__ = ["SegmenterParams", "GeometricSegmenter", "GeometricMaskProvider"]
+
+
+@dataclass(frozen=True)
+class SegmenterParams:
+    """Tuning of :class:`GeometricSegmenter` (lengths in m, colours in OpenCV's 8-bit Lab units).
+
+    Attributes:
+        scale: the image is segmented at 1 / scale resolution (speed).
+        min_height: minimum height above the tray's faces of an object pixel.
+        noise_k: the height and depth-jump margins also exceed ``noise_k``
+            times the stereo noise sigma(z).
+        jump: depth step between neighbours that marks a boundary (on top of
+            the noise margin).
+        chroma_step: rg-chromaticity step (x 255) between neighbours that
+            marks a boundary.
+        min_segment_px: smaller fragments (full-resolution pixels) are
+            absorbed into their neighbours.
+        absorb_px: how far (full-resolution pixels) boundary / fragment
+            pixels may join a segment.
+        merge_chroma: mean-chromaticity distance below which adjacent,
+            depth-continuous segments merge.
+        merge_jump_frac: the share of depth-jump pixels along a shared
+            boundary below which it counts as depth-continuous.
+        merge_chroma_strict: mean-chromaticity distance below which adjacent
+            segments merge whatever the depth along their boundary.
+        enclosed_frac: share of a segment's pixels inside another's outline
+            above which it counts as enclosed by it.
+    """
+
+    scale: int = 2
+    min_height: float = 0.0025
+    noise_k: float = 4.0
+    jump: float = 0.004
+    chroma_step: float = 6.0
+    min_segment_px: int = 60
+    absorb_px: int = 4
+    merge_chroma: float = 16.0
+    merge_jump_frac: float = 0.2
+    merge_chroma_strict: float = 5.0
+    enclosed_frac: float = 0.6
+
+
+class GeometricSegmenter:
+    """Per-frame over-segmentation of the objects in the tray (see the module docstring)."""
+
+    def __init__(self, params: SegmenterParams | None = None, noise: DepthNoise | None = None):
+        self.p = params or SegmenterParams()
+        self.noise = noise or DepthNoise()
+        self._rays_key = None
+        self._rays = None
+
+    def _ray_images(self, k: np.ndarray, shape, stride: int = 1) -> np.ndarray:
+        """(3, h, w) float32 rays (x/z, y/z, 1) of the pixels [::stride, ::stride], cached."""
+        key = (tuple(np.round(np.asarray(k, float).ravel(), 9)), tuple(shape), stride)
+        if key != self._rays_key:
+            u = (np.arange(0, shape[1], stride, dtype=np.float64) - k[0, 2]) / k[0, 0]
+            v = (np.arange(0, shape[0], stride, dtype=np.float64) - k[1, 2]) / k[1, 1]
+            h, w = len(v), len(u)
+            rays = np.empty((3, h, w), np.float32)
+            rays[0] = u[None, :]
+            rays[1] = v[:, None]
+            rays[2] = 1.0
+            self._rays, self._rays_key = rays, key
+        return self._rays
+
+    def _plane_dist(self, rays, depth, n_cam, d_cam) -> np.ndarray:
+        """Signed distance n.p + d of each back-projected pixel p = z * ray."""
+        a = rays[0] * np.float32(n_cam[0]) + rays[1] * np.float32(n_cam[1]) + np.float32(n_cam[2])
+        return depth * a + np.float32(d_cam)
+
+    def foreground(self, frame: RGBDFrame, depth: np.ndarray, stride: int = 1, sigma=None) -> np.ndarray:
+        """(h, w) bool: valid pixels above the tray's floor and walls, inside its opening.
+
+        ``depth`` is the frame's depth sampled at ``[::stride, ::stride]``.
+        """
+        T = np.asarray(frame.T_world_cam, dtype=np.float64)
+        R, t = T[:3, :3], T[:3, 3]
+        rays = self._ray_images(frame.intrinsics, frame.depth.shape, stride)
+        valid = depth > 0
+
+        def cam_plane(n_w, d_w):  # world plane n.x + d = 0 -> camera frame
+            n_w = np.asarray(n_w, float)
+            return R.T @ n_w, d_w + float(n_w @ t)
+
+        ws = frame.meta.get("workspace") if frame.meta else None
+        zc, dz = cam_plane((0.0, 0.0, 1.0), 0.0)
+        height = self._plane_dist(rays, depth, zc, dz)  # world z per pixel
+        box_ok = valid
+        planes = []
+        if ws is not None:
+            lo, hi = np.asarray(ws[0], float), np.asarray(ws[1], float)
+            for axis in (0, 1):  # inside the tray opening in x and y
+                e = np.zeros(3)
+                e[axis] = 1.0
+                box_ok = box_ok & (self._plane_dist(rays, depth, *cam_plane(e, -lo[axis])) >= 0) \
+                    & (self._plane_dist(rays, depth, *cam_plane(-e, hi[axis])) >= 0)
+            box_ok &= height <= hi[2]
+            if len(ws) > 2:
+                planes = [np.asarray(r, float) for r in np.asarray(ws[2]).reshape(-1, 4)]
+        # Floor height: the mode of the observed heights at 1 mm (the floor is the
+        # largest horizontal surface seen), refined by the median around it.
+        hs = height[box_ok][::3]  # a sample is enough for the mode
+        if len(hs) < 50:
+            return np.zeros(depth.shape, bool)
+        lo_h = float(np.percentile(hs, 1.0))
+        bins = np.floor((hs - lo_h) * 1000.0).astype(np.int64)
+        bins = bins[(bins >= 0) & (bins < 200)]
+        mode = lo_h + (np.argmax(np.bincount(bins)) + 0.5) / 1000.0 if len(bins) else lo_h
+        near = hs[np.abs(hs - mode) < 0.002]
+        floor = float(np.median(near)) if len(near) else mode
+        if sigma is None:
+            sigma = self.noise.sigma(depth).astype(np.float32)
+        margin = np.maximum(np.float32(self.p.min_height), np.float32(self.p.noise_k) * sigma)
+        above = height - np.float32(floor)
+        for row in planes:
+            # Workspace rows sit grasp_workspace()'s wall_clearance (8 mm) above each wall face: undo it.
+            n_w, d_w = row[:3], row[3]
+            clearance = 0.008
+            above = np.minimum(above, self._plane_dist(rays, depth, *cam_plane(n_w, d_w + clearance)))
+        return box_ok & (above > margin)
+
+    def segment(self, frame: RGBDFrame) -> np.ndarray:
+        """(H, W) int32 segment label per pixel (-1 = background), labels 0..S-1."""
+        small = self.segment_small(frame)
+        f = int(self.p.scale)
+        h, w = frame.depth.shape
+        return np.repeat(np.repeat(small, f, axis=0), f, axis=1)[:h, :w] if f > 1 else small
+
+    def segment_small(self, frame: RGBDFrame) -> np.ndarray:
+        """Labels of the pixels ``[::scale, ::scale]`` (int32, -1 = background)."""
+        depth = np.asarray(frame.depth, dtype=np.float32)
+        if depth.ndim != 2:
+            raise ConfigError(f"segmenter needs an (H, W) depth image, got shape {depth.shape}")
+        rgb = np.asarray(frame.rgb)
+        if rgb.ndim != 3 or rgb.shape[:2] != depth.shape:
+            raise ConfigError(f"segmenter needs an (H, W, 3) RGB image matching depth {depth.shape}, got {rgb.shape}")
+        p, f = self.p, int(self.p.scale)
+        h, w = depth.shape
+        # Work at 1/scale resolution: the 20 ms budget; masks stay object-sized.
+        d = np.ascontiguousarray(depth[::f, ::f])
+        # The 3x3 median fills single-pixel dropouts and lowers the noise.
+        d = cv2.medianBlur(d, 3)
+        sigma = self.noise.sigma(d).astype(np.float32)
+        fg = self.foreground(frame, d, f, sigma)
+        small = cv2.resize(np.ascontiguousarray(rgb, dtype=np.uint8), (d.shape[1], d.shape[0]),
+                           interpolation=cv2.INTER_AREA).astype(np.float32)
+        # rg chromaticity: invariant to shading, so a shaded inside keeps its object's colour.
+        cr, cg, cb = cv2.split(small)
+        norm = np.float32(255.0) / (cr + cg + cb + np.float32(30.0))
+        chrom = np.stack([cr * norm, cg * norm], axis=-1)
+        cr, cg = chrom[..., 0].copy(), chrom[..., 1].copy()
+
+        jump_thr = np.float32(p.jump) + np.float32(p.noise_k) * sigma
+        edge = np.zeros(d.shape, bool)
+        depth_edge = np.zeros(d.shape, bool)
+        step = np.float32(p.chroma_step)
+        for sl_a, sl_b in (((slice(None, -1), slice(None)), (slice(1, None), slice(None))),
+                           ((slice(None), slice(None, -1)), (slice(None), slice(1, None)))):
+            dj = np.abs(d[sl_b] - d[sl_a]) > jump_thr[sl_a]
+            dc = (np.abs(cr[sl_b] - cr[sl_a]) > step) | (np.abs(cg[sl_b] - cg[sl_a]) > step)
+            e = dj | dc
+            edge[sl_a] |= e
+            edge[sl_b] |= e
+            depth_edge[sl_a] |= dj
+            depth_edge[sl_b] |= dj
+
+        core = (fg & ~edge).astype(np.uint8)
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(core, connectivity=4, ltype=cv2.CV_32S)
+        keep = stats[:, cv2.CC_STAT_AREA] >= max(1, p.min_segment_px // (f * f))
+        keep[0] = False
+        remap = np.zeros(n, np.uint16)
+        remap[keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.uint16)
+        lab1 = remap[labels]  # 0 = none, segments 1..S
+        if keep.any():
+            # Boundary / fragment pixels of the foreground join a neighbouring segment
+            # (3x3 dilation; the larger label wins a tie: deterministic).
+            kernel = np.ones((3, 3), np.uint8)
+            # Dropouts (no depth) join too: they line the steep inner walls of bowls and mugs.
+            grow_into = fg | (d <= 0)
+            for _ in range(max(1, p.absorb_px // f)):
+                hole = grow_into & (lab1 == 0)
+                if not hole.any():
+                    break
+                grown = cv2.dilate(lab1, kernel)
+                lab1 = np.where(hole, grown, lab1)
+            seg = self._merge(lab1.astype(np.int32) - 1, chrom, depth_edge, d)
+            # The tray's colour: the median chromaticity of the support pixels.
+            tray_chrom = np.median(chrom[(~fg) & (d > 0)][::7], axis=0) if (~fg).any() else np.zeros(2)
+            seg = self._merge_enclosed(seg, d, chrom, tray_chrom)
+        else:
+            seg = lab1.astype(np.int32) - 1
+        return seg
+
+    def _merge(self, seg: np.ndarray, chrom: np.ndarray, depth_edge: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """Merge segments that belong together.
+
+        Two rules: (a) adjacent, depth-continuous along their shared boundary
+        and of one chromaticity (one surface split by a highlight or a
+        texture line); (b) one segment mostly enclosed by another of a similar
+        chromaticity, depth steps allowed (the inside of a bowl or a mug
+        seen through its rim).
+        """
+        p = self.p
+        s = int(seg.max()) + 1
+        if s < 2:
+            return seg
+        bg = s  # background / unlabelled as its own node for the enclosure rule
+        g = np.where(seg >= 0, seg, bg).astype(np.int64)
+        keys, jumps = [], []
+        for a, b, ea, eb in ((g[:, :-1], g[:, 1:], depth_edge[:, :-1], depth_edge[:, 1:]),
+                             (g[:-1], g[1:], depth_edge[:-1], depth_edge[1:])):
+            m = a != b
+            am, bm = a[m], b[m]
+            keys.append(np.minimum(am, bm) * (s + 1) + np.maximum(am, bm))
+            jumps.append(ea[m] | eb[m])
+        key = np.concatenate(keys)
+        if len(key) == 0:
+            return seg
+        jump = np.concatenate(jumps).astype(np.float64)
+        uk, inv = np.unique(key, return_inverse=True)
+        cnt = np.bincount(inv).astype(np.float64)
+        jfrac = np.bincount(inv, weights=jump) / cnt
+        ia, ib = uk // (s + 1), uk % (s + 1)
+        flat = g.ravel()
+        area = np.bincount(flat, minlength=s + 1).astype(np.float64)
+        mean_c = np.stack([np.bincount(flat, weights=chrom[..., c].ravel(), minlength=s + 1)
+                           for c in (0, 1)], axis=1) / np.maximum(area, 1)[:, None]
+        pair = ib < bg  # both are segments
+        ia, ib, cnt, jfrac = ia[pair], ib[pair], cnt[pair], jfrac[pair]
+        cdist = np.linalg.norm(mean_c[ia] - mean_c[ib], axis=1)
+        continuous = (jfrac < p.merge_jump_frac) & (cdist < p.merge_chroma) & (cnt >= 3)
+        # One colour along a long shared boundary: one bumpy object despite depth steps.
+        same_colour = (cdist < p.merge_chroma_strict) & (cnt >= 10)
+        ok = continuous | same_colour
+        parent = np.arange(s)
+
+        def find(x):
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            return x
+
+        for a, b in zip(ia[ok], ib[ok]):  # sorted pairs: deterministic
+            ra, rb = find(a), find(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+        roots = np.array([find(x) for x in range(s)])
+        _, dense = np.unique(roots, return_inverse=True)
+        lut = np.concatenate([dense.astype(np.int32), [-1]])
+        return lut[seg]  # -1 indexes the trailing -1
+
+    def _merge_enclosed(self, seg: np.ndarray, depth: np.ndarray, chrom: np.ndarray, tray_chrom) -> np.ndarray:
+        """Rule (b) on whole regions, then hole filling.
+
+        A segment with most of its pixels inside another's convex hull and
+        deeper on average joins it (a rim broken by a highlight still encloses
+        its inside). Then each segment takes the unlabelled pixels inside its
+        outer contour: a cup's floor lies too close to the tray floor to pass
+        the height test, but it is seen through the cup's rim.
+        """
+        s = int(seg.max()) + 1
+        if s < 1:
+            return seg
+        flat = seg.ravel()
+        fgm = flat >= 0
+        area = np.bincount(flat[fgm], minlength=s)
+        dv = (depth > 0).ravel() & fgm
+        mean_d = np.bincount(flat[dv], weights=depth.ravel()[dv], minlength=s) / np.maximum(
+            np.bincount(flat[dv], minlength=s), 1)
+        parent = np.arange(s)
+        min_area = 4 * max(1, self.p.min_segment_px // (self.p.scale ** 2))
+        ys, xs = np.nonzero(seg >= 0)
+        lab_of = seg[ys, xs]
+        order = np.argsort(lab_of, kind="stable")
+        starts = np.searchsorted(lab_of[order], np.arange(s + 1))
+        pts = np.stack([xs[order], ys[order]], axis=1).astype(np.int32)
+        if s >= 2:
+            for a in np.argsort(-area, kind="stable"):  # large enclosers first
+                if area[a] < min_area or parent[a] != a:
+                    continue
+                hull = cv2.convexHull(pts[starts[a]:starts[a + 1]])
+                x0, y0, bw, bh = cv2.boundingRect(hull)  # work in the hull's box only
+                hull_img = np.zeros((bh, bw), np.uint8)
+                cv2.fillConvexPoly(hull_img, hull - np.array([x0, y0], np.int32), 1)
+                roi = seg[y0:y0 + bh, x0:x0 + bw]
+                hit = np.bincount(roi[(hull_img > 0) & (roi >= 0)], minlength=s)
+                cand = (hit >= self.p.enclosed_frac * area) & (np.arange(s) != a) & (mean_d > mean_d[a]) \
+                    & (area < area[a] * 4) & (parent == np.arange(s))
+                parent[cand] = a
+            roots = parent.copy()
+            for _ in range(s):  # chains a <- b <- c resolve in at most s steps
+                nxt = parent[roots]
+                if np.array_equal(nxt, roots):
+                    break
+                roots = nxt
+            _, dense = np.unique(roots, return_inverse=True)
+            seg = np.concatenate([dense.astype(np.int32), [-1]])[seg]
+        # Holes: unlabelled pixels inside a segment's outer contour, unless they
+        # have the tray's colour (the floor seen through a pair of scissors' handle).
+        out = seg.copy()
+        not_tray = (np.abs(chrom[..., 0] - tray_chrom[0]) > 2 * self.p.chroma_step) \
+            | (np.abs(chrom[..., 1] - tray_chrom[1]) > 2 * self.p.chroma_step)
+        n_lab = int(seg.max()) + 1
+        ys, xs = np.nonzero(seg >= 0)
+        lab_of = seg[ys, xs]
+        x_lo = np.full(n_lab, seg.shape[1]); x_hi = np.full(n_lab, -1)
+        y_lo = np.full(n_lab, seg.shape[0]); y_hi = np.full(n_lab, -1)
+        np.minimum.at(x_lo, lab_of, xs); np.maximum.at(x_hi, lab_of, xs)
+        np.minimum.at(y_lo, lab_of, ys); np.maximum.at(y_hi, lab_of, ys)
+        for a in range(n_lab):
+            box = (slice(y_lo[a], y_hi[a] + 1), slice(x_lo[a], x_hi[a] + 1))
+            m = (seg[box] == a).astype(np.uint8)
+            contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+            filled = np.zeros_like(m)
+            cv2.drawContours(filled, contours, -1, 1, thickness=-1)
+            o = out[box]
+            o[(filled > 0) & (o < 0) & not_tray[box]] = a
+        return out
+
+
+class GeometricMaskProvider:
+    """Mask provider on :class:`GeometricSegmenter` (never reads ``frame.segmentation``).
+
+    Same interface as :class:`grare_sim.rerank.features.SegmentationMaskProvider`:
+    ``__call__(frame, uv)`` for one prompt and the batched
+    ``assign(frame, uv, centers_cam, cloud=None) -> (masks, index)``.
+    The frame's segmentation is computed once and reused while the same
+    frame object is prompted again.
+    """
+
+    name = "own"
+
+    def __init__(self, cfg: GraReConfig | None = None, params: SegmenterParams | None = None):
+        self.cfg = cfg or GraReConfig()
+        self.segmenter = GeometricSegmenter(params)
+        self._cache = (None, None)
+
+    def labels(self, frame: RGBDFrame) -> np.ndarray:
+        """The frame's segment labels at 1 / scale resolution (cached for the last frame object)."""
+        if self._cache[0] is not frame:
+            self._cache = (frame, self.segmenter.segment_small(frame))
+        return self._cache[1]
+
+    def __call__(self, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
+        """One prompt. Without ``center_cam`` the prompt pixel is back-projected."""
+        u, v = int(round(float(uv[0]))), int(round(float(uv[1])))
+        h, w = frame.depth.shape
+        if center_cam is None:
+            if not (0 <= v < h and 0 <= u < w) or not frame.depth[v, u] > 0:
+                return None
+            z = float(frame.depth[v, u])
+            kk = frame.intrinsics
+            center_cam = np.array([(u - kk[0, 2]) * z / kk[0, 0], (v - kk[1, 2]) * z / kk[1, 1], z])
+        masks, index = self.assign(frame, np.asarray(uv, float).reshape(1, 2),
+                                   np.asarray(center_cam, float).reshape(1, 3))
+        return None if index[0] < 0 else masks[index[0]]
+
+    def assign(self, frame: RGBDFrame, uv, centers_cam, cloud=None):
+        """Batched prompts: (list of distinct (H, W) bool masks, (K,) int64 row per prompt, -1 none)."""
+        small = self.labels(frame)
+        f = int(self.segmenter.p.scale)
+        uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+        centers_cam = np.asarray(centers_cam, dtype=np.float64).reshape(-1, 3)
+        if len(uv) != len(centers_cam):
+            raise ConfigError(f"assign needs one centre per prompt, got {len(uv)} prompts and {len(centers_cam)} centres")
+        h, w = frame.depth.shape
+        k = len(uv)
+        index = np.full(k, -1, dtype=np.int64)
+        if k == 0 or small.max() < 0:
+            return [], index
+        col = np.rint(uv[:, 0]).astype(np.int64)
+        row = np.rint(uv[:, 1]).astype(np.int64)
+        inside = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        pick = np.full(k, -1, dtype=np.int64)
+        pick[inside] = small[row[inside] // f, col[inside] // f]
+        need = pick < 0
+        if need.any():
+            if cloud is None:
+                cloud = frame.point_cloud(stride=self.cfg.cloud_stride, max_depth=self.cfg.max_depth)
+            points, rc = cloud
+            ids = small[np.asarray(rc[:, 0]) // f, np.asarray(rc[:, 1]) // f].astype(np.int64)
+            pick[need] = vote_object_ids(points, ids, centers_cam[need], self.cfg.prompt_radius)
+        masks = []
+        if not np.any(pick >= 0):
+            return masks, index
+        # Areas in full-resolution pixels (the area limits are the paper's, in pixels).
+        area = np.bincount(small.ravel() + 1) * (f * f)
+        for lab in np.unique(pick[pick >= 0]):
+            if not (self.cfg.mask_min_area_px <= area[lab + 1] <= self.cfg.mask_max_area_frac * h * w):
+                continue
+            m = small == lab
+            if f > 1:
+                m = np.repeat(np.repeat(m, f, axis=0), f, axis=1)[:h, :w]
+            index[pick == lab] = len(masks)
+            masks.append(m)
+        return masks, index
