@@ -7,6 +7,7 @@ import sys
 
 import grare_sim
 from grare_sim.errors import GrareSimError
+from grare_sim.perception import MASK_PROVIDERS
 
 
 def _add_common(p, detector=True, suite="paper10", seed=True):
@@ -89,12 +90,14 @@ def cmd_eval(args) -> int:
 
         raise ConfigError("--card records GraRe's test AP: add grare to --orders (e.g. detector,grare,oracle)")
     det = _detector(args)
-    orders = {n: make_order(n, seed=args.seed, detector=args.detector, checkpoint=args.checkpoint, lam=args.lam)
+    orders = {n: make_order(n, seed=args.seed, detector=args.detector, checkpoint=args.checkpoint, lam=args.lam,
+                            masks=args.masks)
               for n in names}
     if args.lams:
         import copy
 
-        base = orders.get("grare") or make_order("grare", detector=args.detector, checkpoint=args.checkpoint)
+        base = orders.get("grare") or make_order("grare", detector=args.detector, checkpoint=args.checkpoint,
+                                                 masks=args.masks)
         for lam in _float_list(args.lams, "--lams"):
             variant = copy.copy(base)  # shares the model; only the fusion weight differs
             variant.lam = lam
@@ -105,7 +108,7 @@ def cmd_eval(args) -> int:
         print(format_table(res))
         results.append(res)
     payload = {"version": grare_sim.__version__, "detector": args.detector, "seed": args.seed,
-               "lambda": args.lam, "suites": results}
+               "lambda": args.lam, "masks": args.masks, "suites": results}
     if len(results) > 1:
         payload["average"] = average_over_splits(results)
         print("Average AP: " + ", ".join(f"{n} {v['AP']:.2f}" for n, v in payload["average"].items()))
@@ -139,6 +142,8 @@ def _record_card(args, grare_order, results, average) -> None:
         cmd += f" --checkpoint {args.checkpoint}"
     if args.max_candidates:
         cmd += f" --max-candidates {args.max_candidates}"
+    if args.masks != "truth":
+        cmd += f" --masks {args.masks}"
     card = record_test_ap(grare_order.path, ap, cmd)
     print(f"wrote the test AP into {card}")
 
@@ -286,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     e.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
     e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
+    e.add_argument("--masks", choices=MASK_PROVIDERS, default="truth",
+                   help="GraRe's object masks: the simulator's segmentation (truth) or the RGB-D segmenter (own)")
     e.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
     e.add_argument("--card", action="store_true",

@@ -56,13 +56,17 @@ class GraReOrder:
     name = "grare"
     privileged = False
 
-    def __init__(self, checkpoint=None, lam: float = 1.0, detector: str = "antipodal", device: str = "cpu"):
+    def __init__(self, checkpoint=None, lam: float = 1.0, detector: str = "antipodal", device: str = "cpu",
+                 masks: str = "truth"):
+        from grare_sim.perception import make_mask_provider
         from grare_sim.rerank.checkpoint import default_checkpoint, load_checkpoint
 
         self.path = checkpoint or default_checkpoint(detector)
         self.model, self.cfg = load_checkpoint(self.path, device=device)
         self.lam = float(lam)
         self.device = device
+        self.masks = masks  # object-mask provider: "truth" (simulator) or "own" (perception.segmenter)
+        self.mask_provider = make_mask_provider(masks, self.cfg)
 
     def score(self, frame, cands, labels=None) -> np.ndarray:
         from grare_sim.rerank.predict import predict_quality
@@ -70,12 +74,14 @@ class GraReOrder:
 
         if len(cands) == 0:
             return np.zeros(0)
-        quality = predict_quality(self.model, self.cfg, frame, cands, device=self.device)
+        quality = predict_quality(self.model, self.cfg, frame, cands, device=self.device,
+                                  mask_provider=self.mask_provider)
         return fuse_scores(cands.scores, quality, self.lam)
 
 
-def make_order(name: str, *, seed: int = 0, detector: str = "antipodal", checkpoint=None, lam: float = 1.0):
-    """Build an ordering policy by name (one of :data:`ORDERS`)."""
+def make_order(name: str, *, seed: int = 0, detector: str = "antipodal", checkpoint=None, lam: float = 1.0,
+               masks: str = "truth"):
+    """Build an ordering policy by name (one of :data:`ORDERS`); ``masks`` picks GraRe's mask provider."""
     if name == "detector":
         return DetectorOrder()
     if name == "random":
@@ -83,7 +89,7 @@ def make_order(name: str, *, seed: int = 0, detector: str = "antipodal", checkpo
     if name == "oracle":
         return OracleOrder()
     if name == "grare":
-        return GraReOrder(checkpoint, lam=lam, detector=detector)
+        return GraReOrder(checkpoint, lam=lam, detector=detector, masks=masks)
     raise unknown("order", name, ORDERS)
 
 
