@@ -104,11 +104,11 @@ def cmd_eval(args) -> int:
             orders[f"grare@{lam:g}"] = variant
     results = []
     for suite in [s.strip() for s in args.suite.split(",") if s.strip()]:
-        res = evaluate_suite(suite, det, orders, args.frames, args.seed, progress=not args.quiet)
+        res = evaluate_suite(suite, det, orders, args.frames, args.seed, progress=not args.quiet, labels=args.labels)
         print(format_table(res))
         results.append(res)
     payload = {"version": grare_sim.__version__, "detector": args.detector, "seed": args.seed,
-               "lambda": args.lam, "masks": args.masks, "suites": results}
+               "lambda": args.lam, "labels": args.labels, "masks": args.masks, "suites": results}
     if len(results) > 1:
         payload["average"] = average_over_splits(results)
         print("Average AP: " + ", ".join(f"{n} {v['AP']:.2f}" for n, v in payload["average"].items()))
@@ -142,6 +142,8 @@ def _record_card(args, grare_order, results, average) -> None:
         cmd += f" --checkpoint {args.checkpoint}"
     if args.max_candidates:
         cmd += f" --max-candidates {args.max_candidates}"
+    if args.labels != "graspnet":
+        cmd += f" --labels {args.labels}"
     if args.masks != "truth":
         cmd += f" --masks {args.masks}"
     card = record_test_ap(grare_order.path, ap, cmd)
@@ -293,6 +295,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
     e.add_argument("--masks", choices=MASK_PROVIDERS, default="truth",
                    help="GraRe's object masks: the simulator's segmentation (truth) or the RGB-D segmenter (own)")
+    e.add_argument("--labels", choices=("graspnet", "pad"), default="graspnet",
+                   help="label mode of the oracle, DS@K and top-K: graspnet (the official evaluator's, default) "
+                   "or pad (the 2F-85's pads); AP is always graspnet and AP[pad] pad")
     e.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
     e.add_argument("--card", action="store_true",

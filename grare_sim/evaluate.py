@@ -13,26 +13,42 @@ TOPK = (1, 50)
 CURVE_KS = tuple(range(1, 51))  # K of the stored DS@K and top-K curves (the figures' ranking analysis)
 
 
-def order_scores(name: str, policy, lf) -> np.ndarray:
+#: Label mode of the default oracle and DS@K / top-K: the official evaluator's, so that every
+#: figure of a table rests on the labels behind its AP.
+DEFAULT_LABELS = "graspnet"
+
+
+def order_scores(name: str, policy, lf, labels=None) -> np.ndarray:
     if name == "oracle":
-        return M.oracle_scores(lf.labels, lf.candidates.scores)
+        return M.oracle_scores(lf.labels if labels is None else labels, lf.candidates.scores)
     return policy.score(lf.frame, lf.candidates, None)
 
 
-def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, progress: bool = True) -> dict:
+def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, progress: bool = True,
+                   labels: str = DEFAULT_LABELS) -> dict:
     """Per-order figures over ``frames`` frames of ``suite``.
+
+    ``AP`` (and AP@mu) uses the ``graspnet`` labels (the official evaluator's), ``AP[pad]`` the 2F-85
+    pad labels; the oracle, DS@K, top-K and transitions use the ``labels`` mode.
 
     Args:
         orders: name -> ordering policy (``score(frame, cands, labels)``).
+        labels: label mode of the oracle and the success metrics (``graspnet`` or ``pad``).
     """
     from tqdm import tqdm
 
     from grare_sim.frames import FrameSource, frame_slots
 
-    src = FrameSource(suite, seed, detector)
+    from grare_sim.labels import check_label_mode
+
+    check_label_mode(labels)
+    src = FrameSource(suite, seed, detector, label_modes=("graspnet", "pad"))
     slots = sorted(frame_slots(src.suite.num_scenes, frames))
     prec = {o: [] for o in orders}
     frame_ap = {o: [] for o in orders}
+    prec_pad = {o: [] for o in orders}
+    frame_ap_pad = {o: [] for o in orders}
+    t_label_pad = []
     ranked_success = {o: [] for o in orders}
     order_time = {o: [] for o in orders}
     n_cands, t_label, t_detect = [], [], []
@@ -40,24 +56,36 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
         lf = src.get(index, view)
         n_cands.append(len(lf.candidates))
         t_label.append(lf.timings["label"])
+        t_label_pad.append(lf.timings["label_pad"])
         t_detect.append(lf.timings["detect"])
+        chosen = lf.label_modes[labels]
         for name, policy in orders.items():
             t = time.perf_counter()
-            s = order_scores(name, policy, lf) if len(lf.candidates) else np.zeros(0)
+            s = order_scores(name, policy, lf, chosen) if len(lf.candidates) else np.zeros(0)
             order_time[name].append(time.perf_counter() - t)
-            res = M.graspnet_ap_frame(lf.candidates, s, lf.labels, object_points=lf.object_points)
+            # graspnet labels carry the evaluator's nearest-model-point object of every grasp
+            res = M.graspnet_ap_frame(lf.candidates, s, lf.label_modes["graspnet"])
             prec[name].append(res["precision"])
             frame_ap[name].append(res["AP"])
-            ranked_success[name].append(M.success_in_order(lf.labels, s))
+            res = M.graspnet_ap_frame(lf.candidates, s, lf.label_modes["pad"], object_points=lf.object_points)
+            prec_pad[name].append(res["precision"])
+            frame_ap_pad[name].append(res["AP"])
+            ranked_success[name].append(M.success_in_order(chosen, s))
     src.close()
     out = {"suite": suite, "frames": len(slots), "candidates_per_frame": float(np.mean(n_cands)),
-           "label_seconds_per_frame": float(np.mean(t_label)), "detect_seconds_per_frame": float(np.mean(t_detect)),
+           "label_seconds_per_frame": float(np.mean(t_label)),
+           "label_pad_seconds_per_frame": float(np.mean(t_label_pad)),
+           "detect_seconds_per_frame": float(np.mean(t_detect)),
+           "labels": labels, "label_modes": {"AP": "graspnet", "AP[pad]": "pad", "oracle": labels,
+                                             "DS@K": labels, "TopK": labels, "top1_vs_detector": labels},
            "frame_scenes": [int(index) for index, _ in slots], "orders": {}}
     for name in orders:
         summ = M.ap_summary(prec[name])
+        summ_pad = M.ap_summary(prec_pad[name])
         fr = ranked_success[name]
-        row = {"AP": summ["AP"], "AP@0.4": summ["AP@0.4"], "AP@0.8": summ["AP@0.8"],
+        row = {"AP": summ["AP"], "AP[pad]": summ_pad["AP"], "AP@0.4": summ["AP@0.4"], "AP@0.8": summ["AP@0.8"],
                "AP@mu": {k: v for k, v in summ.items() if k.startswith("AP@")},
+               "AP[pad]@mu": {k: v for k, v in summ_pad.items() if k.startswith("AP@")},
                "order_seconds_per_frame": float(np.mean(order_time[name]))}
         for k in DS_KS:
             row[f"DS@{k}"] = float(np.mean([M.discounted_success_at_k(f, k) for f in fr]))
@@ -67,6 +95,7 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
         row["DS@K"] = [float(np.mean([M.discounted_success_at_k(f, k) for f in fr])) for k in CURVE_KS]
         row["TopK"] = [M.topk_frame_success(fr, k) for k in CURVE_KS]
         row["AP_frames"] = [float(a) for a in frame_ap[name]]
+        row["AP[pad]_frames"] = [float(a) for a in frame_ap_pad[name]]
         row["DS1_frames"] = [float(M.discounted_success_at_k(f, 1)) for f in fr]
         row["Top1_frames"] = [float(bool(f[0])) if len(f) else 0.0 for f in fr]
         out["orders"][name] = row
@@ -133,11 +162,14 @@ def format_paired(paired: dict, where: str) -> list:
 
 
 def format_table(result: dict) -> str:
-    cols = ["AP", "AP@0.4", "AP@0.8", "DS@1", "DS@5", "DS@10", "DS@50", "Top1", "Top50"]
+    cols = ["AP", "AP[pad]", "AP@0.4", "AP@0.8", "DS@1", "DS@5", "DS@10", "DS@50", "Top1", "Top50"]
     head = f"{'order':<12}" + "".join(f"{c:>8}" for c in cols) + f"{'gap%':>8}{'F->S':>7}{'S->F':>7}"
     lines = [f"suite {result['suite']}: {result['frames']} frames, {result['candidates_per_frame']:.0f} candidates"
-             f"/frame, label {result['label_seconds_per_frame'] * 1e3:.0f} ms/frame,"
-             f" detect {result['detect_seconds_per_frame'] * 1e3:.0f} ms/frame", head, "-" * len(head)]
+             f"/frame, label {result['label_seconds_per_frame'] * 1e3:.0f} ms/frame (pad"
+             f" {result.get('label_pad_seconds_per_frame', 0) * 1e3:.0f}),"
+             f" detect {result['detect_seconds_per_frame'] * 1e3:.0f} ms/frame",
+             f"AP: graspnet labels (official evaluator), AP[pad]: 2F-85 pad labels;"
+             f" oracle, DS@K, top-K and F->S / S->F: {result.get('labels', 'pad')} labels", head, "-" * len(head)]
     for name, row in result["orders"].items():
         gap = row.get("gap_closed")
         tr = row.get("top1_vs_detector", {})

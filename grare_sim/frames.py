@@ -34,6 +34,7 @@ class LabelledFrame:
     object_points: tuple  # ((N, 3) points in the camera frame, (N,) object index)
     class_index: np.ndarray  # (n_objects,) object-library class of each scene object
     timings: dict
+    label_modes: dict = None  # mode ("pad", "graspnet") -> GraspLabels; ``labels`` is the first mode's
 
 
 def frame_slots(num_scenes: int, frames: int) -> list[tuple[int, int]]:
@@ -49,11 +50,14 @@ class FrameSource:
         seed: base seed of the scenes and of the depth noise.
         detector: detector object (``detect(frame)``).
         depth_noise: apply the D435 noise model.
+        label_modes: label modes to compute (``grare_sim.labels.LABEL_MODES``); ``labels`` is the first.
     """
 
-    def __init__(self, suite: str, seed: int, detector, depth_noise: bool = True):
+    def __init__(self, suite: str, seed: int, detector, depth_noise: bool = True, label_modes=("pad",)):
+        from grare_sim.labels import check_label_mode
         from grare_sim.sim.suites import load_suite
 
+        self.label_modes = tuple(check_label_mode(m) for m in label_modes)
         self.suite = load_suite(suite)
         self.seed = int(seed)
         self.detector = detector
@@ -98,9 +102,17 @@ class FrameSource:
         timings["render"] = time.perf_counter() - t
         cands, _, timings["detect"] = detect_checked(self.detector, frame)
         geometry = scene.geometry(data)
-        t = time.perf_counter()
-        labels = label_grasps(cands, frame.T_world_cam, geometry)
-        timings["label"] = time.perf_counter() - t
+        modes = {}
+        for mode in self.label_modes:
+            t = time.perf_counter()
+            if mode == "pad":
+                modes[mode] = label_grasps(cands, frame.T_world_cam, geometry)
+            else:
+                from grare_sim.labels.graspnet import label_graspnet, scene_from_sim
+
+                modes[mode] = label_graspnet(cands, scene_from_sim(scene, data, frame.T_world_cam))
+            timings["label" if mode == self.label_modes[0] else f"label_{mode}"] = time.perf_counter() - t
+        labels = modes[self.label_modes[0]]
         T_cw = np.linalg.inv(frame.T_world_cam)
         pts, ids = [], []
         for i, mesh in geometry.object_meshes.items():
@@ -109,7 +121,7 @@ class FrameSource:
         object_points = (np.concatenate(pts), np.concatenate(ids)) if pts else (np.zeros((0, 3)), np.zeros(0, int))
         classes = np.array([a.class_index for a in scene.assets], dtype=np.int64)
         return LabelledFrame(self.suite.name, index, self.seed, view, scene.recipe.difficulty, frame, cands, labels,
-                             object_points, classes, timings)
+                             object_points, classes, timings, modes)
 
     def close(self):
         if self._camera is not None:

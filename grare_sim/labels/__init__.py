@@ -15,7 +15,23 @@ from grare_sim.labels.metrics import (
     topk_frame_success,
 )
 
+#: Label modes: ``graspnet`` (the official evaluator's model, :mod:`grare_sim.labels.graspnet`) and
+#: ``pad`` (the 2F-85's pads, palm and camera, :mod:`grare_sim.labels.labeler`).
+LABEL_MODES = ("graspnet", "pad")
+
+
+def check_label_mode(mode: str) -> str:
+    """``mode`` if it is a label mode, else one ConfigError line naming the valid ones."""
+    from grare_sim.errors import unknown
+
+    if mode not in LABEL_MODES:
+        raise unknown("label mode", mode, LABEL_MODES)
+    return mode
+
+
 __all__ = [
+    "LABEL_MODES",
+    "check_label_mode",
     "MU_LEVELS",
     "label_grasps",
     "sample_mesh_surface",

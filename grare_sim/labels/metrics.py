@@ -46,8 +46,9 @@ def grasp_nms(
 
     A grasp is dropped when its translation is within ``trans_thresh`` AND its
     rotation within ``rot_thresh_deg`` of an already kept, higher-scored grasp
-    (angle = acos((tr(R_i R_j^T) - 1) / 2)). Width, depth and object id play
-    no part.
+    (angle = acos((tr(R_i R_j^T) - 1) / 2), computed as graspnms's C++ does).
+    Width, depth and object id play no part. Ties in score keep row order
+    (the C++ std::sort leaves them unspecified).
 
     Args:
         cands: K candidates.
@@ -58,20 +59,31 @@ def grasp_nms(
     Returns:
         (M,) int indices of the kept candidates, in descending score order.
     """
+    import math
+
     order = _order(scores)
     t = cands.translations[order]
-    rf = cands.rotations[order].reshape(-1, 9)
-    # angle < thr  <=>  tr(R_i R_j^T) > 1 + 2 cos(thr)
-    tr_min = 1.0 + 2.0 * np.cos(np.deg2rad(rot_thresh_deg))
+    r = cands.rotations[order].reshape(-1, 3, 3)
+    # graspnms's C++ (graspnms.cpp iou()): sqrt of the summed squares, trace of R_i R_j^T summed row by
+    # row, clamped to [-1, 3], acos(0.5 (trace - 1)); both compared strictly, so pairs exactly at
+    # 30 deg fall where the C++ puts them (a trace test differs in the last bit)
+    rot_thresh = rot_thresh_deg / 180.0 * math.pi
     suppressed = np.zeros(len(order), dtype=bool)
     keep = []
     for i in range(len(order)):
         if suppressed[i]:
             continue
         keep.append(i)
-        d2 = np.sum((t[i + 1 :] - t[i]) ** 2, axis=1)
-        close = (d2 < trans_thresh**2) & (rf[i + 1 :] @ rf[i] > tr_min)
-        suppressed[i + 1 :] |= close
+        d = t[i] - t[i + 1 :]
+        dist = np.sqrt((d[:, 0] ** 2 + d[:, 1] ** 2) + d[:, 2] ** 2)
+        near = np.flatnonzero((dist < trans_thresh) & ~suppressed[i + 1 :])
+        if len(near) == 0:
+            continue
+        rows = r[i + 1 :][near] * r[i][None]
+        diag = (rows[:, :, 0] + rows[:, :, 1]) + rows[:, :, 2]
+        trace = np.clip((diag[:, 0] + diag[:, 1]) + diag[:, 2], -1.0, 3.0)
+        ang = np.array([math.acos(0.5 * (x - 1.0)) for x in trace.tolist()])  # libm's acos, as the C++
+        suppressed[i + 1 + near[ang < rot_thresh]] = True
     return order[np.asarray(keep, dtype=np.int64)]
 
 
