@@ -45,6 +45,9 @@ from grare_sim.rerank.features import vote_object_ids
 from grare_sim.sim.camera import DepthNoise
 from grare_sim.types import RGBDFrame
 
+# grasp_workspace()'s default wall clearance: its wall rows lie this far above the wall faces.
+_WALL_CLEARANCE = 0.008
+
 __all__ = ["SegmenterParams", "GeometricSegmenter", "GeometricMaskProvider"]
 
 
@@ -81,7 +84,7 @@ class SegmenterParams:
     jump: float = 0.004
     chroma_step: float = 6.0
     min_segment_px: int = 60
-    absorb_px: int = 4
+    absorb_px: int = 6
     merge_chroma: float = 16.0
     merge_jump_frac: float = 0.2
     merge_chroma_strict: float = 5.0
@@ -111,11 +114,6 @@ class GeometricSegmenter:
             self._rays, self._rays_key = rays, key
         return self._rays
 
-    def _plane_dist(self, rays, depth, n_cam, d_cam) -> np.ndarray:
-        """Signed distance n.p + d of each back-projected pixel p = z * ray."""
-        a = rays[0] * np.float32(n_cam[0]) + rays[1] * np.float32(n_cam[1]) + np.float32(n_cam[2])
-        return depth * a + np.float32(d_cam)
-
     def foreground(self, frame: RGBDFrame, depth: np.ndarray, stride: int = 1, sigma=None) -> np.ndarray:
         """(h, w) bool: valid pixels above the tray's floor and walls, inside its opening.
 
@@ -125,29 +123,32 @@ class GeometricSegmenter:
         R, t = T[:3, :3], T[:3, 3]
         rays = self._ray_images(frame.intrinsics, frame.depth.shape, stride)
         valid = depth > 0
-
-        def cam_plane(n_w, d_w):  # world plane n.x + d = 0 -> camera frame
-            n_w = np.asarray(n_w, float)
-            return R.T @ n_w, d_w + float(n_w @ t)
-
+        # World planes n.x + d (rows [n, d]): world z first, then the tray opening's
+        # x / y bounds (>= 0 inside), then the wall faces.
+        rows = [[0.0, 0.0, 1.0, 0.0]]
         ws = frame.meta.get("workspace") if frame.meta else None
-        zc, dz = cam_plane((0.0, 0.0, 1.0), 0.0)
-        height = self._plane_dist(rays, depth, zc, dz)  # world z per pixel
-        box_ok = valid
-        planes = []
+        z_max, n_box = np.inf, 0
         if ws is not None:
             lo, hi = np.asarray(ws[0], float), np.asarray(ws[1], float)
-            for axis in (0, 1):  # inside the tray opening in x and y
-                e = np.zeros(3)
-                e[axis] = 1.0
-                box_ok = box_ok & (self._plane_dist(rays, depth, *cam_plane(e, -lo[axis])) >= 0) \
-                    & (self._plane_dist(rays, depth, *cam_plane(-e, hi[axis])) >= 0)
-            box_ok &= height <= hi[2]
+            rows += [[1, 0, 0, -lo[0]], [-1, 0, 0, hi[0]], [0, 1, 0, -lo[1]], [0, -1, 0, hi[1]]]
+            n_box, z_max = 4, float(hi[2])
             if len(ws) > 2:
-                planes = [np.asarray(r, float) for r in np.asarray(ws[2]).reshape(-1, 4)]
+                # Workspace rows sit grasp_workspace()'s wall_clearance (8 mm) above each wall face: undo it.
+                rows += [[*r[:3], r[3] + _WALL_CLEARANCE] for r in np.asarray(ws[2], float).reshape(-1, 4)]
+        W = np.asarray(rows, dtype=np.float64)
+        # Into the camera frame: n_c = R^T n, d_c = d + n.t.
+        Nc = (W[:, :3] @ R).astype(np.float32)  # (P, 3) = (R^T n)^T per row
+        dc = (W[:, 3] + W[:, :3] @ t).astype(np.float32)
+        X, Y, Z = (rays[0] * depth).reshape(-1), (rays[1] * depth).reshape(-1), depth.reshape(-1)
+        # Row by row (a BLAS matmul with k = 3 costs more than it saves here).
+        dist = [X * nc[0] + Y * nc[1] + Z * nc[2] + d for nc, d in zip(Nc, dc)]
+        height = dist[0]
+        inside = valid.reshape(-1) & (height <= z_max)
+        for r in range(1, 1 + n_box):
+            inside &= dist[r] >= 0
         # Floor height: the mode of the observed heights at 1 mm (the floor is the
         # largest horizontal surface seen), refined by the median around it.
-        hs = height[box_ok][::3]  # a sample is enough for the mode
+        hs = height[inside][::3]  # a sample is enough for the mode
         if len(hs) < 50:
             return np.zeros(depth.shape, bool)
         lo_h = float(np.percentile(hs, 1.0))
@@ -158,14 +159,11 @@ class GeometricSegmenter:
         floor = float(np.median(near)) if len(near) else mode
         if sigma is None:
             sigma = self.noise.sigma(depth).astype(np.float32)
-        margin = np.maximum(np.float32(self.p.min_height), np.float32(self.p.noise_k) * sigma)
+        margin = np.maximum(np.float32(self.p.min_height), np.float32(self.p.noise_k) * sigma).reshape(-1)
         above = height - np.float32(floor)
-        for row in planes:
-            # Workspace rows sit grasp_workspace()'s wall_clearance (8 mm) above each wall face: undo it.
-            n_w, d_w = row[:3], row[3]
-            clearance = 0.008
-            above = np.minimum(above, self._plane_dist(rays, depth, *cam_plane(n_w, d_w + clearance)))
-        return box_ok & (above > margin)
+        for r in range(1 + n_box, len(dist)):
+            above = np.minimum(above, dist[r])
+        return (inside & (above > margin)).reshape(depth.shape)
 
     def segment(self, frame: RGBDFrame) -> np.ndarray:
         """(H, W) int32 segment label per pixel (-1 = background), labels 0..S-1."""
@@ -301,7 +299,7 @@ class GeometricSegmenter:
         """Rule (b) on whole regions, then hole filling.
 
         A segment with most of its pixels inside another's convex hull and
-        deeper on average joins it (a rim broken by a highlight still encloses
+        deeper on average than that one's nearest tenth joins it (a rim broken by a highlight still encloses
         its inside). Then each segment takes the unlabelled pixels inside its
         outer contour: a cup's floor lies too close to the tray floor to pass
         the height test, but it is seen through the cup's rim.
@@ -326,13 +324,17 @@ class GeometricSegmenter:
             for a in np.argsort(-area, kind="stable"):  # large enclosers first
                 if area[a] < min_area or parent[a] != a:
                     continue
-                hull = cv2.convexHull(pts[starts[a]:starts[a + 1]])
+                own_pts = pts[starts[a]:starts[a + 1]]
+                hull = cv2.convexHull(own_pts)
+                # "Not on top of a": deeper than a's nearest tenth (a bowl's rim, a box's top).
+                da = depth[own_pts[:, 1], own_pts[:, 0]]
+                near_a = float(np.percentile(da[da > 0], 10)) if np.any(da > 0) else np.inf
                 x0, y0, bw, bh = cv2.boundingRect(hull)  # work in the hull's box only
                 hull_img = np.zeros((bh, bw), np.uint8)
                 cv2.fillConvexPoly(hull_img, hull - np.array([x0, y0], np.int32), 1)
                 roi = seg[y0:y0 + bh, x0:x0 + bw]
                 hit = np.bincount(roi[(hull_img > 0) & (roi >= 0)], minlength=s)
-                cand = (hit >= self.p.enclosed_frac * area) & (np.arange(s) != a) & (mean_d > mean_d[a]) \
+                cand = (hit >= self.p.enclosed_frac * area) & (np.arange(s) != a) & (mean_d > near_a) \
                     & (area < area[a] * 4) & (parent == np.arange(s))
                 parent[cand] = a
             roots = parent.copy()
@@ -389,6 +391,12 @@ class GeometricMaskProvider:
             self._cache = (frame, self.segmenter.segment_small(frame))
         return self._cache[1]
 
+    @staticmethod
+    def _upsample(m: np.ndarray, f: int, h: int, w: int) -> np.ndarray:
+        """Nearest-neighbour upsampling of a bool mask of the pixels [::f, ::f] to (h, w)."""
+        big = cv2.resize(m.view(np.uint8), (m.shape[1] * f, m.shape[0] * f), interpolation=cv2.INTER_NEAREST)
+        return np.ascontiguousarray(big[:h, :w]).view(bool)
+
     def __call__(self, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
         """One prompt. Without ``center_cam`` the prompt pixel is back-projected."""
         u, v = int(round(float(uv[0]))), int(round(float(uv[1])))
@@ -438,7 +446,7 @@ class GeometricMaskProvider:
                 continue
             m = small == lab
             if f > 1:
-                m = np.repeat(np.repeat(m, f, axis=0), f, axis=1)[:h, :w]
+                m = self._upsample(m, f, h, w)
             index[pick == lab] = len(masks)
             masks.append(m)
         return masks, index
