@@ -1,0 +1,151 @@
+"""Mask quality and speed of the own segmenter (``--masks own``) against the simulator's segmentation.
+
+Frames come from :class:`grare_sim.frames.FrameSource` with depth noise on, as
+``grare-sim eval`` renders them; the prompts are the projected grasp points of
+the antipodal detector's candidates, as GraRe uses them. For each prompt the
+reference is the true object at the prompt pixel (where that pixel is
+background: the object the ground-truth provider's 30 mm vote picks; prompts
+with neither are left out and counted). IoU per prompt is against that
+object's full true mask; a prompt that gets no mask scores 0.
+
+The own provider sees a copy of each frame without its segmentation. Time per
+frame = one ``assign`` call for the whole candidate set, segmentation
+included, given the voxelised scene cloud that ``prepare_frame`` builds
+anyway; wall and CPU time (process time: on a shared machine wall time also
+counts other jobs' load).
+
+    python3 benchmarks/bench_segmenter.py --frames 20
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import sys
+import time
+
+import numpy as np
+
+from grare_sim.detectors import make_detector
+from grare_sim.frames import FrameSource, frame_slots
+from grare_sim.perception.segmenter import GeometricMaskProvider
+from grare_sim.rerank.config import GraReConfig
+from grare_sim.rerank.features import SegmentationMaskProvider, project_points, vote_object_ids, voxel_downsample
+
+
+def frame_inputs(frame, cands, cfg):
+    """Prompts and the voxelised scene cloud, exactly as ``prepare_frame`` builds them."""
+    points, rc = frame.point_cloud(stride=cfg.cloud_stride, max_depth=cfg.max_depth)
+    scene, first, _ = voxel_downsample(points, cfg.voxel_size)
+    uv, ok = project_points(cands.translations, frame.intrinsics, frame.depth.shape)
+    return uv[ok], cands.translations[ok], (scene, rc[first])
+
+
+def reference_ids(seg, uv, centers, cloud, cfg):
+    """True object id per prompt: the id at the prompt pixel, else the ground-truth provider's vote."""
+    col = np.rint(uv[:, 0]).astype(np.int64)
+    row = np.rint(uv[:, 1]).astype(np.int64)
+    ref = seg[row, col].astype(np.int64)
+    scene, rc = cloud
+    vote = vote_object_ids(scene, seg[rc[:, 0], rc[:, 1]], centers, cfg.prompt_radius)
+    return np.where(ref >= 0, ref, vote)
+
+
+def prompt_ious(masks, index, seg, ref):
+    """(K,) IoU of each prompt's mask with its reference object's true mask (nan: no reference)."""
+    out = np.full(len(ref), np.nan)
+    cache = {}
+    for k in np.flatnonzero(ref >= 0):
+        key = (int(index[k]), int(ref[k]))
+        if key not in cache:
+            truth = seg == ref[k]
+            if index[k] < 0:
+                cache[key] = 0.0
+            else:
+                m = masks[index[k]]
+                cache[key] = float(np.count_nonzero(m & truth) / max(np.count_nonzero(m | truth), 1))
+        out[k] = cache[key]
+    return out
+
+
+def timed_assign(provider, frame, uv, centers, cloud, repeats):
+    """Best-of-``repeats`` wall and CPU seconds of one assign call on a fresh frame copy (no cached labels)."""
+    walls, cpus, result = [], [], None
+    for _ in range(repeats):
+        fresh = dataclasses.replace(frame)  # new object: the provider's per-frame cache misses
+        t0, c0 = time.perf_counter(), time.process_time()
+        result = provider.assign(fresh, uv, centers, cloud=cloud)
+        walls.append(time.perf_counter() - t0)
+        cpus.append(time.process_time() - c0)
+    return min(walls), min(cpus), result
+
+
+def run_split(suite, frames, seed, repeats, cfg):
+    det = make_detector("antipodal")
+    src = FrameSource(suite, seed, det, depth_noise=True)
+    own, truth = GeometricMaskProvider(cfg), SegmentationMaskProvider(cfg)
+    ious, walls, cpus, truth_walls, prompts, no_ref, no_mask = [], [], [], [], 0, 0, 0
+    try:
+        for index, view in sorted(frame_slots(src.suite.num_scenes, frames)):
+            lf = src.get(index, view)
+            frame, seg = lf.frame, np.asarray(lf.frame.segmentation)
+            uv, centers, cloud = frame_inputs(frame, lf.candidates, cfg)
+            blind = dataclasses.replace(frame, segmentation=None)  # the own provider never gets the truth
+            w, c, (masks, idx) = timed_assign(own, blind, uv, centers, cloud, repeats)
+            walls.append(w)
+            cpus.append(c)
+            t0 = time.perf_counter()
+            truth.assign(frame, uv, centers, cloud=cloud)
+            truth_walls.append(time.perf_counter() - t0)
+            ref = reference_ids(seg, uv, centers, cloud, cfg)
+            iou = prompt_ious(masks, idx, seg, ref)
+            prompts += len(ref)
+            no_ref += int(np.sum(ref < 0))
+            no_mask += int(np.sum((ref >= 0) & (idx < 0)))
+            ious.append(iou[ref >= 0])
+    finally:
+        src.close()
+    iou = np.concatenate(ious) if ious else np.zeros(0)
+    ms = lambda a, q: 1000.0 * float(np.percentile(a, q))  # noqa: E731
+    return {"suite": suite, "frames": len(walls), "prompts": prompts, "scored": len(iou), "no_reference": no_ref,
+            "no_mask": no_mask, "mIoU": float(np.mean(iou)) if len(iou) else float("nan"),
+            "iou50": float(np.mean(iou >= 0.5)) if len(iou) else float("nan"),
+            "wall_med_ms": ms(walls, 50), "wall_p90_ms": ms(walls, 90), "cpu_med_ms": ms(cpus, 50),
+            "cpu_p90_ms": ms(cpus, 90), "truth_med_ms": ms(truth_walls, 50)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--suites", default="test-seen,test-similar,test-novel")
+    ap.add_argument("--frames", type=int, default=20, help="frames per split")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=3, help="timed assign calls per frame (best of)")
+    ap.add_argument("--max-cpu-ms", type=float, default=None,
+                    help="exit 1 if a split's median CPU time per frame exceeds this (the budget: 20)")
+    args = ap.parse_args(argv)
+    if args.frames < 1 or args.repeats < 1:
+        print("bench_segmenter: --frames and --repeats must be at least 1", file=sys.stderr)
+        return 2
+    cfg = GraReConfig()
+    load0 = os.getloadavg()[0]
+    rows = [run_split(s.strip(), args.frames, args.seed, args.repeats, cfg) for s in args.suites.split(",") if s.strip()]
+    hdr = (f"{'split':<13}{'frames':>7}{'prompts':>8}{'scored':>7}{'no mask':>8}{'mIoU':>7}{'IoU>=.5':>8}"
+           f"{'wall med':>9}{'p90':>7}{'cpu med':>8}{'p90':>7}{'truth':>7}")
+    print(f"own segmenter vs ground truth; antipodal prompts; depth noise on; seed {args.seed}; "
+          f"times [ms] per frame, whole candidate set, best of {args.repeats}")
+    print(hdr)
+    for r in rows:
+        print(f"{r['suite']:<13}{r['frames']:>7}{r['prompts']:>8}{r['scored']:>7}{r['no_mask']:>8}"
+              f"{r['mIoU']:>7.3f}{r['iou50']:>8.1%}{r['wall_med_ms']:>9.1f}{r['wall_p90_ms']:>7.1f}"
+              f"{r['cpu_med_ms']:>8.1f}{r['cpu_p90_ms']:>7.1f}{r['truth_med_ms']:>7.1f}")
+    print(f"(scored = prompts with a reference object; 'truth' = the ground-truth provider's wall time; "
+          f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    if args.max_cpu_ms is not None and any(r["cpu_med_ms"] > args.max_cpu_ms for r in rows):
+        print(f"FAIL: median CPU time per frame above {args.max_cpu_ms:g} ms")
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
