@@ -7,7 +7,7 @@ import pytest
 
 from grare_sim.errors import ConfigError
 from grare_sim.perception import MASK_PROVIDERS, make_mask_provider
-from grare_sim.perception.segmenter import GeometricMaskProvider, GeometricSegmenter
+from grare_sim.perception.segmenter import GeometricMaskProvider, GeometricSegmenter, SegmenterParams
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.features import (FrameInputs, MaskProvider, SegmentationMaskProvider, mask_area_ok,
                                        prepare_frame, project_points, voxel_downsample)
@@ -133,6 +133,8 @@ def test_empty_prompt_set_and_bad_input(smoke):
     assert masks == [] and index.shape == (0,) and index.dtype == np.int64
     with pytest.raises(ConfigError, match="one centre per prompt"):
         own.assign(smoke["frame"], np.zeros((2, 2)), np.zeros((3, 3)))
+    with pytest.raises(ConfigError, match="scale must be an integer >= 1"):
+        SegmenterParams(scale=0)
     flat = dataclasses.replace(smoke["frame"], depth=smoke["frame"].depth.reshape(-1))
     with pytest.raises(ConfigError, match="depth image"):
         GeometricMaskProvider().assign(flat, smoke["uv"], smoke["centers"])

@@ -11,25 +11,33 @@ the camera pose (for the tray's floor and walls). Method, once per frame:
    ``max(min_height, k * sigma(z))`` above every tray face, outside the tray
    opening, or without depth, are background.
 2. **Boundaries.** Between 4-neighbours: a depth jump (larger than what a
-   steep surface and the stereo noise explain), or a chroma step in CIELAB
-   a*/b* (objects differ in colour; shading changes mostly L*, which is
-   ignored). Both pixels of a step are marked.
+   steep surface and the stereo noise explain), or a step in rg
+   chromaticity (objects differ in colour; shading changes the brightness,
+   which chromaticity ignores). Both pixels of a step are marked.
 3. **Segments.** 4-connected components of foreground minus boundaries;
-   fragments below ``min_segment_px`` are dropped, then boundary and fragment
-   pixels of the foreground join the nearest segment within a few pixels
-   (distance transform), so masks keep their rims.
-4. **Merge.** Adjacent segments whose shared boundary has no depth jump and
-   whose mean chroma is close are one surface split by shading or a
-   highlight: they are merged (union-find over the adjacency pairs).
+   fragments below ``min_segment_px`` are dropped, then boundary, fragment
+   and dropout pixels join a neighbouring segment (a few 3x3 dilations), so
+   masks keep their rims.
+4. **Merge.** (a) Adjacent segments whose shared boundary has no depth jump
+   and whose mean chromaticity is close, or whose colour is nearly the same
+   along a long boundary, are one object split by shading, a highlight or
+   bumps (union-find over the adjacency pairs). (b) A segment lying mostly in
+   another's convex hull and deeper than that one's nearest parts is its
+   inside (a bowl or mug seen through its rim). (c) Unlabelled pixels inside
+   a segment's outline that are not the tray's colour join it (a cup's
+   floor lies too close to the tray floor for the height test).
+
+The whole pass runs at half resolution (``scale``); masks are upsampled.
 
 Prompts (projected grasp centres) then pick a segment: the segment under the
 prompt pixel; where that pixel has none (dropout, boundary, floor), the
 majority segment among the scene points within the prompt radius (30 mm) of
 the grasp centre, the rule the ground-truth provider uses.
 
-Known limits: two touching objects of the same colour at the same height
-become one segment; an object whose parts have different colours and a
-depth step between them (e.g. a mug's rim and its dark inside) may split.
+Known limits: two touching objects of one colour become one segment; an
+object whose parts differ in colour and are separated by a depth step
+(a mug's rim and its shaded inside, when the rim is broken) may split; an
+object lying inside a bowl joins the bowl.
 """
 
 from __future__ import annotations
@@ -53,7 +61,7 @@ __all__ = ["SegmenterParams", "GeometricSegmenter", "GeometricMaskProvider"]
 
 @dataclass(frozen=True)
 class SegmenterParams:
-    """Tuning of :class:`GeometricSegmenter` (lengths in m, colours in OpenCV's 8-bit Lab units).
+    """Tuning of :class:`GeometricSegmenter` (lengths in m, chromaticities x 255).
 
     Attributes:
         scale: the image is segmented at 1 / scale resolution (speed).
@@ -89,6 +97,13 @@ class SegmenterParams:
     merge_jump_frac: float = 0.2
     merge_chroma_strict: float = 5.0
     enclosed_frac: float = 0.6
+
+    def __post_init__(self):
+        if not (isinstance(self.scale, int) and self.scale >= 1):
+            raise ConfigError(f"segmenter scale must be an integer >= 1, got {self.scale!r}")
+        if self.min_segment_px < 1 or self.absorb_px < 0:
+            raise ConfigError(f"segmenter min_segment_px must be >= 1 and absorb_px >= 0, "
+                              f"got {self.min_segment_px} and {self.absorb_px}")
 
 
 class GeometricSegmenter:
@@ -181,7 +196,6 @@ class GeometricSegmenter:
         if rgb.ndim != 3 or rgb.shape[:2] != depth.shape:
             raise ConfigError(f"segmenter needs an (H, W, 3) RGB image matching depth {depth.shape}, got {rgb.shape}")
         p, f = self.p, int(self.p.scale)
-        h, w = depth.shape
         # Work at 1/scale resolution: the 20 ms budget; masks stay object-sized.
         d = np.ascontiguousarray(depth[::f, ::f])
         # The 3x3 median fills single-pixel dropouts and lowers the noise.
@@ -229,7 +243,7 @@ class GeometricSegmenter:
                     break
                 grown = cv2.dilate(lab1, kernel)
                 lab1 = np.where(hole, grown, lab1)
-            seg = self._merge(lab1.astype(np.int32) - 1, chrom, depth_edge, d)
+            seg = self._merge(lab1.astype(np.int32) - 1, chrom, depth_edge)
             # The tray's colour: the median chromaticity of the support pixels.
             tray_chrom = np.median(chrom[(~fg) & (d > 0)][::7], axis=0) if (~fg).any() else np.zeros(2)
             seg = self._merge_enclosed(seg, d, chrom, tray_chrom)
@@ -237,20 +251,18 @@ class GeometricSegmenter:
             seg = lab1.astype(np.int32) - 1
         return seg
 
-    def _merge(self, seg: np.ndarray, chrom: np.ndarray, depth_edge: np.ndarray, depth: np.ndarray) -> np.ndarray:
+    def _merge(self, seg: np.ndarray, chrom: np.ndarray, depth_edge: np.ndarray) -> np.ndarray:
         """Merge segments that belong together.
 
-        Two rules: (a) adjacent, depth-continuous along their shared boundary
-        and of one chromaticity (one surface split by a highlight or a
-        texture line); (b) one segment mostly enclosed by another of a similar
-        chromaticity, depth steps allowed (the inside of a bowl or a mug
-        seen through its rim).
+        Rule (a) of the module docstring: adjacent and depth-continuous along
+        their shared boundary with close mean chromaticities, or nearly one
+        chromaticity along a long boundary whatever the depth.
         """
         p = self.p
         s = int(seg.max()) + 1
         if s < 2:
             return seg
-        bg = s  # background / unlabelled as its own node for the enclosure rule
+        bg = s  # background / unlabelled: its pairs are dropped below
         g = np.where(seg >= 0, seg, bg).astype(np.int64)
         keys, jumps = [], []
         for a, b, ea, eb in ((g[:, :-1], g[:, 1:], depth_edge[:, :-1], depth_edge[:, 1:]),
@@ -296,7 +308,7 @@ class GeometricSegmenter:
         return lut[seg]  # -1 indexes the trailing -1
 
     def _merge_enclosed(self, seg: np.ndarray, depth: np.ndarray, chrom: np.ndarray, tray_chrom) -> np.ndarray:
-        """Rule (b) on whole regions, then hole filling.
+        """Rules (b) and (c) of the module docstring, on whole regions.
 
         A segment with most of its pixels inside another's convex hull and
         deeper on average than that one's nearest tenth joins it (a rim broken by a highlight still encloses
