@@ -17,8 +17,11 @@ from __future__ import annotations
 
 import argparse
 import base64
+import contextlib
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -98,11 +101,12 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000, w
     try:
         procs.append(subprocess.Popen([rerun_exe, str(rrd), "--web-viewer", "--web-viewer-port", str(web),
                                        "--port", str(grpc), "--renderer", "webgl", "--bind", "127.0.0.1"],
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
         wait_http(f"http://127.0.0.1:{web}", 60)
         procs.append(subprocess.Popen([chrome_exe, *CHROMIUM_FLAGS, f"--user-data-dir={profile}",
                                        f"--window-size={width},{height}", f"--remote-debugging-port={devtools}",
-                                       "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+                                       "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      start_new_session=True))
         wait_http(f"http://127.0.0.1:{devtools}/json/version", 30)
         with urllib.request.urlopen(f"http://127.0.0.1:{devtools}/json/list") as fh:
             page = next(t for t in json.load(fh) if t["type"] == "page")
@@ -117,12 +121,14 @@ def screenshot(rrd: Path, png: Path, *, width: int = 1600, height: int = 1000, w
         png.parent.mkdir(parents=True, exist_ok=True)
         png.write_bytes(base64.b64decode(shot["data"]))
     finally:
-        for p in reversed(procs):  # only the processes started here
-            p.terminate()
+        for p in reversed(procs):  # the process groups started here: `rerun` runs the viewer as a child
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(p.pid, signal.SIGTERM)
             try:
                 p.wait(timeout=10)
             except subprocess.TimeoutExpired:
-                p.kill()
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(p.pid, signal.SIGKILL)
         shutil.rmtree(profile, ignore_errors=True)
 
 
