@@ -138,15 +138,15 @@ class GeometricSegmenter:
         R, t = T[:3, :3], T[:3, 3]
         rays = self._ray_images(frame.intrinsics, frame.depth.shape, stride)
         valid = depth > 0
-        # World planes n.x + d (rows [n, d]): world z first, then the tray opening's
-        # x / y bounds (>= 0 inside), then the wall faces.
+        # World planes n.x + d (rows [n, d]): world z first, then world x and y (for
+        # the tray opening's bounds), then the wall faces.
         rows = [[0.0, 0.0, 1.0, 0.0]]
         ws = frame.meta.get("workspace") if frame.meta else None
         z_max, n_box = np.inf, 0
         if ws is not None:
             lo, hi = np.asarray(ws[0], float), np.asarray(ws[1], float)
-            rows += [[1, 0, 0, -lo[0]], [-1, 0, 0, hi[0]], [0, 1, 0, -lo[1]], [0, -1, 0, hi[1]]]
-            n_box, z_max = 4, float(hi[2])
+            rows += [[1, 0, 0, 0], [0, 1, 0, 0]]  # world x, y
+            n_box, z_max = 2, float(hi[2])
             if len(ws) > 2:
                 # Workspace rows sit grasp_workspace()'s wall_clearance (8 mm) above each wall face: undo it.
                 rows += [[*r[:3], r[3] + _WALL_CLEARANCE] for r in np.asarray(ws[2], float).reshape(-1, 4)]
@@ -159,8 +159,8 @@ class GeometricSegmenter:
         dist = [X * nc[0] + Y * nc[1] + Z * nc[2] + d for nc, d in zip(Nc, dc)]
         height = dist[0]
         inside = valid.reshape(-1) & (height <= z_max)
-        for r in range(1, 1 + n_box):
-            inside &= dist[r] >= 0
+        if n_box:
+            inside &= (dist[1] >= lo[0]) & (dist[1] <= hi[0]) & (dist[2] >= lo[1]) & (dist[2] <= hi[1])
         # Floor height: the mode of the observed heights at 1 mm (the floor is the
         # largest horizontal surface seen), refined by the median around it.
         hs = height[inside][::3]  # a sample is enough for the mode
@@ -207,8 +207,9 @@ class GeometricSegmenter:
         # rg chromaticity: invariant to shading, so a shaded inside keeps its object's colour.
         cr, cg, cb = cv2.split(small)
         norm = np.float32(255.0) / (cr + cg + cb + np.float32(30.0))
-        chrom = np.stack([cr * norm, cg * norm], axis=-1)
-        cr, cg = chrom[..., 0].copy(), chrom[..., 1].copy()
+        cr *= norm
+        cg *= norm
+        chrom = (cr, cg)
 
         jump_thr = np.float32(p.jump) + np.float32(p.noise_k) * sigma
         edge = np.zeros(d.shape, bool)
@@ -245,7 +246,8 @@ class GeometricSegmenter:
                 lab1 = np.where(hole, grown, lab1)
             seg = self._merge(lab1.astype(np.int32) - 1, chrom, depth_edge)
             # The tray's colour: the median chromaticity of the support pixels.
-            tray_chrom = np.median(chrom[(~fg) & (d > 0)][::7], axis=0) if (~fg).any() else np.zeros(2)
+            support = (~fg) & (d > 0)
+            tray_chrom = [float(np.median(c[support][::7])) if support.any() else 0.0 for c in chrom]
             seg = self._merge_enclosed(seg, d, chrom, tray_chrom)
         else:
             seg = lab1.astype(np.int32) - 1
@@ -281,8 +283,8 @@ class GeometricSegmenter:
         ia, ib = uk // (s + 1), uk % (s + 1)
         flat = g.ravel()
         area = np.bincount(flat, minlength=s + 1).astype(np.float64)
-        mean_c = np.stack([np.bincount(flat, weights=chrom[..., c].ravel(), minlength=s + 1)
-                           for c in (0, 1)], axis=1) / np.maximum(area, 1)[:, None]
+        mean_c = np.stack([np.bincount(flat, weights=c.ravel(), minlength=s + 1) for c in chrom],
+                          axis=1) / np.maximum(area, 1)[:, None]
         pair = ib < bg  # both are segments
         ia, ib, cnt, jfrac = ia[pair], ib[pair], cnt[pair], jfrac[pair]
         cdist = np.linalg.norm(mean_c[ia] - mean_c[ib], axis=1)
@@ -340,7 +342,8 @@ class GeometricSegmenter:
                 hull = cv2.convexHull(own_pts)
                 # "Not on top of a": deeper than a's nearest tenth (a bowl's rim, a box's top).
                 da = depth[own_pts[:, 1], own_pts[:, 0]]
-                near_a = float(np.percentile(da[da > 0], 10)) if np.any(da > 0) else np.inf
+                da = da[da > 0]
+                near_a = float(np.percentile(da, 10)) if len(da) else np.inf
                 x0, y0, bw, bh = cv2.boundingRect(hull)  # work in the hull's box only
                 hull_img = np.zeros((bh, bw), np.uint8)
                 cv2.fillConvexPoly(hull_img, hull - np.array([x0, y0], np.int32), 1)
@@ -360,17 +363,16 @@ class GeometricSegmenter:
         # Holes: unlabelled pixels inside a segment's outer contour, unless they
         # have the tray's colour (the floor seen through a pair of scissors' handle).
         out = seg.copy()
-        not_tray = (np.abs(chrom[..., 0] - tray_chrom[0]) > 2 * self.p.chroma_step) \
-            | (np.abs(chrom[..., 1] - tray_chrom[1]) > 2 * self.p.chroma_step)
-        n_lab = int(seg.max()) + 1
-        ys, xs = np.nonzero(seg >= 0)
-        lab_of = seg[ys, xs]
-        x_lo = np.full(n_lab, seg.shape[1]); x_hi = np.full(n_lab, -1)
-        y_lo = np.full(n_lab, seg.shape[0]); y_hi = np.full(n_lab, -1)
-        np.minimum.at(x_lo, lab_of, xs); np.maximum.at(x_hi, lab_of, xs)
-        np.minimum.at(y_lo, lab_of, ys); np.maximum.at(y_hi, lab_of, ys)
-        for a in range(n_lab):
-            box = (slice(y_lo[a], y_hi[a] + 1), slice(x_lo[a], x_hi[a] + 1))
+        not_tray = (np.abs(chrom[0] - np.float32(tray_chrom[0])) > 2 * self.p.chroma_step) \
+            | (np.abs(chrom[1] - np.float32(tray_chrom[1])) > 2 * self.p.chroma_step)
+        # Bounding boxes of the merged segments from those of the parts (pixels sorted by part).
+        st = starts[:-1]
+        part_box = np.stack([np.minimum.reduceat(pts[:, 0], st), np.maximum.reduceat(pts[:, 0], st),
+                             np.minimum.reduceat(pts[:, 1], st), np.maximum.reduceat(pts[:, 1], st)], axis=1)
+        new_of_part = dense if s >= 2 else np.zeros(s, np.int64)
+        for a in range(int(seg.max()) + 1):
+            pb = part_box[new_of_part == a]
+            box = (slice(pb[:, 2].min(), pb[:, 3].max() + 1), slice(pb[:, 0].min(), pb[:, 1].max() + 1))
             m = (seg[box] == a).astype(np.uint8)
             contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
             filled = np.zeros_like(m)
