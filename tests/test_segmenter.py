@@ -173,3 +173,12 @@ def test_eval_masks_option_defaults_to_truth():
     assert p.parse_args(["eval", "--masks", "own"]).masks == "own"
     with pytest.raises(SystemExit):
         p.parse_args(["eval", "--masks", "sam"])
+
+
+def test_grare_order_takes_the_provider_by_name():
+    from grare_sim.ordering import make_order
+
+    assert isinstance(make_order("grare").mask_provider, SegmentationMaskProvider)  # default unchanged: truth
+    assert isinstance(make_order("grare", masks="own").mask_provider, GeometricMaskProvider)
+    with pytest.raises(ConfigError, match="unknown mask provider"):
+        make_order("grare", masks="sam")
