@@ -98,7 +98,7 @@ def test_offline_paired_statistics_average_frames_per_scene_then_bootstrap_scene
     pooled = paired_offline([res, dict(res, suite="y")], seed=0)
     assert pooled["units"] == 4
     res["paired"] = p
-    for k in ("AP", "AP@0.4", "AP@0.8", "DS@5", "DS@10", "DS@50", "Top50"):
+    for k in ("AP", "AP[pad]", "AP@0.4", "AP@0.8", "DS@5", "DS@10", "DS@50", "Top50"):
         for o in res["orders"].values():
             o[k] = 0.0
     for o in res["orders"].values():
