@@ -51,13 +51,14 @@ junk = st.sampled_from(["", "a", "-1", "0", "1", "2", "3", "1,2", "1,,2", "0,1",
                         "-inf", "1e9", "0.5", "1.5", "99999999999", "detector", "grare", "oracle", "random",
                         "detector,grare", "detector,bogus", "antipodal", "cgn", "eg", "paper10", "smoke",
                         "test-seen,test-novel", "nosuch", "rrtstar", "rrtconnect", "prm", " ", "\u00e9", "--",
-                        "/dev/null", "/nonexistent/x.pt", "0,0.5,1", "abc"])
+                        "/dev/null", "/nonexistent/x.pt", "0,0.5,1", "abc", "truth", "own", "pad", "graspnet",
+                        "local", "ray", "auto"])
 nums = st.one_of(st.integers(-5, 5), st.integers(-2**40, 2**40), st.sampled_from(["nan", "inf", "1.5", "x"]))
 OPTIONS = {
     "bench": ["--detector", "--suite", "--orders", "--seed", "--episodes-per-scene", "--scenes", "--workers",
-              "--planner", "--checkpoint", "--lam", "--max-candidates"],
+              "--planner", "--checkpoint", "--lam", "--max-candidates", "--max-cycles", "--backend", "--address"],
     "eval": ["--detector", "--suite", "--orders", "--seed", "--frames", "--checkpoint", "--lam", "--lams",
-             "--max-candidates"],
+             "--max-candidates", "--masks", "--labels"],
     "scene": ["--suite", "--seed", "--index"],
 }
 
@@ -85,7 +86,10 @@ def test_cli_inputs_pass_validation_or_fail_in_one_line(argv, run_dir, tmp_path_
     import grare_sim.sim.scene as scene
     import grare_sim.viz.viewer as viewer
 
+    import grare_sim.ray_backend as ray_backend
+
     monkeypatch.setattr(bench, "_run_locked", _reached)
+    monkeypatch.setattr(ray_backend, "RayPool", _reached)  # starting Ray is work, not validation
     monkeypatch.setattr(evaluate, "evaluate_suite", _reached)
     monkeypatch.setattr(scene, "build_scene", _reached)
     monkeypatch.setattr(report, "write_plots", lambda *a, **k: [])
