@@ -106,6 +106,44 @@ def run_official(in_dir: Path, out_path: Path) -> None:
     out_path.write_text(json.dumps(results))
 
 
+def run_official_fixtures(in_path: Path, out_path: Path) -> None:
+    """The official figures behind tests/test_labels_graspnet.py (see ``record_fixtures``)."""
+    import logging
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    logging.disable(logging.CRITICAL)
+    from grasp_nms import nms_grasp
+    from graspnetAPI.utils.config import get_config
+    from graspnetAPI.utils.dexnet.grasping.grasp import ParallelJawPtGrasp3D
+    from graspnetAPI.utils.dexnet.grasping.grasp_quality_config import GraspQualityConfigFactory
+    from graspnetAPI.utils.dexnet.grasping.graspable_object import GraspableObject3D
+    from graspnetAPI.utils.dexnet.grasping.meshpy.mesh import Mesh3D
+    from graspnetAPI.utils.dexnet.grasping.meshpy.sdf import Sdf3D
+    from graspnetAPI.utils.eval_utils import get_grasp_score, voxel_sample_points
+
+    z = np.load(in_path)
+    out = {}
+    # force closure of free grasps on one model, as eval_grasp scores each grasp
+    sdf = Sdf3D(z["cyl_sdf"].astype(np.float64), z["cyl_origin"], float(z["cyl_res"]))
+    obj = GraspableObject3D(sdf, Mesh3D(np.zeros((3, 3)), np.array([[0, 1, 2]])))
+    config, fc_list, qc = get_config(), np.array([1.2, 1.0, 0.8, 0.6, 0.4, 0.2]), {}
+    for v in fc_list:
+        v = round(v, 2)
+        config["metrics"]["force_closure"]["friction_coef"] = v
+        qc[v] = GraspQualityConfigFactory.create_config(config["metrics"]["force_closure"])
+    scores = []
+    for c, ax, w in zip(z["cyl_centres"], z["cyl_axes"], z["cyl_widths"]):
+        g = ParallelJawPtGrasp3D(ParallelJawPtGrasp3D.configuration_from_params(c, ax, w, 0.0), 0.02)
+        scores.append(float(get_grasp_score(g, obj, fc_list, qc)))
+    out["cylinder"] = {"centres": z["cyl_centres"].tolist(), "axes": z["cyl_axes"].tolist(),
+                       "widths": z["cyl_widths"].tolist(), "official": scores}
+    out["nms_30deg_kept"] = [int(len(nms_grasp(p, 0.03, 30.0 / 180 * np.pi))) for p in z["nms_pairs"]]
+    out["voxel"] = {"seed": int(z["voxel_seed"]), "n": int(z["voxel_n"]),
+                    "open3d": voxel_sample_points(z["voxel_points"], 0.008).tolist()}
+    out_path.write_text(json.dumps(out))
+
+
 # --------------------------------------------------------------------------
 # Harness: grare_sim side
 # --------------------------------------------------------------------------
@@ -184,9 +222,56 @@ def export(split: str, slots, seed: int, work: Path) -> dict:
     return ours
 
 
+def record_fixtures(py: Path, work: Path, out: Path) -> None:
+    """Run the official code on the synthetic cases of tests/test_labels_graspnet.py; write its figures."""
+    import importlib.util
+
+    import trimesh
+
+    from grare_sim.labels import graspnet as G
+
+    spec = importlib.util.spec_from_file_location("tlg", Path(__file__).parents[1] / "tests" / "test_labels_graspnet.py")
+    tlg = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tlg)
+    (work / "synthetic").mkdir(parents=True, exist_ok=True)
+    gs, c = tlg.synthetic_scene(), tlg.synthetic_grasps()
+    arrays = {"n_objects": np.array(len(gs.models)), "table": gs.table, "grasps_detector": grasp_array(c, c.scores)}
+    for i, (m, p) in enumerate(zip(gs.models, gs.poses)):
+        arrays.update({f"dense_{i}": m.dense, f"sdf_{i}": m.sdf.astype(np.float32), f"origin_{i}": m.origin,
+                       f"res_{i}": np.array(m.res), f"pose_{i}": p})
+    np.savez(work / "synthetic" / "synthetic.npz", **arrays)
+    subprocess.run([str(py), os.path.abspath(__file__), "--runner", str(work / "synthetic"),
+                    str(work / "synthetic.json")], check=True)
+    synthetic = json.loads((work / "synthetic.json").read_text())["synthetic"]["detector"]
+    cyl = G.graspnet_model(trimesh.creation.cylinder(radius=0.025, height=0.08, sections=48), disk_cache=False)
+    rng = np.random.default_rng(2)
+    axes = rng.normal(0, 0.3, (200, 3))
+    axes[:, 0] += 1
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    pairs = []
+    for R1, R2 in tlg.nms_pairs():
+        c2 = type(c)(np.stack([R1, R2]), np.zeros((2, 3)), [0.05] * 2, [0.02] * 2, [0.02] * 2, [1.0, 0.5])
+        pairs.append(grasp_array(c2, c2.scores))
+    vox_seed, vox_n = 3, 4000
+    np.savez(work / "fixtures.npz", cyl_sdf=cyl.sdf.astype(np.float32), cyl_origin=cyl.origin, cyl_res=cyl.res,
+             cyl_centres=rng.uniform(-0.012, 0.012, (200, 3)), cyl_axes=axes, cyl_widths=rng.uniform(0.055, 0.09, 200),
+             nms_pairs=np.stack(pairs), voxel_seed=vox_seed, voxel_n=vox_n,
+             voxel_points=np.random.default_rng(vox_seed).uniform(-0.05, 0.05, (vox_n, 3)))
+    subprocess.run([str(py), os.path.abspath(__file__), "--runner-fixtures", str(work / "fixtures.npz"),
+                    str(work / "fixtures.json")], check=True)
+    fx = json.loads((work / "fixtures.json").read_text())
+    fx["synthetic"] = synthetic
+    fx["source"] = "graspnetAPI 1.2.11 (eval_grasp, get_grasp_score), grasp_nms 1.0.2, open3d 0.18.0"
+    out.write_text(json.dumps(fx, indent=0))
+    print(f"wrote {out}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runner", nargs=2, metavar=("IN_DIR", "OUT_JSON"), help=argparse.SUPPRESS)
+    ap.add_argument("--runner-fixtures", nargs=2, metavar=("IN_NPZ", "OUT_JSON"), help=argparse.SUPPRESS)
+    ap.add_argument("--record-fixtures", type=Path, default=None,
+                    help="instead: write the official figures of the unit tests' cases to this JSON")
     ap.add_argument("--frames", type=int, default=3, help="frames per split (plus up to two hard piles)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--splits", default=",".join(SPLITS))
@@ -197,11 +282,17 @@ def main(argv=None) -> int:
     if args.runner:
         run_official(Path(args.runner[0]), Path(args.runner[1]))
         return 0
+    if args.runner_fixtures:
+        run_official_fixtures(Path(args.runner_fixtures[0]), Path(args.runner_fixtures[1]))
+        return 0
     import tempfile
 
     py = ensure_venv(args.venv)
     work = args.work or Path(tempfile.mkdtemp(prefix="gn-crosscheck-"))
     work.mkdir(parents=True, exist_ok=True)
+    if args.record_fixtures:
+        record_fixtures(py, work, args.record_fixtures)
+        return 0
     table, worst = [], {}
     for split in args.splits.split(","):
         t = time.perf_counter()
