@@ -152,14 +152,14 @@ def test_validate_candidates_filters_with_reasons():
     rot[4] = np.diag([1.0, 1.0, -1.0])  # reflection
     widths[5] = MAX_WIDTH + 0.0005  # small overshoot: clipped
     widths[6] = MAX_WIDTH + 0.01  # rejected
-    widths[7] = -0.0004  # small undershoot: clipped
+    widths[7] = 0.0004  # under 1 mm: the jaws would close on nothing, rejected
     cands = GraspCandidates(rot, trans, widths, np.full(8, 0.02), np.full(8, 0.02), scores)
     clean, reasons = validate_candidates(cands)
-    assert reasons == {"nonfinite": 2, "non_orthonormal": 2, "width_out_of_range": 1}
-    assert len(clean) == 3
-    np.testing.assert_allclose(clean.widths, [0.05, MAX_WIDTH, 0.0])
-    np.testing.assert_allclose(clean.scores, scores[[0, 5, 7]])
-    np.testing.assert_array_equal(clean.detector_rank, [0, 1, 2])
+    assert reasons == {"nonfinite": 2, "non_orthonormal": 2, "width_out_of_range": 2}
+    assert len(clean) == 2
+    np.testing.assert_allclose(clean.widths, [0.05, MAX_WIDTH])
+    np.testing.assert_allclose(clean.scores, scores[[0, 5]])
+    np.testing.assert_array_equal(clean.detector_rank, [0, 1])
     assert cands.widths[5] == MAX_WIDTH + 0.0005  # input untouched
 
 
