@@ -308,7 +308,7 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
         elif workers > 1:
             import multiprocessing as mp
 
-            ctx = mp.get_context("spawn")  # MuJoCo's GL contexts do not survive fork
+            ctx = mp.get_context("spawn")  # fresh interpreters: no GL, OpenMP or OMPL state shared with the driver
             pool = stack.enter_context(ctx.Pool(workers, initializer=_pool_worker_init, initargs=(os.getpid(),)))
         if pool is not None:
             err = pool.apply(_preflight, (cfg.to_dict(),))

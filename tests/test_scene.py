@@ -80,7 +80,7 @@ def test_bad_input_is_one_clear_line(tmp_path):
     crowded = tmp_path / "crowded.toml"
     crowded.write_text('split = "seen"\nsources = ["proc"]\n[[groups]]\ndifficulty = "hard"\nscenes = [1, 1]\n'
                        'count = [25, 25]\nmode = "packed"\n')
-    with pytest.raises(ConfigError, match="do not fit"):
+    with pytest.raises(ConfigError, match="25 objects never fit side by side in the grasping bin"):
         build_scene(recipe(str(crowded), 1, 0), use_cache=False)
 
 

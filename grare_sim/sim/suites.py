@@ -84,7 +84,7 @@ def list_suites() -> list[str]:
     return sorted(p.stem for p in SUITES.glob("*.toml"))
 
 
-@lru_cache(maxsize=None)
+@lru_cache(maxsize=64)
 def load_suite(name: str) -> Suite:
     """Load envs/<name>.toml (or a path to a .toml file) and validate it."""
     if not isinstance(name, str) or not name:
