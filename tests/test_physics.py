@@ -87,8 +87,9 @@ def test_settling_does_not_depend_on_the_sleep_flag(monkeypatch):
 
 
 @pytest.mark.parametrize("field", ["qpos", "qvel"])
-def test_a_state_mujoco_had_to_reset_is_a_physics_error(field):
+def test_a_state_mujoco_had_to_reset_is_a_physics_error(field, tmp_path, monkeypatch):
     """MuJoCo resets a NaN state itself (counting a warning): the move must still fail."""
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the warning to MUJOCO_LOG.TXT in the working directory
     model, data, body, _ = primitive_cell()
     ex = Executor(model, data)
     getattr(data, field)[model.jnt_dofadr[model.body_jntadr[body]] + 2] = np.nan  # the box's z
