@@ -46,6 +46,7 @@ class BenchConfig:
     rerun: bool = False
     max_cycles: int = 30  # paper's stopping rule; smaller only for quick checks
     version: str = field(default=grare_sim.__version__)
+    physics: str = field(default_factory=lambda: physics_fingerprint())  # a run never mixes physics versions
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -84,6 +85,22 @@ class BenchConfig:
             if isinstance(sc, bool) or not isinstance(sc, int) or not 1 <= sc <= suite.num_scenes:
                 raise ConfigError(f"suite {self.suite!r} has no scene {sc!r}; valid scene indices: "
                                   f"1-{suite.num_scenes}")
+
+
+def physics_fingerprint() -> str:
+    """Hash of what decides an episode's physics: the cell and robot models, the executor, MuJoCo's version."""
+    import hashlib
+
+    import mujoco
+
+    from grare_sim.paths import ROOT
+
+    h = hashlib.sha1(mujoco.__version__.encode())
+    files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
+    files.append(Path(__file__).parent / "planning" / "executor.py")
+    for f in files:
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
 
 
 @dataclass(frozen=True)

@@ -149,3 +149,13 @@ def test_second_writer_fails_naming_the_holder(tmp_path):
     rd = RunDir(tmp_path)  # a killed holder's lock is gone with it
     rd.lock()
     rd.unlock()
+
+
+def test_a_run_recorded_under_other_physics_is_not_resumed(tmp_path):
+    from grare_sim.bench import BenchConfig
+
+    new = BenchConfig(suite="smoke").to_dict()
+    old = {k: v for k, v in new.items() if k != "physics"}  # written before the physics fingerprint
+    RunDir(tmp_path).check_or_write_config(old)
+    with pytest.raises(ConfigError, match="another configuration \\(physics: None there"):
+        RunDir(tmp_path).check_or_write_config(new)
