@@ -17,16 +17,7 @@ import time
 from pathlib import Path
 
 import grare_sim  # noqa: F401  (sets MUJOCO_GL)
-from grare_sim.bench import BenchConfig, run_bench
-
-
-def _strip(episodes):
-    out = []
-    for e in sorted(episodes, key=lambda e: e["key"]):
-        e = {k: v for k, v in e.items() if k not in ("wall_seconds", "rerun")}
-        e["attempts"] = [{k: v for k, v in a.items() if k != "timings"} for a in e["attempts"]]
-        out.append(e)
-    return out
+from grare_sim.bench import BenchConfig, comparable, run_bench
 
 
 def main() -> None:
@@ -44,8 +35,8 @@ def main() -> None:
             eps = run_bench(cfg, Path(tmp) / name.replace(" ", "_").replace(",", ""), workers=workers,
                             progress=False, backend=backend)
             wall = time.perf_counter() - t
-            same = ref is None or _strip(eps) == ref
-            ref = ref if ref is not None else _strip(eps)
+            same = ref is None or comparable(eps) == ref
+            ref = ref if ref is not None else comparable(eps)
             rows.append((name, len(eps), wall, same))
     base = rows[0][2]
     print(f"{'backend':<18}{'episodes':>9}{'wall s':>9}{'speed-up':>10}  records equal to 1 worker")

@@ -114,6 +114,16 @@ class EpisodeTask:
         return f"{self.order}/s{self.scene_index}/e{self.episode}"
 
 
+def comparable(episodes: list) -> list:
+    """Episodes without their wall-clock fields, sorted by key: what equal runs must share."""
+    out = []
+    for e in sorted(episodes, key=lambda e: e["key"]):
+        e = {k: v for k, v in e.items() if k not in ("wall_seconds", "rerun")}
+        e["attempts"] = [{k: v for k, v in a.items() if k != "timings"} for a in e["attempts"]]
+        out.append(e)
+    return out
+
+
 def scene_seed(base: int, scene_index: int, episode: int) -> int:
     """Scene seed of one episode: shared by every order (the pairing)."""
     return int(zlib.crc32(f"{base}/{scene_index}/{episode}".encode()) & 0x7FFFFFFF)

@@ -15,12 +15,7 @@ CFG = BenchConfig(suite="smoke", orders=("detector", "random"), scenes=(1,), max
 
 def _strip(episodes):
     """Everything but wall-clock fields, for comparing runs."""
-    out = []
-    for e in sorted(episodes, key=lambda e: e["key"]):
-        e = {k: v for k, v in e.items() if k not in ("wall_seconds", "rerun")}
-        e["attempts"] = [{k: v for k, v in a.items() if k != "timings"} for a in e["attempts"]]
-        out.append(e)
-    return out
+    return bench.comparable(episodes)
 
 
 @pytest.fixture(scope="module")

@@ -49,7 +49,7 @@ import numpy as np
 
 from grare_sim.errors import ConfigError
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.features import vote_object_ids
+from grare_sim.rerank.features import prompt_one, vote_object_ids
 from grare_sim.sim.camera import DepthNoise
 from grare_sim.types import RGBDFrame
 
@@ -413,17 +413,7 @@ class GeometricMaskProvider:
 
     def __call__(self, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
         """One prompt. Without ``center_cam`` the prompt pixel is back-projected."""
-        u, v = int(round(float(uv[0]))), int(round(float(uv[1])))
-        h, w = frame.depth.shape
-        if center_cam is None:
-            if not (0 <= v < h and 0 <= u < w) or not frame.depth[v, u] > 0:
-                return None
-            z = float(frame.depth[v, u])
-            kk = frame.intrinsics
-            center_cam = np.array([(u - kk[0, 2]) * z / kk[0, 0], (v - kk[1, 2]) * z / kk[1, 1], z])
-        masks, index = self.assign(frame, np.asarray(uv, float).reshape(1, 2),
-                                   np.asarray(center_cam, float).reshape(1, 3))
-        return None if index[0] < 0 else masks[index[0]]
+        return prompt_one(self, frame, uv, center_cam)
 
     def assign(self, frame: RGBDFrame, uv, centers_cam, cloud=None):
         """Batched prompts: (list of distinct (H, W) bool masks, (K,) int64 row per prompt, -1 none)."""

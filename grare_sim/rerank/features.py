@@ -311,6 +311,21 @@ class MaskProvider(Protocol):
     def __call__(self, frame: RGBDFrame, uv) -> np.ndarray | None: ...
 
 
+def prompt_one(provider, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
+    """One prompt through ``provider.assign``; without ``center_cam`` the prompt pixel is back-projected."""
+    if center_cam is None:
+        u, v = int(round(float(uv[0]))), int(round(float(uv[1])))
+        h, w = frame.depth.shape
+        if not (0 <= v < h and 0 <= u < w) or not frame.depth[v, u] > 0:
+            return None
+        z = float(frame.depth[v, u])
+        kk = frame.intrinsics
+        center_cam = np.array([(u - kk[0, 2]) * z / kk[0, 0], (v - kk[1, 2]) * z / kk[1, 1], z])
+    masks, index = provider.assign(frame, np.asarray(uv, float).reshape(1, 2),
+                                   np.asarray(center_cam, float).reshape(1, 3))
+    return None if index[0] < 0 else masks[index[0]]
+
+
 class SegmentationMaskProvider:
     """Default provider: the simulator's segmentation stands in for MobileSAM.
 
@@ -329,17 +344,7 @@ class SegmentationMaskProvider:
 
     def __call__(self, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
         """One prompt. Without ``center_cam`` the prompt pixel is back-projected."""
-        if center_cam is None:
-            u, v = int(round(float(uv[0]))), int(round(float(uv[1])))
-            h, w = frame.depth.shape
-            if not (0 <= v < h and 0 <= u < w) or not frame.depth[v, u] > 0:
-                return None
-            z = float(frame.depth[v, u])
-            kk = frame.intrinsics
-            center_cam = np.array([(u - kk[0, 2]) * z / kk[0, 0], (v - kk[1, 2]) * z / kk[1, 1], z])
-        masks, index = self.assign(frame, np.asarray(uv, float).reshape(1, 2),
-                                   np.asarray(center_cam, float).reshape(1, 3))
-        return None if index[0] < 0 else masks[index[0]]
+        return prompt_one(self, frame, uv, center_cam)
 
     def assign(self, frame: RGBDFrame, uv, centers_cam, cloud=None):
         """Batched prompts: (masks, (K,) index) as the :class:`MaskProvider` protocol says.
