@@ -71,8 +71,8 @@ def _read(path) -> dict:
     with open(path, "rb") as fh:
         head = fh.read(8)
     if not head.startswith((b"PK", b"\x80")):  # torch's zip archive, or a legacy pickle
-        raise CheckpointError(f"GraRe checkpoint {path} is not a torch checkpoint file (it starts with {head!r}, "
-                              f"not a zip archive); pass a .pt file written by grare-sim train")
+        raise CheckpointError(f"GraRe checkpoint {path} is corrupt or not a torch checkpoint file (it starts with "
+                              f"{head!r}, not a zip archive); pass a .pt file written by grare-sim train")
     try:
         ckpt = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as exc:  # truncated zip, random bytes, pickles with disallowed globals

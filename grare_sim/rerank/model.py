@@ -348,11 +348,11 @@ class GraReModel(nn.Module):
                 parts.append(f"{len(missing)} missing (first {missing[0]})")
             if unexpected:
                 parts.append(f"{len(unexpected)} unexpected (first {unexpected[0]})")
-            raise CheckpointError("state dict does not match the config: " + "; ".join(parts))
+            raise CheckpointError("its state dict does not match its config: " + "; ".join(parts))
         try:
             model.load_state_dict(have)
         except (RuntimeError, TypeError) as exc:
-            raise CheckpointError(f"state dict does not match the config: {' '.join(str(exc).split())[:300]}") \
+            raise CheckpointError(f"its state dict does not match its config: {' '.join(str(exc).split())[:300]}") \
                 from exc
         return model
 
