@@ -6,7 +6,21 @@ import os
 from pathlib import Path
 
 PACKAGE_DIR = Path(__file__).resolve().parent
-ROOT = PACKAGE_DIR.parent
+
+
+def _data_root(package_dir: Path) -> Path:
+    """The folder holding assets/, envs/ and policies/.
+
+    A source checkout (an editable install) keeps them at the top of the repository; an
+    installed wheel carries them inside the package, in ``grare_sim/_data``.
+    """
+    checkout = package_dir.parent
+    if (checkout / "assets" / "cell" / "cell.xml").is_file():
+        return checkout
+    return package_dir / "_data"
+
+
+ROOT = _data_root(PACKAGE_DIR)
 ASSETS = ROOT / "assets"
 SUITES = ROOT / "envs"
 POLICIES = ROOT / "policies"
