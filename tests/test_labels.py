@@ -102,17 +102,19 @@ def test_grasp_beside_the_object_is_empty():
 
 
 def test_finger_through_table_collides_and_touching_does_not():
-    # A 5 cm tall box, t on its top (z = 0.05). depth 0.06 puts the fingertips
-    # at z = -0.01, 1 cm into the table; depth 0.0495 leaves them 0.5 mm above
-    # it (within tolerance) with the palm face at 0.05 - 0.0495 + 0.06 = 0.0605,
-    # above the box. width 0.03 = the box thickness: the finger faces touch
-    # the box sides, no collision. depth 0.0795 on the 8 cm box: the palm face
-    # at 0.08 - 0.0795 + 0.06 = 0.0605 is inside that box.
+    # A 5 cm tall box, t on its top (z = 0.05). depth 0.07 puts the fingertips
+    # at z = -0.02, 2 cm into the table: deeper than GUARD_SLACK (15 mm), so the
+    # guarded approach halts too early, a collision. depth 0.0495 leaves them
+    # 0.5 mm above it (within tolerance) with the palm face at
+    # 0.05 - 0.0495 + 0.06 = 0.0605, above the box. width 0.03 = the box
+    # thickness: the finger faces touch the box sides, no collision. depth
+    # 0.0795 on the 8 cm box: the palm face at 0.08 - 0.0795 + 0.06 = 0.0605 is
+    # inside that box.
     low = SceneGeometry({1: _box((0.05, 0.03, 0.05))}, [_table()])
     lab = _label(
         low,
         [
-            _top_down([0, 0, 0.05], depth=0.06),
+            _top_down([0, 0, 0.05], depth=0.07),
             _top_down([0, 0, 0.05], depth=0.0495),
             _top_down([0, 0, 0.05], width=0.03),
         ],
@@ -121,6 +123,47 @@ def test_finger_through_table_collides_and_touching_does_not():
     assert lab.mu[1] == pytest.approx(0.2) and lab.mu[2] == pytest.approx(0.2)
     tall = SceneGeometry({1: _box(BOX)}, [_table()])
     assert _label(tall, [_top_down([0, 0, 0.08], depth=0.0795)]).collision[0]
+
+
+def test_fingertips_a_few_mm_into_the_floor_halt_the_guarded_approach_and_close_there():
+    # depth 0.055 on the 5 cm box: the fingertips would sink 5 mm into the table.
+    # The guarded approach halts on the table 5 mm short (< GUARD_SLACK) and closes
+    # there (t moved up 5 mm, still on the box sides): not a collision, mu 0.2.
+    # With no slack (floor_slack=0) any overlap with the table is a collision.
+    from grare_sim.episode import GUARD_SLACK
+
+    assert GUARD_SLACK > 0.005
+    low = SceneGeometry({1: _box((0.05, 0.03, 0.05))}, [_table()])
+    grasp = [_top_down([0, 0, 0.05], depth=0.055)]
+    lab = _label(low, grasp)
+    assert not lab.collision[0] and not lab.empty[0]
+    assert lab.mu[0] == pytest.approx(0.2)
+    T = _camera()
+    R_w, t_w, w, d = grasp[0]
+    cands = GraspCandidates(rotations=(T[:3, :3].T @ R_w)[None], translations=((t_w - T[:3, 3]) @ T[:3, :3])[None],
+                            widths=[w], heights=[0.02], depths=[d], scores=[0.0])
+    assert label_grasps(cands, T, low, floor_slack=0.0).collision[0]
+    # the halt is found to GUARD_TOL: a grasp just past the slack collides
+    deep = _label(low, [_top_down([0, 0, 0.05], depth=0.05 + GUARD_SLACK + 0.001)])
+    assert deep.collision[0]
+
+
+def test_preshaped_fingers_hit_a_neighbour_the_closing_fingers_clear():
+    # Target 3 cm thick along y, grasp width 0.04: the closing fingers span
+    # |y| in (0.020, 0.030); pre-shaped to 0.04 + PRESHAPE_MARGIN (10 mm) they
+    # span (0.025, 0.035) on the approach. A neighbour (10 cm tall, under the
+    # palm face at 0.12) with its -y face at y = 0.032 lies in that pre-shaped
+    # sweep only: a collision. At y = 0.037 it clears both.
+    from grare_sim.episode import PRESHAPE_MARGIN
+
+    assert PRESHAPE_MARGIN == pytest.approx(0.01)
+    for face, hit in ((0.032, True), (0.037, False)):
+        neighbour = _box((0.05, 0.03, 0.10), centre_xy=(0.0, face + 0.015))
+        scene = SceneGeometry({1: _box(BOX), 2: neighbour}, [_table()])
+        lab = _label(scene, [_top_down([0, 0, 0.08], width=0.04)])
+        assert lab.collision[0] == hit, face
+        if not hit:
+            assert lab.mu[0] == pytest.approx(0.2) and lab.object_id[0] == 1
 
 
 def test_turned_closing_axis_needs_tan_of_the_turn():

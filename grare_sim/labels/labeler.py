@@ -9,10 +9,20 @@ dimensions from :mod:`grare_sim.gripper`, and with these deliberate changes:
   ``|z| < FINGER_HEIGHT / 2``; the palm is a box behind them. The candidate's
   ``heights`` column is ignored (the evaluator also ignores it). Widths are
   clipped to [0, MAX_WIDTH] (85 mm, the 2F-85 stroke; the evaluator uses 0.1).
-* Collision also covers the approach: the palm box is swept back
+* Collision also covers the approach as the executor runs it
+  (:meth:`grare_sim.episode.PickLoop._execute`): the jaws are pre-shaped to
+  ``w' = min(MAX_WIDTH, w + PRESHAPE_MARGIN)`` and the palm box is swept back
   ``PREGRASP_OFFSET`` along -x (the straight pre-grasp -> grasp motion). The
-  open fingers' sweep lies behind the palm face, inside that swept box, which
-  is widened to ``w/2 + FINGER_THICKNESS`` when that exceeds ``PALM_HALF_Y``.
+  pre-shaped fingers at ``|y|`` in (w'/2, w'/2 + FINGER_THICKNESS) are
+  collision boxes beside the closing fingers at w; their sweep lies behind
+  the palm face, inside the swept palm box, which is widened to
+  ``w'/2 + FINGER_THICKNESS`` when that exceeds ``PALM_HALF_Y``.
+* The approach is guarded: it halts where the gripper first presses on the
+  cell (fingertips on the floor) and closes there if that is within
+  ``GUARD_SLACK`` of the grasp pose. So a grasp whose gripper overlaps a
+  static box is moved back along -x by the smallest shift that clears it
+  (bisection, ``GUARD_TOL``); up to ``GUARD_SLACK`` it is labelled at that
+  halted pose (sweep shortened by the shift), beyond it is a collision.
 * Object geometry is the exact collision mesh, sampled at ``SAMPLE_SPACING``
   (plus its vertices); static cell boxes (table, bin) are tested analytically
   (separating-axis test), not as point slabs.
@@ -47,6 +57,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from grare_sim import gripper as g
+from grare_sim.episode import GUARD_SLACK, PRESHAPE_MARGIN
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.labels.metrics import MU_LEVELS
 from grare_sim.types import GraspCandidates, GraspLabels, SceneGeometry
@@ -67,6 +78,8 @@ EMPTY_MIN_POINTS = int(math.ceil(10 * (0.008 / SAMPLE_SPACING) ** 2))
 #: Sample chunks: voxel edge [m] and most points per chunk (prefilter granularity).
 CHUNK_CELL = 0.015
 CHUNK_SIZE = 32
+#: Precision of the guarded-approach halt found by bisection [m].
+GUARD_TOL = 1.0e-4
 
 _GRIPPERS = ("2f85",)
 _FAR = 1.0e6  # padding point, outside every box
@@ -236,23 +249,31 @@ class _ScenePoints:
 # --------------------------------------------------------------------------
 # Gripper boxes (grasp frame, origin at the grasp point t)
 # --------------------------------------------------------------------------
-def _gripper_boxes(widths, depths):
+def _gripper_boxes(widths, depths, sweep=None):
     """Collision boxes of the 2F-85 in the grasp frame.
+
+    Args:
+        widths, depths: (K,) closing width and depth [m].
+        sweep: (K,) approach length the palm and camera are swept back over
+            [m]; PREGRASP_OFFSET when None (a halted approach is shorter).
 
     Returns:
         dict name -> (centre (K, 3), half extents (K, 3)) [m] for
-        ``finger_pos`` (+y), ``finger_neg`` (-y), ``palm`` (palm swept
-        back over the approach) and ``camera`` (the D435 housing, swept too).
+        ``finger_pos`` (+y), ``finger_neg`` (-y) at the closing width,
+        ``preshape_pos`` / ``preshape_neg`` at the pre-shaped opening of the
+        approach, ``palm`` (palm swept back over the approach) and ``camera``
+        (the D435 housing, swept too).
     """
     k = len(widths)
+    sweep = np.full(k, g.PREGRASP_OFFSET) if sweep is None else np.asarray(sweep, dtype=np.float64)
+    open_w = np.minimum(g.MAX_WIDTH, widths + PRESHAPE_MARGIN)
     fx = depths - g.FINGER_LENGTH / 2
-    fy = widths / 2 + g.FINGER_THICKNESS / 2
     f_half = np.tile([g.FINGER_LENGTH / 2, g.FINGER_THICKNESS / 2, g.FINGER_HEIGHT / 2], (k, 1))
-    palm_len = g.PALM_LENGTH + g.PREGRASP_OFFSET
+    palm_len = g.PALM_LENGTH + sweep
     palm_half = np.stack(
         [
-            np.full(k, palm_len / 2),
-            np.maximum(g.PALM_HALF_Y, widths / 2 + g.FINGER_THICKNESS),
+            palm_len / 2,
+            np.maximum(g.PALM_HALF_Y, open_w / 2 + g.FINGER_THICKNESS),
             np.full(k, g.PALM_HALF_Z),
         ],
         axis=1,
@@ -260,14 +281,48 @@ def _gripper_boxes(widths, depths):
     palm_c = np.stack([depths - g.FINGER_LENGTH - palm_len / 2, np.zeros(k), np.zeros(k)], axis=1)
     zero = np.zeros(k)
     # the wrist camera's housing, swept back over the approach like the palm
-    cam_half = np.tile([g.CAMERA_HALF[0] + g.PREGRASP_OFFSET / 2, g.CAMERA_HALF[1], g.CAMERA_HALF[2]], (k, 1))
-    cam_c = np.stack([depths - g.CAMERA_BACK - g.PREGRASP_OFFSET / 2, zero, np.full(k, -g.CAMERA_SIDE)], axis=1)
-    return {
-        "finger_pos": (np.stack([fx, fy, zero], axis=1), f_half),
-        "finger_neg": (np.stack([fx, -fy, zero], axis=1), f_half),
-        "palm": (palm_c, palm_half),
-        "camera": (cam_c, cam_half),
-    }
+    cam_half = np.stack([g.CAMERA_HALF[0] + sweep / 2, np.full(k, g.CAMERA_HALF[1]), np.full(k, g.CAMERA_HALF[2])],
+                        axis=1)
+    cam_c = np.stack([depths - g.CAMERA_BACK - sweep / 2, zero, np.full(k, -g.CAMERA_SIDE)], axis=1)
+    out = {}
+    for name, w in (("finger", widths), ("preshape", open_w)):
+        fy = w / 2 + g.FINGER_THICKNESS / 2
+        out[f"{name}_pos"] = (np.stack([fx, fy, zero], axis=1), f_half)
+        out[f"{name}_neg"] = (np.stack([fx, -fy, zero], axis=1), f_half)
+    out["palm"] = (palm_c, palm_half)
+    out["camera"] = (cam_c, cam_half)
+    return out
+
+
+def _guard_shift(rot_w, t_w, widths, depths, static_boxes, slack: float = GUARD_SLACK) -> np.ndarray:
+    """(K,) how far back along -x a guarded approach halts on the static cell [m].
+
+    0 where the gripper clears the cell at the grasp pose; the smallest shift
+    (to within GUARD_TOL, rounded up) that clears it where that is at most
+    ``slack``; inf where even ``slack`` does not (a collision). The swept
+    palm and camera keep their back end (the pre-grasp pose): their sweep
+    shortens by the shift.
+    """
+    k = len(t_w)
+    shift = np.zeros(k)
+
+    def hits(idx, s):
+        boxes = _gripper_boxes(widths[idx], depths[idx], g.PREGRASP_OFFSET - s)
+        return _static_collision(rot_w[idx], t_w[idx] - s[:, None] * rot_w[idx, :, 0], boxes, static_boxes)
+
+    idx = np.flatnonzero(hits(np.arange(k), np.zeros(k)))
+    if len(idx) == 0:
+        return shift
+    far = hits(idx, np.full(len(idx), slack))
+    shift[idx[far]] = np.inf
+    idx = idx[~far]
+    lo, hi = np.zeros(len(idx)), np.full(len(idx), slack)
+    while len(idx) and (hi - lo).max() > GUARD_TOL:
+        mid = (lo + hi) / 2
+        h = hits(idx, mid)
+        lo, hi = np.where(h, mid, lo), np.where(h, hi, mid)
+    shift[idx] = hi
+    return shift
 
 
 def obb_overlap(c_a, r_a, h_a, c_b, r_b, h_b) -> np.ndarray:
@@ -455,7 +510,7 @@ def _closing_region(sp: _ScenePoints, rot_w, t_w, widths, depths, boxes):
     near_h = np.stack(
         [
             np.full(k, g.FINGER_LENGTH / 2),
-            widths / 2 + g.FINGER_THICKNESS,
+            np.minimum(g.MAX_WIDTH, widths + PRESHAPE_MARGIN) / 2 + g.FINGER_THICKNESS,
             np.full(k, max(g.FINGER_HEIGHT, g.PAD_HEIGHT) / 2),
         ],
         axis=1,
@@ -464,7 +519,7 @@ def _closing_region(sp: _ScenePoints, rot_w, t_w, widths, depths, boxes):
     if len(cand) == 0:
         return finger_hit, counts, mu
     q = _local_points(sp, cand, chunk, rot_w, t_w)
-    for key in ("finger_pos", "finger_neg"):
+    for key in ("finger_pos", "finger_neg", "preshape_pos", "preshape_neg"):
         fc, fh = boxes[key]
         hit = _in_box(q, fc[cand] - fh[cand] + tol, fc[cand] + fh[cand] - tol).any(axis=1)
         finger_hit[cand[hit]] = True
@@ -494,6 +549,7 @@ def label_grasps(
     *,
     gripper: str = "2f85",
     spacing: float = SAMPLE_SPACING,
+    floor_slack: float = GUARD_SLACK,
 ) -> GraspLabels:
     """Analytic ground truth of every candidate against the exact scene.
 
@@ -504,6 +560,9 @@ def label_grasps(
         gripper: gripper model; only ``"2f85"``.
         spacing: surface sample spacing [m]. ``EMPTY_MIN_POINTS`` assumes the
             default; other spacings rescale it to the same surface area.
+        floor_slack: how far short of the grasp pose a guarded approach that
+            halts on the cell still closes [m] (the executor's GUARD_SLACK;
+            0 makes any overlap with the cell a collision).
 
     Returns:
         GraspLabels with (K,) ``mu`` (smallest of MU_LEVELS in force closure,
@@ -520,10 +579,14 @@ def label_grasps(
     rot_w, t_w = _to_world(cands, T_world_cam)
     widths = np.clip(cands.widths, 0.0, g.MAX_WIDTH)
     depths = cands.depths
-    boxes = _gripper_boxes(widths, depths)
+    # the guarded approach halts on the cell: label each grasp where it would close
+    shift = _guard_shift(rot_w, t_w, widths, depths, scene.boxes, floor_slack)
+    collision = ~np.isfinite(shift)
+    shift[collision] = 0.0
+    t_w = t_w - shift[:, None] * rot_w[:, :, 0]
+    boxes = _gripper_boxes(widths, depths, g.PREGRASP_OFFSET - shift)
     sp = _ScenePoints(scene, spacing)
 
-    collision = _static_collision(rot_w, t_w, boxes, scene.boxes)
     collision |= _palm_collision(sp, rot_w, t_w, boxes["palm"], skip=collision)
     collision |= _palm_collision(sp, rot_w, t_w, boxes["camera"], skip=collision)
     finger_hit, counts, mu = _closing_region(sp, rot_w, t_w, widths, depths, boxes)
