@@ -215,8 +215,15 @@ def _make_cgn(**kwargs) -> Detector:
     return make_cgn(**kwargs)
 
 
+def _make_eg(**kwargs) -> Detector:
+    from .eg import make_eg
+
+    return make_eg(**kwargs)
+
+
 register("antipodal", _make_antipodal)
 register("cgn", _make_cgn)
+register("eg", _make_eg)
 
 
 # --- synthetic frames for tests and benchmarks ---------------------------------
