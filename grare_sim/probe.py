@@ -110,7 +110,7 @@ class GraspProbe:
 
         loop, ex = self.loop, self.loop.executor
         self.restore()
-        sim0 = ex.sim_time
+        sim0 = float(self.data.time)
         out = {"outcome": "unreachable", "object": -1, "gap": None}
         if not approach_axis_ok(R):
             return dict(out, reason="approach from below", success=False, sim_s=0.0)
@@ -152,7 +152,7 @@ class GraspProbe:
         except PhysicsError:
             out["outcome"] = "physics"
         out["success"] = out["outcome"] == "success"
-        out["sim_s"] = ex.sim_time - sim0
+        out["sim_s"] = float(self.data.time) - sim0
         return out
 
     def close(self) -> None:
