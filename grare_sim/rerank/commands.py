@@ -15,6 +15,8 @@ import shlex
 from pathlib import Path
 
 from grare_sim.errors import ConfigError, unknown
+from grare_sim.labels import LABEL_MODES
+from grare_sim.rerank.dataset import DEFAULT_LABELS, LEGACY_LABELS
 
 __all__ = ["add_parsers", "cmd_dataset", "cmd_train", "DEVIATIONS"]
 
@@ -29,6 +31,15 @@ DEVIATIONS = (
 )
 
 
+#: The training targets' label mode, as the model card states it.
+LABEL_NOTES = {
+    "pad": "Labels: pad mode (the 2F-85's 38 mm pads, palm and camera housing, pre-shaped approach and guarded "
+           "stop on the cell), not the official evaluator's fingertip-line model.",
+    "graspnet": "Labels: graspnet mode (the official evaluator's fingertip-line contact, finger box and "
+                "force-closure test on the exact meshes).",
+}
+
+
 def _add_dataset(sub):
     d = sub.add_parser("dataset", help="render, detect and label frames of a suite into training shards")
     d.add_argument("--detector", default="antipodal", help="frozen grasp detector (default: antipodal)")
@@ -38,6 +49,8 @@ def _add_dataset(sub):
     d.add_argument("--seed", type=int, default=0, help="base seed of scenes and noise (default: 0)")
     d.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
     d.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")
+    d.add_argument("--labels", default=DEFAULT_LABELS, help=f"label mode of the training targets: "
+                   f"{' | '.join(LABEL_MODES)} (default: {DEFAULT_LABELS}); one per --out directory")
     d.add_argument("--strict", action="store_true", help="exit with status 1 when any frame failed "
                    "(default: only when no frame could be written)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -75,13 +88,16 @@ def cmd_dataset(args) -> int:
     if args.detector not in available_detectors():
         raise unknown("detector", args.detector, available_detectors())
     load_suite(args.suite)  # unknown suite -> ConfigError with the choices
+    if args.labels not in LABEL_MODES:
+        raise unknown("label mode", args.labels, LABEL_MODES)
     if args.frames < 1:
         raise ConfigError(f"--frames must be >= 1, got {args.frames}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
     kw = {"max_candidates": args.max_candidates} if args.max_candidates else {}
     summary = generate_dataset(args.detector, args.suite, args.frames, args.out, seed=args.seed,
-                               workers=args.workers, detector_kwargs=kw, progress=not args.quiet)
+                               workers=args.workers, detector_kwargs=kw, progress=not args.quiet,
+                               labels=args.labels)
     if args.quiet:
         print(summary["line"])
     if summary["failed"]:
@@ -96,7 +112,8 @@ def _dataset_commands(manifest: dict, data_dir) -> list[str]:
     out = []
     for r in manifest.get("runs", []):
         cmd = ["grare-sim", "dataset", "--detector", str(manifest.get("detector")), "--suite", str(r["suite"]),
-               "--frames", str(r["frames"]), "--seed", str(r["seed"]), "--out", str(data_dir)]
+               "--frames", str(r["frames"]), "--seed", str(r["seed"]), "--out", str(data_dir),
+               "--labels", str(manifest.get("labels", LEGACY_LABELS))]
         if r.get("detector_kwargs", {}).get("max_candidates"):
             cmd += ["--max-candidates", str(r["detector_kwargs"]["max_candidates"])]
         out.append(shlex.join(cmd))
@@ -124,6 +141,7 @@ def cmd_train(args) -> int:
     train_cmd = shlex.join(cmd)
     command = " && ".join(_dataset_commands(ds.manifest, data) + [train_cmd])
     deviations = list(DEVIATIONS)
+    deviations.append(LABEL_NOTES[ds.labels])
     if rec.name == "fast":
         deviations.append(f"Recipe fast (sized for {rec.frames} frames): at most "
                           f"{args.epochs or rec.max_epochs} epochs, early-stop patience {rec.patience} "

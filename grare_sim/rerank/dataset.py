@@ -16,6 +16,14 @@ point sets, object row per candidate; built by
 candidate's labelled object (-1 when none), and the frame's identity (suite,
 scene index, scene seed, view, difficulty, detector). About 85 KB a frame.
 
+Label mode (``--labels``, :data:`grare_sim.labels.LABEL_MODES`): ``pad`` (the
+2F-85 pad model, :mod:`grare_sim.labels.labeler`) or ``graspnet`` (the official
+evaluator's fingertip-line model). One mode per directory: the manifest's
+``labels`` (and every shard's ``label_mode``) names it, a rerun with another
+mode is refused, and the training data hands it to the checkpoint's meta and
+model card. A manifest (or shard) without the field predates the option and
+holds ``pad`` labels (:data:`LEGACY_LABELS`: the frame source's only mode then).
+
 Crash safety: every shard is written to a temporary name in ``out_dir`` and
 moved into place with ``os.replace``; a rerun skips shards that exist and load
 completely and regenerates missing or unreadable (truncated, corrupt) ones, so
@@ -50,7 +58,7 @@ from grare_sim.rerank.config import GraReConfig
 
 __all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "VAL_FRACTION", "SPLIT_SEED",
            "shard_name", "shard_arrays", "write_shard", "shard_ok", "generate_dataset", "FrameRecord",
-           "ShardDataset", "scene_split", "read_manifest", "DatasetError"]
+           "ShardDataset", "scene_split", "read_manifest", "DatasetError", "DEFAULT_LABELS", "LEGACY_LABELS"]
 
 #: Version of the manifest / directory layout.
 DATASET_VERSION = 1
@@ -59,6 +67,10 @@ SHARD_VERSION = 1
 #: Paper Table optimization_hparams: validation split 10 %, scene-level, seed 7.
 VAL_FRACTION = 0.10
 SPLIT_SEED = 7
+#: Label mode of ``grare-sim dataset`` unless ``--labels`` says otherwise.
+DEFAULT_LABELS = "pad"
+#: What a manifest or shard without a label mode holds: pad labels (written before the option existed).
+LEGACY_LABELS = "pad"
 
 #: GraReConfig fields that :func:`prepare_frame` uses: a model trained on a
 #: dataset must agree with the dataset on these (the others only act in
@@ -98,12 +110,20 @@ def shard_name(suite: str, seed: int, index: int, view: int) -> str:
     return f"{suite}-s{int(seed)}-i{int(index)}-v{int(view)}.npz"
 
 
-def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None) -> dict:
-    """One :class:`~grare_sim.frames.LabelledFrame` -> the shard's arrays (see :data:`SHARD_KEYS`)."""
+def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels: str = LEGACY_LABELS) -> dict:
+    """One :class:`~grare_sim.frames.LabelledFrame` -> the shard's arrays (see :data:`SHARD_KEYS`).
+
+    ``labels``: the label mode stored; the frame's labels of that mode when it carries several
+    (``label_modes``), else its ``labels``.
+    """
     from grare_sim.rerank.features import prepare_frame
 
     cfg = cfg or GraReConfig()
-    cands, labels = lf.candidates, lf.labels
+    label_mode = labels
+    modes = getattr(lf, "label_modes", None) or {}
+    if modes and label_mode not in modes:
+        raise ValueError(f"the frame carries {', '.join(modes)} labels, not {label_mode}")
+    cands, labels = lf.candidates, modes.get(label_mode, lf.labels)
     inputs = prepare_frame(lf.frame, cands, cfg)
     oid = np.asarray(labels.object_id, dtype=np.int64).reshape(-1)
     classes = np.asarray(lf.class_index, dtype=np.int64).reshape(-1)
@@ -125,6 +145,7 @@ def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None) -> dict
         view=np.int64(lf.view),
         difficulty=np.array(str(lf.difficulty)),
         detector=np.array(str(detector_name)),
+        label_mode=np.array(str(label_mode)),
     )
     return out
 
@@ -170,18 +191,19 @@ def shard_ok(path) -> bool:
 # ---------------------------------------------------------------------------
 # Generation
 # ---------------------------------------------------------------------------
-def _default_producer(suite: str, seed: int, detector_name: str, detector_kwargs: dict):
+def _default_producer(suite: str, seed: int, detector_name: str, detector_kwargs: dict,
+                      labels: str = DEFAULT_LABELS):
     """A frame source (``get(index, view) -> LabelledFrame``, ``close()``) for one worker."""
     from grare_sim.detectors.base import make_detector
     from grare_sim.frames import FrameSource
 
-    return FrameSource(suite, seed, make_detector(detector_name, **detector_kwargs))
+    return FrameSource(suite, seed, make_detector(detector_name, **detector_kwargs), label_modes=(labels,))
 
 
 _WORKER: dict = {}
 
 
-def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir):
+def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir, labels=LEGACY_LABELS):
     try:
         import torch
 
@@ -190,7 +212,7 @@ def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir)
         pass
     _WORKER.clear()
     _WORKER.update(producer=producer, args=(suite, seed, detector_name, dict(detector_kwargs)),
-                   out_dir=Path(out_dir), source=None)
+                   out_dir=Path(out_dir), source=None, labels=labels)
 
 
 def _worker_source():
@@ -207,7 +229,7 @@ def _make_frame(index: int, view: int) -> dict:
     try:
         lf = _worker_source().get(index, view)
         t_get = time.perf_counter() - t
-        arrays = shard_arrays(lf, detector_name)
+        arrays = shard_arrays(lf, detector_name, labels=_WORKER["labels"])
         write_shard(_WORKER["out_dir"] / name, arrays)
         timings = {k: float(v) for k, v in (getattr(lf, "timings", None) or {}).items()}
         timings["frame"] = t_get  # scene build (when new) + render + detect + label
@@ -264,18 +286,24 @@ def _write_manifest(out_dir: Path, manifest: dict) -> None:
     os.replace(tmp, path)
 
 
-def _update_manifest(out_dir: Path, detector_name: str, run: dict) -> dict:
-    """Add / replace this (suite, seed) run in the manifest; one detector per directory."""
+def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str = DEFAULT_LABELS) -> dict:
+    """Add / replace this (suite, seed) run in the manifest; one detector and one label mode per directory."""
     import grare_sim
 
     cfg = GraReConfig()
-    manifest = read_manifest(out_dir) or {"version": DATASET_VERSION, "detector": detector_name, "runs": []}
+    manifest = read_manifest(out_dir) or {"version": DATASET_VERSION, "detector": detector_name, "runs": [],
+                                          "labels": labels}
     if manifest.get("version") != DATASET_VERSION:
         raise DatasetError(f"dataset {out_dir} has manifest version {manifest.get('version')!r}; "
                            f"valid choices: {DATASET_VERSION} (use another --out)")
     if manifest.get("detector") != detector_name:
         raise DatasetError(f"dataset {out_dir} holds frames of detector {manifest.get('detector')!r}, "
                            f"not {detector_name!r}; use another --out")
+    held = manifest.get("labels", LEGACY_LABELS)
+    if held != labels:
+        raise DatasetError(f"dataset {out_dir} holds {held} labels, not {labels}; use --labels {held} "
+                           f"to resume it or another --out")
+    manifest["labels"] = labels
     features = {k: getattr(cfg, k) for k in PREPARE_FIELDS}
     if manifest.get("feature_config", features) != features:
         raise DatasetError(f"dataset {out_dir} was prepared with feature settings {manifest['feature_config']}, "
@@ -301,7 +329,8 @@ def _update_manifest(out_dir: Path, detector_name: str, run: dict) -> dict:
 
 
 def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed: int = 0, workers: int = 2,
-                     detector_kwargs: dict | None = None, progress: bool = True, _producer=None) -> dict:
+                     detector_kwargs: dict | None = None, progress: bool = True, _producer=None,
+                     labels: str = DEFAULT_LABELS) -> dict:
     """Render, detect, label and store ``frames`` frames of ``suite`` as shards in ``out_dir``.
 
     Args:
@@ -312,6 +341,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
         seed: base seed of the scenes and the depth noise (FrameSource seed).
         workers: worker processes (``spawn``); 1 runs in this process.
         detector_kwargs: passed to ``make_detector`` (e.g. ``max_candidates``).
+        labels: label mode of the shards (``pad`` or ``graspnet``); the directory keeps one.
         _producer: test seam, a picklable ``(suite, seed, detector_name, detector_kwargs) -> source``
             with ``source.get(index, view) -> LabelledFrame`` (default: a FrameSource).
 
@@ -320,11 +350,15 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
         seconds_per_frame (per written frame, wall clock), errors (first few).
 
     Raises:
-        ConfigError: bad arguments; DatasetError: the directory holds another detector's frames.
+        ConfigError: bad arguments; DatasetError: the directory holds another detector's frames
+            or another label mode.
     """
     from tqdm import tqdm
 
+    from grare_sim.labels import check_label_mode
     from grare_sim.sim.suites import load_suite
+
+    check_label_mode(labels)
 
     if int(frames) < 1:
         raise ConfigError(f"--frames must be >= 1, got {frames}")
@@ -338,7 +372,9 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
 
         if detector_name not in available_detectors():
             raise unknown("detector", detector_name, available_detectors())
-        _producer = _default_producer
+        import functools
+
+        _producer = functools.partial(_default_producer, labels=labels)  # picklable for spawn
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     from grare_sim.frames import frame_slots
@@ -346,7 +382,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
     slots = frame_slots(suite_obj.num_scenes, int(frames))
     run = {"suite": suite_obj.name, "seed": int(seed), "frames": int(frames), "detector_kwargs": detector_kwargs,
            "complete": False}
-    _update_manifest(out_dir, detector_name, run)
+    _update_manifest(out_dir, detector_name, run, labels)
     for stale in out_dir.glob(".*.npz.*.tmp"):  # left by a killed run (one run per directory at a time)
         stale.unlink(missing_ok=True)
 
@@ -371,7 +407,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
         bar.set_postfix(cands=sum(r["candidates"] for r in results),
                         failed=sum(r["error"] is not None for r in results), refresh=False)
 
-    init_args = (_producer, suite_obj.name, int(seed), detector_name, detector_kwargs, str(out_dir))
+    init_args = (_producer, suite_obj.name, int(seed), detector_name, detector_kwargs, str(out_dir), labels)
     try:
         if n_pending and (int(workers) == 1 or len(tasks) == 1):
             _worker_init(*init_args)
@@ -404,7 +440,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
     n_cands = sum(r["candidates"] for r in results if r["error"] is None)
     run["complete"] = not failed
     run["shards"] = skipped + written
-    _update_manifest(out_dir, detector_name, run)
+    _update_manifest(out_dir, detector_name, run, labels)
     stages = defaultdict(float)
     for r in results:
         for k, v in r.get("timings", {}).items():
@@ -503,7 +539,7 @@ class ShardDataset:
                 raise ConfigError(f"dataset {self.data_dir} was prepared with other feature settings: "
                                   f"{', '.join(diff)}; regenerate it or use its settings")
         self.frames: list[FrameRecord] = []
-        detectors = set()
+        detectors, modes = set(), set()
         for p in tqdm(paths, desc="load shards", unit="shard", disable=not progress, leave=False):
             try:
                 d = _load_shard(p)
@@ -517,6 +553,7 @@ class ShardDataset:
             cands = GraspCandidates.from_graspnet_array(grasps.reshape(-1, 17))
             cands.detector_rank = np.asarray(d["detector_rank"], np.int64)
             detectors.add(str(d["detector"]))
+            modes.add(str(d["label_mode"]) if "label_mode" in d else LEGACY_LABELS)
             self.frames.append(FrameRecord(
                 name=p.name, key=(str(d["suite"]), int(d["scene_index"]), int(d["scene_seed"])),
                 view=int(d["view"]), difficulty=str(d["difficulty"]), detector=str(d["detector"]),
@@ -526,6 +563,11 @@ class ShardDataset:
         if len(detectors) > 1:
             raise ConfigError(f"dataset {self.data_dir} mixes detectors {sorted(detectors)}; one detector per dataset")
         self.detector = detectors.pop()
+        held = self.manifest.get("labels", LEGACY_LABELS)
+        if modes != {held}:
+            raise ConfigError(f"dataset {self.data_dir} mixes label modes (manifest {held}, shards "
+                              f"{', '.join(sorted(modes))}); one label mode per dataset")
+        self.labels = held  # label mode of the training targets (manifest without it: pad)
         self.val_scenes = scene_split([f.key for f in self.frames], val_fraction, split_seed)
         self.val_idx = [i for i, f in enumerate(self.frames) if f.key in self.val_scenes]
         self.train_idx = [i for i, f in enumerate(self.frames) if f.key not in self.val_scenes]
@@ -544,6 +586,7 @@ class ShardDataset:
     def summary(self) -> dict:
         suites = sorted({f.key[0] for f in self.frames})
         return {"frames": len(self.frames), "scenes": len(self.scenes), "suites": suites, "detector": self.detector,
+                "labels": self.labels,
                 "train_frames": len(self.train_idx), "val_frames": len(self.val_idx),
                 "train_scenes": len(self.scenes) - len(self.val_scenes), "val_scenes": len(self.val_scenes),
                 "train_candidates": self.candidates(self.train_idx), "val_candidates": self.candidates(self.val_idx)}
