@@ -272,8 +272,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"grare-sim {grare_sim.__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     from grare_sim.rerank import commands as rerank_commands
+    from grare_sim import probe
 
     rerank_commands.add_parsers(sub)
+    probe.add_parser(sub)
 
     a = sub.add_parser("assets", help="build (or check) the object library cache: meshes and convex parts")
     a.add_argument("--split", choices=["seen", "similar", "novel"], default=None, help="only one split")
