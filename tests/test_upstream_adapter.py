@@ -22,16 +22,16 @@ def test_missing_weights_one_line(tmp_path, monkeypatch):
         U.resolve_checkpoint(WEIGHTS)
     msg = str(e.value)
     assert "\n" not in msg and "checkpoint-rs.tar" in msg and "graspnet-baseline" in msg
-    assert str(tmp_path / "weights" / "checkpoint-rs.tar") in msg and "checkpoint=PATH" in msg
+    assert str(tmp_path / "weights" / "gn" / "checkpoint-rs.tar") in msg and "checkpoint=PATH" in msg
     with pytest.raises(DetectorError, match="checkpoint-kn.tar"):
         U.resolve_checkpoint(WEIGHTS, variant="kinect")
     with pytest.raises(DetectorError, match="does not exist"):
         U.resolve_checkpoint(WEIGHTS, checkpoint=tmp_path / "nope.tar")
     with pytest.raises(ConfigError, match="kinect, realsense"):
         U.resolve_checkpoint(WEIGHTS, variant="zed")
-    (tmp_path / "weights").mkdir()
-    (tmp_path / "weights" / "checkpoint-rs.tar").write_bytes(b"x")
-    assert U.resolve_checkpoint(WEIGHTS) == tmp_path / "weights" / "checkpoint-rs.tar"
+    (tmp_path / "weights" / "gn").mkdir(parents=True)
+    (tmp_path / "weights" / "gn" / "checkpoint-rs.tar").write_bytes(b"x")
+    assert U.resolve_checkpoint(WEIGHTS) == tmp_path / "weights" / "gn" / "checkpoint-rs.tar"
 
 
 def test_load_published_and_strict_conversion(tmp_path):
@@ -102,3 +102,12 @@ def test_input_cloud_crop_count_and_seed():
     frame.meta["workspace"] = (np.array([5.0, 5.0, 5.0]), np.array([6.0, 6.0, 6.0]))
     assert U.upstream_cloud(frame, U.sampling_rng(1, frame), 100) is None
     assert np.array_equal(U.voxel_coords(np.array([[0.012, -0.001, 0.0]]), 0.005), [[2, -1, 0]])
+
+
+def test_random_state_dict_is_seeded_and_scaled():
+    layout = {"a.conv.weight": (8, 4, 1, 1), "a.bn.weight": (8,), "a.bn.bias": (8,), "a.bn.running_mean": (8,),
+              "a.bn.running_var": (8,), "a.bn.num_batches_tracked": ()}
+    s1, s2, s3 = U.random_state_dict(layout, 0), U.random_state_dict(layout, 0), U.random_state_dict(layout, 1)
+    assert all(torch.equal(s1[k], s2[k]) for k in layout) and not torch.equal(s1["a.conv.weight"], s3["a.conv.weight"])
+    assert {k: tuple(v.shape) for k, v in s1.items()} == layout
+    assert (s1["a.bn.running_var"] >= 0.5).all() and s1["a.bn.num_batches_tracked"].dtype == torch.int64

@@ -221,8 +221,15 @@ def _make_eg(**kwargs) -> Detector:
     return make_eg(**kwargs)
 
 
+def _make_gn(**kwargs) -> Detector:
+    from .gn import make_gn
+
+    return make_gn(**kwargs)
+
+
 register("antipodal", _make_antipodal)
 register("cgn", _make_cgn)
+register("gn", _make_gn)
 register("eg", _make_eg)
 
 

@@ -24,9 +24,11 @@ network lives here, shared:
   ``sort_by_score()``, the first ``max_candidates``; the detector rank is that
   order.
 * **Weights as published** (:func:`resolve_checkpoint`): ``checkpoint=PATH``
-  (``--detector-kwargs checkpoint=PATH``), else ``<cache>/weights/<file>``
-  (:func:`weights_dir`, ``~/.cache/grare-sim/weights`` unless
-  ``GRARE_SIM_CACHE`` / ``XDG_CACHE_HOME`` say otherwise). Nothing is
+  (``--detector-kwargs checkpoint=PATH``), else
+  ``<cache>/weights/<detector>/<file>`` (:func:`weights_dir`,
+  ``~/.cache/grare-sim/weights/gn/checkpoint-rs.tar`` unless
+  ``GRARE_SIM_CACHE`` / ``XDG_CACHE_HOME`` say otherwise; one folder per
+  detector because GN and SBG publish files of the same names). Nothing is
   downloaded; a missing file is one line naming the file, its page and where
   to put it.
 * **State-dict conversion** (:func:`convert_state_dict`,
@@ -84,14 +86,15 @@ class PublishedWeights:
     page: str
 
 
-def weights_dir() -> Path:
-    """The documented weights folder: ``<user cache>/weights`` (not created here)."""
-    return cache_dir() / WEIGHTS_SUBDIR
+def weights_dir(detector: str | None = None) -> Path:
+    """The documented weights folder ``<user cache>/weights[/<detector>]`` (not created here)."""
+    base = cache_dir() / WEIGHTS_SUBDIR
+    return base / detector if detector else base
 
 
 def resolve_checkpoint(weights: PublishedWeights, checkpoint: str | os.PathLike | None = None,
                        variant: str = "realsense") -> Path:
-    """The checkpoint file to load: ``checkpoint`` if given, else ``weights_dir() / file``.
+    """The checkpoint file to load: ``checkpoint`` if given, else ``weights_dir(detector) / file``.
 
     Raises:
         ConfigError: unknown ``variant`` (lists the valid ones).
@@ -107,7 +110,7 @@ def resolve_checkpoint(weights: PublishedWeights, checkpoint: str | os.PathLike 
             raise DetectorError(f"detector {weights.detector!r}: checkpoint {str(path)!r} does not exist (the "
                                 f"published file is {fname}, from {weights.page})")
         return path
-    path = weights_dir() / fname
+    path = weights_dir(weights.detector) / fname
     if not path.is_file():
         raise DetectorError(f"detector {weights.detector!r} needs its published weights {fname} (from "
                             f"{weights.page}); put it at {path} or pass --detector-kwargs checkpoint=PATH")
@@ -192,6 +195,37 @@ def convert_state_dict(source: Mapping, target: Mapping, rename: Rename | Mappin
             problems.append(f"{len(items)} {label}: {', '.join(items[:5])}{more}")
     if problems:
         raise CheckpointError(f"{what} does not match the model layout: " + "; ".join(problems))
+    return out
+
+
+def random_state_dict(layout: Mapping[str, tuple], seed: int = 0) -> dict:
+    """Seeded random tensors in a published layout (name -> shape), for parity tests and smoke runs.
+
+    Same seed, same tensors (one ``torch.Generator``, names in the given
+    order). Scaled so activations stay O(1) through deep stacks: weights
+    ``N(0, 1/fan_in)``, biases ``0.1 N(0, 1)``; BatchNorm ``weight`` and
+    ``running_var`` in [0.5, 1.5], ``running_mean`` ``0.1 N(0, 1)``,
+    ``num_batches_tracked`` 0. A name is a BatchNorm's when a
+    ``running_mean`` sits beside it.
+    """
+    import torch
+
+    g = torch.Generator().manual_seed(int(seed))
+    bn_prefixes = {k[: -len("running_mean")] for k in layout if k.endswith("running_mean")}
+    out = {}
+    for name, shape in layout.items():
+        shape = tuple(int(s) for s in shape)
+        prefix, leaf = name.rsplit(".", 1) if "." in name else ("", name)
+        prefix = prefix + "." if prefix else ""
+        if leaf == "num_batches_tracked":
+            out[name] = torch.zeros(shape, dtype=torch.int64)
+        elif prefix in bn_prefixes and leaf in ("weight", "running_var"):
+            out[name] = 0.5 + torch.rand(shape, generator=g)
+        elif prefix in bn_prefixes or leaf == "bias" or len(shape) < 2:
+            out[name] = 0.1 * torch.randn(shape, generator=g)
+        else:
+            fan_in = max(1, int(np.prod(shape)) // shape[0])
+            out[name] = torch.randn(shape, generator=g) / float(np.sqrt(fan_in))
     return out
 
 
