@@ -1,10 +1,16 @@
 """Label time per frame on a synthetic 10-object bin scene.
 
-Usage: python benchmarks/bench_labels.py [--repeats N] [--objects M]
+Usage: python benchmarks/bench_labels.py [--repeats N] [--objects M] [--probe N]
 
 Prints the median wall time of :func:`grare_sim.labels.label_grasps` (and of
 the per-frame GraspNet AP) for K = 165 and 1024 candidates. The first call
 per scene also samples the meshes; it is reported separately ("cold").
+
+``--probe N``: also executes N grasps of test-seen frame 0 in physics with
+:class:`grare_sim.probe.GraspProbe` (restore, pre-grasp, guarded approach,
+close, lift 15 cm, hold 2 s) and prints CPU and wall seconds per grasp (the
+target: well under a second of wall time on a quiet machine; CPU time is the
+figure to quote on a loaded one).
 """
 
 from __future__ import annotations
@@ -123,11 +129,43 @@ def synthetic_candidates(scene: SceneGeometry, T_world_cam: np.ndarray, k: int, 
     )
 
 
+def bench_probe(n: int) -> None:
+    """CPU and wall seconds per grasp of :class:`grare_sim.probe.GraspProbe` on a real frame."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from grare_sim.detectors.base import make_detector
+    from grare_sim.frames import FrameSource
+    from grare_sim.probe import GraspProbe
+
+    src = FrameSource("test-seen", 0, make_detector("antipodal"), label_modes=("pad",))
+    lf = src.get(1, 0)
+    probe = GraspProbe(src._scene)
+    T = lf.frame.T_world_cam
+    tcps = lf.candidates.tcp_positions() @ T[:3, :3].T + T[:3, 3]
+    cpu, wall, sim, outcomes = [], [], [], {}
+    for r in range(min(n, len(lf.candidates))):
+        c0, w0 = time.process_time(), time.perf_counter()
+        res = probe.run(T[:3, :3] @ lf.candidates.rotations[r], tcps[r], float(lf.candidates.widths[r]))
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - w0)
+        sim.append(res["sim_s"])
+        outcomes[res["outcome"]] = outcomes.get(res["outcome"], 0) + 1
+    probe.close()
+    src.close()
+    print(f"probe: {len(cpu)} grasps of test-seen scene 1 view 0: CPU {np.mean(cpu):.3f} s/grasp "
+          f"(median {np.median(cpu):.3f}, max {np.max(cpu):.3f}), wall {np.mean(wall):.3f} s/grasp "
+          f"(median {np.median(wall):.3f}), simulated {np.mean(sim):.2f} s/grasp; outcomes {outcomes}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--objects", type=int, default=10)
+    ap.add_argument("--probe", type=int, default=0, help="also time N grasps executed in physics")
     args = ap.parse_args()
+    if args.probe:
+        bench_probe(args.probe)
     scene = synthetic_scene(args.objects)
     T = camera_pose()
     for k in (165, 1024):

@@ -140,3 +140,18 @@ def test_result_file_drops_a_torn_last_line_and_a_resume_with_other_settings_is_
     path.write_text('{"kind"\n' + json.dumps({"kind": "config"}) + "\n")
     with pytest.raises(ConfigError, match="line 1 is not JSON"):
         read_results(str(path))
+
+
+def test_probe_options_are_checked_in_one_line(tmp_path):
+    import argparse
+
+    from grare_sim import probe
+
+    p = argparse.ArgumentParser()
+    probe.add_parser(p.add_subparsers())
+    for argv, msg in ((["--top-k", "51"], "--top-k must be in 1-50"), (["--frames", "0"], "--frames must be"),
+                      (["--per-frame", "-1"], "--per-frame must be"), (["--suite", "nope"], "nope"),
+                      (["--report", "--out", str(tmp_path / "none.jsonl")], "no result file")):
+        args = p.parse_args(["probe", *argv])
+        with pytest.raises(ConfigError, match=msg):
+            args.func(args)
