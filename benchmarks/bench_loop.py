@@ -10,6 +10,11 @@ alternating which goes first, and prints both real-time factors and their ratio 
 the same process (the machine is shared: only ratios measured side by side mean anything):
 
     python benchmarks/bench_loop.py --compare af3143e --scenes 8,9,10 --order oracle
+
+``--compare-transfer`` does the same with this tree's physics for both, the transfer and the way
+back planned once with the grasp motion's planner (RRT*, as before issue #14) and once with
+``episode.TRANSFER_PLANNER`` (RRTConnect). Every mode also prints CPU-time ratios
+(``time.process_time``), which a loaded machine distorts far less than wall time.
 """
 
 import argparse
@@ -42,7 +47,7 @@ REPO = Path(__file__).resolve().parents[1]
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 # planning done inside execution (transfer and return paths) is in execute_wall; timed apart
-_PLAN_IN_EXECUTE = {"on": False, "seconds": 0.0}
+_PLAN_IN_EXECUTE = {"on": False, "seconds": 0.0, "cpu": 0.0, "execute_cpu": 0.0}
 
 
 def _instrument_planning():
@@ -50,29 +55,34 @@ def _instrument_planning():
 
     @functools.wraps(plan)
     def timed_plan(self, *a, **k):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         try:
             return plan(self, *a, **k)
         finally:
             if _PLAN_IN_EXECUTE["on"]:
                 _PLAN_IN_EXECUTE["seconds"] += time.perf_counter() - t
+                _PLAN_IN_EXECUTE["cpu"] += time.process_time() - c
 
     @functools.wraps(execute)
     def flagged_execute(self, *a, **k):
         _PLAN_IN_EXECUTE["on"] = True
+        c = time.process_time()
         try:
             return execute(self, *a, **k)
         finally:
             _PLAN_IN_EXECUTE["on"] = False
+            _PLAN_IN_EXECUTE["execute_cpu"] += time.process_time() - c
 
     motion.MotionPlanner.plan = timed_plan
     episode_mod.PickLoop._execute = flagged_execute
 
 
 def _attempt(loop, obs, scores, **kw):
-    _PLAN_IN_EXECUTE["seconds"] = 0.0
+    _PLAN_IN_EXECUTE.update(seconds=0.0, cpu=0.0, execute_cpu=0.0)
     rec = loop.attempt(obs, scores, **kw)
     rec.timings["plan_in_execute"] = _PLAN_IN_EXECUTE["seconds"]
+    rec.timings["plan_in_execute_cpu"] = _PLAN_IN_EXECUTE["cpu"]
+    rec.timings["execute_cpu"] = _PLAN_IN_EXECUTE["execute_cpu"]
     return rec
 
 
@@ -125,6 +135,71 @@ def _ratio(rec) -> float:
 
 def _physics_ratio(rec) -> float:
     return rec.timings["execute_sim"] / max(1e-9, rec.timings["execute_wall"] - rec.timings["plan_in_execute"])
+
+
+def _cpu_ratio(rec) -> float:
+    return rec.timings["execute_sim"] / max(1e-9, rec.timings["execute_cpu"])
+
+
+def compare_transfer(args, det, pol, scenes):
+    """Every attempt from the same state with the transfer planned by RRT* (old) and by
+    episode.TRANSFER_PLANNER (new), alternating which goes first."""
+    new_planner = episode_mod.TRANSFER_PLANNER
+    pairs = []
+    t_total = {"old": 0.0, "new": 0.0}
+    for idx in scenes:
+        scene = build_scene(recipe(args.suite, idx, scene_seed(args.seed, idx, 0)))
+        new = episode_mod.PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
+        old = episode_mod.PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
+        state = np.empty(mujoco.mj_stateSize(new.model, STATE))
+        while not new.done:
+            obs = new.observe()
+            scores = pol.score(obs.frame, obs.candidates, obs.labels)
+            mujoco.mj_getState(new.model, new.data, state, STATE)
+            mujoco.mj_setState(old.model, old.data, state, STATE)
+            mujoco.mj_forward(old.model, old.data)
+            old.cycle, old.empty_streak = new.cycle, new.empty_streak
+            old.executor.sim_time = new.executor.sim_time
+            order = (old, new) if len(pairs) % 2 == 0 else (new, old)
+            recs = {}
+            for loop in order:
+                episode_mod.TRANSFER_PLANNER = new_planner if loop is new else args.planner
+                c = time.process_time()
+                recs[loop is new] = _attempt(loop, obs, scores)
+                t_total["new" if loop is new else "old"] += time.process_time() - c
+            episode_mod.TRANSFER_PLANNER = new_planner
+            r_old, r_new = recs[False], recs[True]
+            if r_new.timings.get("execute_wall", 0) > 0 and r_old.timings.get("execute_wall", 0) > 0:
+                pairs.append((idx, scene.recipe.difficulty, r_old, r_new))
+        new.close()
+        old.close()
+    if not pairs:
+        print("no attempt was executed")
+        return
+    print(f"{len(pairs)} attempts on {args.suite} scenes {args.scenes} ({args.detector}, {args.order}), each from "
+          f"the same state with the transfer planned by {args.planner} (old) and by {new_planner} (new), alternating:")
+    for name, f in (("execution, CPU (execute_sim / execute CPU time)", _cpu_ratio),
+                    ("execution, wall (execute_sim / execute_wall)", _ratio)):
+        old_x = np.array([f(o) for _, _, o, _ in pairs])
+        new_x = np.array([f(n) for _, _, _, n in pairs])
+        print(f"  {name}: median per attempt old {np.median(old_x):.1f}x, new {np.median(new_x):.1f}x real time; "
+              f"median new/old {np.median(new_x / old_x):.2f} (min {np.min(new_x / old_x):.2f})")
+    for diff in sorted({d for _, d, _, _ in pairs}):
+        sub = [(o, n) for _, d, o, n in pairs if d == diff]
+        print(f"    {diff:<7} {len(sub):3d} attempts: execution (CPU) old {np.median([_cpu_ratio(o) for o, _ in sub]):.1f}x, "
+              f"new {np.median([_cpu_ratio(n) for _, n in sub]):.1f}x")
+    po = np.array([o.timings["plan_in_execute_cpu"] for *_, o, _ in pairs])
+    pn = np.array([n.timings["plan_in_execute_cpu"] for *_, n in pairs])
+    print(f"  transfer + return planning CPU per attempt: old median {np.median(po):.2f} s (max {po.max():.1f}), "
+          f"new median {np.median(pn):.2f} s (max {pn.max():.1f})")
+    same = sum(o.outcome == n.outcome for _, _, o, n in pairs)
+    print(f"  outcomes agree in {same}/{len(pairs)} attempts; success old {sum(o.outcome == 'success' for *_, o, _ in pairs)}"
+          f", new {sum(n.outcome == 'success' for *_, n in pairs)}")
+    for _, _, o, n in pairs:
+        if o.outcome != n.outcome:
+            print(f"    differs: cycle {n.cycle} slot {n.executed_slot}: old {o.outcome} {o.lost_at}, new {n.outcome} "
+                  f"{n.lost_at} (label {n.label})")
+    print(f"  whole attempts (IK, planning, execution): old {t_total['old']:.1f} s, new {t_total['new']:.1f} s CPU")
 
 
 def compare(args, det, pol, scenes):
@@ -195,6 +270,8 @@ def main():
     ap.add_argument("--cycles", type=int, default=6, help="cycles per scene")
     ap.add_argument("--compare", default=None, metavar="REV",
                     help="also run each attempt with the physics of git revision REV and print both")
+    ap.add_argument("--compare-transfer", action="store_true",
+                    help="run each attempt with the transfer planned by --planner and by episode.TRANSFER_PLANNER")
     args = ap.parse_args()
     det = make_detector(args.detector)
     pol = make_order(args.order, detector=args.detector)
@@ -202,6 +279,9 @@ def main():
     _instrument_planning()
     if args.compare:
         compare(args, det, pol, scenes)
+        return
+    if args.compare_transfer:
+        compare_transfer(args, det, pol, scenes)
         return
     rows = []
     for idx in scenes:
@@ -215,7 +295,8 @@ def main():
             tm = rec.timings
             compute = sum(tm.get(k, 0.0) for k in ("render", "detect", "order", "filter", "ik", "plan"))
             rows.append({**{k: tm.get(k, 0.0) for k in ("render", "detect", "label", "order", "filter", "ik",
-                                                       "plan", "execute_wall", "execute_sim", "plan_in_execute")},
+                                                       "plan", "execute_wall", "execute_sim", "plan_in_execute",
+                                                       "plan_in_execute_cpu", "execute_cpu")},
                          "compute": compute, "plans": rec.plans, "retries": rec.retries,
                          "difficulty": scene.recipe.difficulty})
         loop.close()
@@ -230,8 +311,12 @@ def main():
         sim = np.array([r["execute_sim"] for r in exe])
         wall = np.array([r["execute_wall"] for r in exe])
         phys = np.maximum(1e-9, wall - np.array([r["plan_in_execute"] for r in exe]))
+        cpu = np.maximum(1e-9, np.array([r["execute_cpu"] for r in exe]))
         print(f"  execution      {np.median(sim):.2f} s simulated in {np.median(wall):.2f} s wall: "
-              f"{np.median(sim / wall):.1f}x real time (physics alone {np.median(sim / phys):.1f}x)")
+              f"{np.median(sim / wall):.1f}x real time (physics alone {np.median(sim / phys):.1f}x); "
+              f"CPU time {np.median(sim / cpu):.1f}x")
+        print(f"  transfer + return planning: median {np.median([r['plan_in_execute_cpu'] for r in exe]):.2f} s CPU "
+              f"per attempt (max {max(r['plan_in_execute_cpu'] for r in exe):.1f})")
         for diff in sorted({r["difficulty"] for r in exe}):
             sub = [r for r in exe if r["difficulty"] == diff]
             print(f"    {diff:<12} {np.median([r['execute_sim'] / r['execute_wall'] for r in sub]):.1f}x "

@@ -48,6 +48,10 @@ PRESHAPE_MARGIN = 0.01  # m of jaw opening beyond the candidate's width during t
 APPROACH_CLEARANCE = 0.003  # m: wrist, palm and camera keep this far from the cell on approach and lift
 FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "physics")
 SCORE_QUANTILES = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)  # of the order's scores per cycle, for the figures
+# The transfer with the held object and the way back use RRTConnect: its first solution, then
+# shortcutting (issue #14). RRT* spent its whole 40,000-check budget refining a path the arm drives
+# once, 13-32 s per blocked transfer; the paper's RRT* stays for the grasp motion.
+TRANSFER_PLANNER = "rrtconnect"
 
 
 @dataclass
@@ -366,11 +370,12 @@ class PickLoop:
         if self._held_object() != obj:
             rec.lost_at = "lift"
             ex.open_gripper()
-            self._return_home(checker, planner)
+            self._return_home(checker, transfer_planner(planner))
             return "slip"
         checker.sync(self.data)
         checker.attach(int(self.scene.body_ids[obj]))
         q_place = self._place_config(obj, checker)
+        planner = transfer_planner(planner)
         plan = planner.plan(ex.q, q_place)
         rec.plans += 1
         rec.retries += max(0, plan.attempts - 1)
@@ -468,6 +473,17 @@ class PickLoop:
 
     def close(self) -> None:
         self.camera.close()
+
+
+def transfer_planner(planner):
+    """The planner for the transfer and the way back: TRANSFER_PLANNER on ``planner``'s checker,
+    with its resolution and check budget."""
+    from grare_sim.planning.motion import MotionPlanner
+
+    if planner.planner == TRANSFER_PLANNER:
+        return planner
+    return MotionPlanner(planner.checker, TRANSFER_PLANNER, time_limit=planner.time_limit,
+                         resolution=planner.resolution, check_budget=planner.check_budget)
 
 
 def check_scores(scores, n: int) -> np.ndarray:

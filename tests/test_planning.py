@@ -138,3 +138,27 @@ def test_plans_depend_on_the_seed_only(ik_solver):
     assert all(np.array_equal(a, b) for a, b in zip(first.path, again.path))
     assert len(first.path) != len(other.path) or any(
         not np.allclose(a, b) for a, b in zip(first.path, other.path))
+
+
+def test_transfer_planner_stops_at_its_first_solution(ik_solver):
+    """Issue #14: the transfer is planned by RRTConnect (first solution, then shortcutting) on the
+    grasp motion's checker, not by RRT* refining until its whole check budget is spent."""
+    from grare_sim.episode import TRANSFER_PLANNER, transfer_planner
+
+    model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
+    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True)
+    checker = CollisionChecker(model, data, margin=0.01)
+    grasp_motion = MotionPlanner(checker, "rrtstar", check_budget=12000)
+    transfer = transfer_planner(grasp_motion)
+    assert TRANSFER_PLANNER == "rrtconnect" and transfer.planner == "rrtconnect"
+    assert transfer.checker is checker and transfer.check_budget == grasp_motion.check_budget
+    assert transfer_planner(transfer) is transfer
+    used = {}
+    for name, mp in (("rrtstar", grasp_motion), ("transfer", transfer)):
+        before = checker.checks
+        plan = mp.plan(robot.OBSERVE_Q, goal.q)
+        assert plan.success, (name, plan.reason)
+        assert checker.first_invalid(plan.path, 0.005) is None
+        used[name] = checker.checks - before
+    assert used["rrtstar"] >= 12000  # RRT* spends its budget
+    assert used["transfer"] < used["rrtstar"] / 2, used
