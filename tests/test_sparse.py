@@ -102,6 +102,9 @@ def test_bad_coordinates_are_refused():
         S.CoordinateManager(torch.zeros(3, 3, dtype=torch.long))
     with pytest.raises(ValueError, match="must lie in"):
         S.pack_keys(torch.tensor([[0, 1 << 18, 0, 0]]))
+    edge = torch.tensor([[0, (1 << 17) - 1, 0, 0]])  # in range, but its neighbours are not
+    with pytest.raises(ValueError, match="must lie in"):
+        S.SparseConv(1, 1, 3)(S.SparseTensor.from_coords(torch.ones(1, 1), edge))
 
 
 def test_basic_block_and_cat_keep_names_and_coordinates():

@@ -332,9 +332,14 @@ class EconomicGrasp(nn.Module):
         ``stages`` (if given) also receives the backbone's sparse stages.
         """
         x, inverse = self.voxelize(points)
-        seed = self.backbone(x, stages).F[inverse].T.unsqueeze(0)  # (1, C, N)
-        objectness, graspness = self.graspable(seed)
-        end = {"seed_features": seed, "objectness_score": objectness, "graspness_score": graspness}
+        vox = self.backbone(x, stages).F  # (V, C)
+        # Upstream spreads the voxel features to the points first; the 1x1 head is per row, so
+        # running it on the voxels and spreading its output gives the same numbers for less work.
+        objectness, graspness = self.graspable(vox.T.unsqueeze(0))
+        objectness, graspness = objectness[:, :, inverse], graspness[:, inverse]
+        end = {"objectness_score": objectness, "graspness_score": graspness}
+        if stages is not None:
+            end["seed_features"] = vox[inverse].T.unsqueeze(0)
         mask = (torch.argmax(objectness, 1) == 1) & (graspness > self.graspness_threshold)
         end["graspable_mask"] = mask
         sel = mask[0]
@@ -344,7 +349,7 @@ class EconomicGrasp(nn.Module):
         fps = pointops.furthest_point_sample(xyz, self.m_point)
         end["fps_idxs"] = fps
         xyz = pointops.gather_points(xyz.transpose(1, 2).contiguous(), fps).transpose(1, 2).contiguous()
-        feats = pointops.gather_points(seed[:, :, sel].contiguous(), fps)
+        feats = vox[inverse[sel][fps[0]]].T.unsqueeze(0).contiguous()  # (1, C, M)
         end["xyz_graspable"] = xyz
         v = self.view(feats)
         end.update(view_score=v["view_score"], grasp_top_view_inds=v["view_inds"],
@@ -384,3 +389,40 @@ def official_rename(key: str) -> str:
 
 def count_parameters(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
+
+
+def random_state_dict(reference, seed: int = 0) -> dict:
+    """Random weights for the names and shapes of ``reference`` (a state dict), reproducible per name.
+
+    Each tensor draws from its own generator seeded by ``seed`` and the CRC of
+    its name, so the same weights come out whatever the key order or the
+    code that asks (upstream's model in the parity harness, ours in the
+    tests). Kernels and weights ~ N(0, 1/fan_in), biases ~ N(0, 0.1^2),
+    norm scales 1 + N(0, 0.1^2), running means N(0, 0.1^2), running
+    variances U(0.5, 1.5).
+    """
+    import zlib
+
+    out = {}
+    for name, ref in reference.items():
+        g = torch.Generator().manual_seed(int(seed) * 1_000_003 + zlib.crc32(name.encode()))
+        shape = tuple(ref.shape)
+        leaf = name.rsplit(".", 1)[-1]
+        if leaf == "num_batches_tracked":
+            t = torch.zeros(shape, dtype=ref.dtype)
+        elif leaf == "running_var":
+            t = 0.5 + torch.rand(shape, generator=g)
+        elif leaf in ("running_mean", "bias"):
+            t = 0.1 * torch.randn(shape, generator=g)
+        elif leaf == "kernel":  # MinkowskiEngine [K^3, in, out] or [in, out]
+            fan = ref.numel() // shape[-1]
+            t = torch.randn(shape, generator=g) / math.sqrt(fan)
+        elif leaf == "weight" and len(shape) >= 2:  # torch conv / linear [out, in, ...]
+            fan = ref.numel() // shape[0]
+            t = torch.randn(shape, generator=g) / math.sqrt(fan)
+        elif leaf == "weight":  # batch / layer norm scale
+            t = 1.0 + 0.1 * torch.randn(shape, generator=g)
+        else:
+            raise ValueError(f"no random rule for state-dict entry {name!r}")
+        out[name] = t.to(ref.dtype)
+    return out

@@ -107,16 +107,15 @@ class CoordinateManager:
             self._coords[new] = torch.unique(down, dim=0)
         return new
 
-    def _lookup(self, stride: int, query: torch.Tensor) -> torch.Tensor:
-        """Row index of each query coordinate at ``stride``, -1 where absent."""
+    def _lookup(self, stride: int, keys: torch.Tensor) -> torch.Tensor:
+        """Row index of each packed key at ``stride``, -1 where absent."""
         if stride not in self._sorted:
-            keys = pack_keys(self.coords(stride))
-            order = torch.argsort(keys)
-            self._sorted[stride] = (keys[order], order)
+            own = pack_keys(self.coords(stride))
+            order = torch.argsort(own)
+            self._sorted[stride] = (own[order], order)
         skeys, order = self._sorted[stride]
-        q = pack_keys(query)
-        pos = torch.searchsorted(skeys, q).clamp_(max=len(skeys) - 1)
-        found = skeys[pos] == q
+        pos = torch.searchsorted(skeys, keys).clamp_(max=len(skeys) - 1)
+        found = skeys[pos] == keys
         return torch.where(found, order[pos], torch.full_like(pos, -1))
 
     def kernel_map(self, in_stride: int, out_stride: int, kernel_size: int, dilation: int,
@@ -128,11 +127,18 @@ class CoordinateManager:
         # The region is centred on the coarse side and steps at the fine stride.
         coarse, fine = (in_stride, out_stride) if transposed else (out_stride, in_stride)
         base = self.coords(coarse)
+        offsets = kernel_offsets(kernel_size, dilation) * fine
+        reach = int(offsets.abs().max())
+        if len(base):  # range check of the farthest displaced corners, once
+            lo, hi = base[:, 1:].min(0).values - reach, base[:, 1:].max(0).values + reach
+            pack_keys(torch.cat([base[:1, :1].expand(2, 1), torch.stack([lo, hi])], dim=1))
+        base_keys = pack_keys(base)
+        # In range, a displacement adds to each packed field independently: add its packed value.
+        weights = torch.tensor([1 << (2 * _AXIS_BITS), 1 << _AXIS_BITS, 1], dtype=torch.int64)
+        deltas = (offsets.to(torch.int64) * weights).sum(1)
         pairs = []
-        for off in kernel_offsets(kernel_size, dilation) * fine:
-            q = base.clone()
-            q[:, 1:] += off
-            hit = self._lookup(fine, q)
+        for delta in deltas:
+            hit = self._lookup(fine, base_keys + delta)
             rows = torch.nonzero(hit >= 0).squeeze(1)
             pairs.append((rows, hit[rows]) if transposed else (hit[rows], rows))
         self._maps[key] = pairs
