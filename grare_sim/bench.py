@@ -43,6 +43,7 @@ class BenchConfig:
     max_candidates: int = 300
     checkpoint: str | None = None
     lam: float = 1.0
+    masks: str = "own"  # GraRe's object masks: the RGB-D segmenter (own) or the simulator's (truth, an upper bound)
     rerun: bool = False
     max_cycles: int = 30  # paper's stopping rule; smaller only for quick checks
     version: str = field(default=grare_sim.__version__)
@@ -69,6 +70,10 @@ class BenchConfig:
             raise ConfigError(f"--orders lists an order twice: {','.join(self.orders)}")
         if self.planner not in PLANNERS:
             raise unknown("planner", self.planner, PLANNERS)
+        from grare_sim.perception import MASK_PROVIDERS
+
+        if self.masks not in MASK_PROVIDERS:
+            raise unknown("mask provider", self.masks, MASK_PROVIDERS)
         if not (isinstance(self.lam, (int, float)) and math.isfinite(self.lam) and 0.0 <= self.lam <= 1.0):
             raise ConfigError(f"--lam must be a number in [0, 1] (the fusion weight), got {self.lam!r}")
         for name, v, lo, hi in (("--episodes-per-scene", self.episodes_per_scene, 1, 1000),
@@ -190,10 +195,10 @@ def _components(cfg: BenchConfig) -> None:
     if key not in _WORKER_CACHE:
         _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates)
     for order in cfg.orders:
-        okey = ("order", order, cfg.checkpoint, cfg.lam)
+        okey = ("order", order, cfg.checkpoint, cfg.lam, cfg.masks)
         if okey not in _WORKER_CACHE:
             _WORKER_CACHE[okey] = make_order(order, seed=cfg.seed, detector=cfg.detector,
-                                             checkpoint=cfg.checkpoint, lam=cfg.lam)
+                                             checkpoint=cfg.checkpoint, lam=cfg.lam, masks=cfg.masks)
 
 
 def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
@@ -208,7 +213,7 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
     t0 = time.perf_counter()
     _components(cfg)
     detector = _WORKER_CACHE[("detector", cfg.detector, cfg.max_candidates)]
-    policy = _WORKER_CACHE[("order", task.order, cfg.checkpoint, cfg.lam)]
+    policy = _WORKER_CACHE[("order", task.order, cfg.checkpoint, cfg.lam, cfg.masks)]
     if hasattr(policy, "rng"):  # the random order restarts from the episode's seed
         policy.rng = np.random.default_rng([cfg.seed, task.scene_index, task.episode])
     sseed = scene_seed(cfg.seed, task.scene_index, task.episode)
@@ -226,12 +231,19 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
     while not loop.done:
         obs = loop.observe()
         t = time.perf_counter()
-        scores = policy.score(obs.frame, obs.candidates, obs.labels)
+        # the loop labels every observation (the records score the executed grasp by them); only a
+        # privileged order (the oracle) is handed the labels
+        scores = policy.score(obs.frame, obs.candidates, obs.labels if getattr(policy, "privileged", False) else None)
         order_s = time.perf_counter() - t
         if rec_path:
             recorder.log_observation(loop.cycle + 1, obs, {"detector": det_order.score(obs.frame, obs.candidates),
                                                            task.order: scores})
+        # order_s is the whole ordering, GraRe's segmentation included (LAT counts it, as the paper's);
+        # the segmentation's share is recorded beside it
         rec = loop.attempt(obs, scores, order_seconds=order_s)
+        segment_s = getattr(policy, "timings", {}).get("segment")
+        if segment_s is not None:
+            rec.timings["segment"] = float(segment_s)
         if rec_path:
             recorder.log_selected(rec.cycle, obs, rec.executed_slot, task.order)
             recorder.log_attempt(rec.cycle, rec)

@@ -7,7 +7,7 @@ import sys
 
 import grare_sim
 from grare_sim.errors import GrareSimError
-from grare_sim.perception import MASK_PROVIDERS
+from grare_sim.perception import DEFAULT_MASKS, MASK_PROVIDERS
 
 
 def _add_common(p, detector=True, suite="paper10", seed=True):
@@ -18,6 +18,12 @@ def _add_common(p, detector=True, suite="paper10", seed=True):
         p.add_argument("--suite", default=suite, help=f"scene suite from envs/*.toml (default: {suite})")
     if seed:
         p.add_argument("--seed", type=int, default=0, help="base seed of scenes and noise (default: 0)")
+
+
+def _add_masks(p) -> None:
+    p.add_argument("--masks", choices=MASK_PROVIDERS, default=DEFAULT_MASKS,
+                   help=f"GraRe's object masks (default: {DEFAULT_MASKS}): own (the RGB-D segmenter, sees only the "
+                   f"observation) or truth (the simulator's segmentation: privileged, an upper bound)")
 
 
 def cmd_assets(args) -> int:
@@ -144,8 +150,7 @@ def _record_card(args, grare_order, results, average) -> None:
         cmd += f" --max-candidates {args.max_candidates}"
     if args.labels != "graspnet":
         cmd += f" --labels {args.labels}"
-    if args.masks != "truth":
-        cmd += f" --masks {args.masks}"
+    cmd += f" --masks {args.masks}"  # always: the AP depends on which masks GraRe saw
     card = record_test_ap(grare_order.path, ap, cmd)
     print(f"wrote the test AP into {card}")
 
@@ -196,7 +201,8 @@ def cmd_bench(args) -> int:
                       seed=args.seed, episodes_per_scene=args.episodes_per_scene,
                       scenes=_int_list(args.scenes, "--scenes") if args.scenes else (),
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
-                      checkpoint=args.checkpoint, lam=args.lam, rerun=args.rerun, max_cycles=args.max_cycles)
+                      checkpoint=args.checkpoint, lam=args.lam, masks=args.masks, rerun=args.rerun,
+                      max_cycles=args.max_cycles)
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
     run_bench(cfg, out, workers=args.workers, progress=not args.quiet,
               log=lambda m: print(m, file=sys.stderr), backend=args.backend, address=args.address)
@@ -216,13 +222,15 @@ def cmd_report(args) -> int:
 
     from grare_sim.bench import load_records
     from grare_sim.errors import ConfigError
-    from grare_sim.report import format_seed_table, format_tables, summarize_run, write_plots
+    from grare_sim.report import format_seed_table, format_tables, run_masks, summarize_run, write_plots
 
     runs = [load_records(Path(r)) for r in args.run]
-    if len({(r.config["detector"], r.config["suite"], tuple(r.config["orders"])) for r in runs}) > 1:
-        raise ConfigError("report pools runs of one detector, suite and order list; these differ: "
+    if len({(r.config["detector"], r.config["suite"], tuple(r.config["orders"]), run_masks(r.config))
+            for r in runs}) > 1:
+        raise ConfigError("report pools runs of one detector, suite, order list and mask provider; these differ: "
                           + ", ".join(f"{p} ({r.config['detector']}, {r.config['suite']}, "
-                                      f"{','.join(r.config['orders'])})" for p, r in zip(args.run, runs)))
+                                      f"{','.join(r.config['orders'])}, masks {run_masks(r.config)})"
+                                      for p, r in zip(args.run, runs)))
     if len(runs) > 1:
         print(format_seed_table([(r.config, summarize_run(r.config, r.episodes)) for r in runs]))
         print()
@@ -295,8 +303,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     e.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
     e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
-    e.add_argument("--masks", choices=MASK_PROVIDERS, default="truth",
-                   help="GraRe's object masks: the simulator's segmentation (truth) or the RGB-D segmenter (own)")
+    _add_masks(e)
     e.add_argument("--labels", choices=("graspnet", "pad"), default="graspnet",
                    help="label mode of the oracle, DS@K and top-K: graspnet (the official evaluator's, default) "
                    "or pad (the 2F-85's pads); AP is always graspnet and AP[pad] pad")
@@ -327,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--planner", default="rrtstar", choices=["rrtstar", "rrtconnect"], help="OMPL planner (default: rrtstar, the paper's)")
     b.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     b.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
+    _add_masks(b)
     b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget (default 300)")
     b.add_argument("--max-cycles", type=int, default=30, help="cycles per episode (default 30, the paper's "
                    "stopping rule; fewer only for quick checks)")

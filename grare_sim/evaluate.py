@@ -51,6 +51,7 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
     t_label_pad = []
     ranked_success = {o: [] for o in orders}
     order_time = {o: [] for o in orders}
+    segment_time = {o: [] for o in orders}
     n_cands, t_label, t_detect = [], [], []
     for index, view in tqdm(slots, desc=f"eval {suite}", disable=not progress, unit="frame"):
         lf = src.get(index, view)
@@ -62,7 +63,10 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
         for name, policy in orders.items():
             t = time.perf_counter()
             s = order_scores(name, policy, lf, chosen) if len(lf.candidates) else np.zeros(0)
-            order_time[name].append(time.perf_counter() - t)
+            order_time[name].append(time.perf_counter() - t)  # GraRe's includes its segmentation
+            seg = getattr(policy, "timings", {}).get("segment") if len(lf.candidates) else None
+            if seg is not None:
+                segment_time[name].append(float(seg))
             # graspnet labels carry the evaluator's nearest-model-point object of every grasp
             res = M.graspnet_ap_frame(lf.candidates, s, lf.label_modes["graspnet"])
             prec[name].append(res["precision"])
@@ -79,6 +83,9 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
            "labels": labels, "label_modes": {"AP": "graspnet", "AP[pad]": "pad", "oracle": labels,
                                              "DS@K": labels, "TopK": labels, "top1_vs_detector": labels},
            "frame_scenes": [int(index) for index, _ in slots], "orders": {}}
+    masks = sorted({p.masks for p in orders.values() if getattr(p, "masks", None)})
+    if masks:
+        out["masks"] = ",".join(masks)  # GraRe's object masks: own or truth
     for name in orders:
         summ = M.ap_summary(prec[name])
         summ_pad = M.ap_summary(prec_pad[name])
@@ -87,6 +94,8 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
                "AP@mu": {k: v for k, v in summ.items() if k.startswith("AP@")},
                "AP[pad]@mu": {k: v for k, v in summ_pad.items() if k.startswith("AP@")},
                "order_seconds_per_frame": float(np.mean(order_time[name]))}
+        if segment_time[name]:
+            row["segment_seconds_per_frame"] = float(np.mean(segment_time[name]))
         for k in DS_KS:
             row[f"DS@{k}"] = float(np.mean([M.discounted_success_at_k(f, k) for f in fr]))
         for k in TOPK:
@@ -169,13 +178,19 @@ def format_table(result: dict) -> str:
              f" {result.get('label_pad_seconds_per_frame', 0) * 1e3:.0f}),"
              f" detect {result['detect_seconds_per_frame'] * 1e3:.0f} ms/frame",
              f"AP: graspnet labels (official evaluator), AP[pad]: 2F-85 pad labels;"
-             f" oracle, DS@K, top-K and F->S / S->F: {result.get('labels', 'pad')} labels", head, "-" * len(head)]
+             f" oracle, DS@K, top-K and F->S / S->F: {result.get('labels', 'pad')} labels"
+             + (f"; GraRe masks: {result['masks']}" if result.get("masks") else ""), head, "-" * len(head)]
     for name, row in result["orders"].items():
         gap = row.get("gap_closed")
         tr = row.get("top1_vs_detector", {})
         lines.append(f"{name:<12}" + "".join(f"{row[c]:8.2f}" for c in cols)
                      + (f"{gap:8.1f}" if gap is not None else f"{'':>8}")
                      + (f"{tr['failure_to_success']:7.1f}{tr['success_to_failure']:7.1f}" if tr else ""))
+    times = [f"{name} {row['order_seconds_per_frame'] * 1e3:.1f}"
+             + (f" (segment {row['segment_seconds_per_frame'] * 1e3:.1f})" if "segment_seconds_per_frame" in row else "")
+             for name, row in result["orders"].items() if "order_seconds_per_frame" in row]
+    if times:
+        lines.append("order time [ms/frame, wall], segmentation included: " + ", ".join(times))
     lines += format_paired(result.get("paired"), result["suite"])
     return "\n".join(lines)
 

@@ -28,6 +28,10 @@ def summarize_run(cfg: dict, episodes: list, errors: list | None = None, skipped
     for o in orders:
         eps = [e for e in episodes if e["order"] == o]
         out["orders"][o] = summarize(eps) if eps else None
+        seg = [a["timings"]["segment"] for e in eps for a in executed(e["attempts"]) if "segment" in a["timings"]]
+        if seg:  # the mask provider's share of "order" (and so of LAT)
+            out["orders"][o]["latency"]["segment"] = {"mean": float(np.mean(seg)), "min": float(np.min(seg)),
+                                                      "max": float(np.max(seg)), "n": len(seg)}
     for e in sorted(episodes, key=lambda e: (e["scene"], e["episode"], e["order"])):
         sc = out["scenes"].setdefault(str(e["scene"]), {"difficulty": e["difficulty"], "orders": {}})
         row = sc["orders"].setdefault(e["order"], {"episodes": 0, "attempts": 0, "successes": 0, "cleared": 0,
@@ -45,6 +49,11 @@ def summarize_run(cfg: dict, episodes: list, errors: list | None = None, skipped
             row["CR"] = 100.0 * row["cleared"] / row["episodes"]
     out["paired"] = paired_stats(orders, episodes, errors, seed=int(str(cfg.get("seed", 0)).split(",")[0]))
     return out
+
+
+def run_masks(cfg: dict) -> str:
+    """GraRe's mask provider of a run; runs recorded before ``--masks`` existed used the truth."""
+    return str(cfg.get("masks", "truth"))
 
 
 def _unit(e: dict) -> tuple:
@@ -126,10 +135,12 @@ def format_tables(summary: dict) -> str:
     orders = cfg["orders"]
     head = " / ".join(orders)
     L = [f"grare-sim bench: detector {cfg['detector']}, suite {cfg['suite']}, seed {cfg['seed']}, "
-         f"{cfg['episodes_per_scene']} episode(s) per scene, planner {cfg['planner']}; cells are {head}", ""]
+         f"{cfg['episodes_per_scene']} episode(s) per scene, planner {cfg['planner']}, "
+         f"GraRe masks {run_masks(cfg)}; cells are {head}", ""]
     L.append(f"{'Detector':<12}{'GSR %':>18}{'CR %':>18}{'MCF':>12}{'LAT s':>16}")
     L.append(f"{cfg['detector']:<12}{_pair(summary, lambda s: s['GSR']):>18}{_pair(summary, lambda s: s['CR']):>18}"
              f"{_pair(summary, lambda s: s['MCF'], '{:d}'):>12}{_pair(summary, lambda s: s['LAT'], '{:.2f}'):>16}")
+    L.append("LAT is detect + order per executed attempt; GraRe's order includes its object segmentation")
     L.append(f"MCF is the longest failure run of any scene-episode; mean over scene-episodes "
              f"{_pair(summary, lambda s: s['MCF_mean'], '{:.1f}')}")
     errs = summary.get("errors") or {}
@@ -176,8 +187,11 @@ def format_tables(summary: dict) -> str:
     for o in orders:
         s = summary["orders"].get(o)
         if s:
+            parts = [p for p in LATENCY_PARTS if p in s["latency"]]
+            if "segment" in s["latency"]:  # inside "order"
+                parts.insert(parts.index("order") + 1 if "order" in parts else len(parts), "segment")
             L.append(f"  {o:<10} " + ", ".join(f"{p.replace('_wall', '')} {_stat(s['latency'][p])}"
-                                                for p in LATENCY_PARTS))
+                                                for p in parts))
     L += ["", "Failure kinds"]
     for o in orders:
         s = summary["orders"].get(o)

@@ -52,6 +52,13 @@ def test_eval_writes_figures_and_records_test_ap_in_the_card(tiny_checkpoint, tm
     assert "grare-sim eval --detector antipodal --suite smoke --frames 2" in card
     assert "## Notes\n\nwritten by hand\n" in card  # hand-written notes survive the rewrite
     assert "an older card" not in card and "| Detector (frozen) | antipodal |" in card
+    # the default masks are the own segmenter's, and every output says so
+    assert json.loads(out.read_text())["masks"] == "own" and res["masks"] == "own" and "--masks own" in card
+    assert "GraRe masks: own" in printed and "segmentation included" in printed
+    # GraRe's order time holds its segmentation (the paper's latency counts it)
+    g = rows["grare"]
+    assert 0.0 < g["segment_seconds_per_frame"] < g["order_seconds_per_frame"]
+    assert "segment_seconds_per_frame" not in rows["detector"]
 
 
 def test_eval_card_needs_the_grare_order(tiny_checkpoint):

@@ -52,11 +52,12 @@ junk = st.sampled_from(["", "a", "-1", "0", "1", "2", "3", "1,2", "1,,2", "0,1",
                         "detector,grare", "detector,bogus", "antipodal", "cgn", "eg", "paper10", "smoke",
                         "test-seen,test-novel", "nosuch", "rrtstar", "rrtconnect", "prm", " ", "\u00e9", "--",
                         "/dev/null", "/nonexistent/x.pt", "0,0.5,1", "abc", "truth", "own", "pad", "graspnet",
-                        "local", "ray", "auto"])
+                        "local", "ray", "auto", "bogus"])
 nums = st.one_of(st.integers(-5, 5), st.integers(-2**40, 2**40), st.sampled_from(["nan", "inf", "1.5", "x"]))
 OPTIONS = {
     "bench": ["--detector", "--suite", "--orders", "--seed", "--episodes-per-scene", "--scenes", "--workers",
-              "--planner", "--checkpoint", "--lam", "--max-candidates", "--max-cycles", "--backend", "--address"],
+              "--planner", "--checkpoint", "--lam", "--max-candidates", "--max-cycles", "--backend", "--address",
+              "--masks"],
     "eval": ["--detector", "--suite", "--orders", "--seed", "--frames", "--checkpoint", "--lam", "--lams",
              "--max-candidates", "--masks", "--labels"],
     "scene": ["--suite", "--seed", "--index"],
@@ -115,6 +116,24 @@ def test_cli_inputs_pass_validation_or_fail_in_one_line(argv, run_dir, tmp_path_
     assert _snapshot(run_dir) == before, argv
     if code == 2 and "--out" in argv and str(new) in argv:
         assert not new.exists(), f"a failed command created its run directory: {argv}"
+
+
+@pytest.mark.parametrize("cmd", ["eval", "bench"])
+def test_bogus_masks_is_a_usage_error_naming_the_choices(cmd, tmp_path):
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), pytest.raises(SystemExit) as exc:
+        cli.main([cmd, "--masks", "bogus", *(["--out", str(tmp_path / "run")] if cmd == "bench" else [])])
+    assert exc.value.code == 2 and not (tmp_path / "run").exists()
+    last = err.getvalue().splitlines()[-1]  # quoting of the choices varies across Python versions
+    assert "argument --masks: invalid choice: 'bogus'" in last and "own" in last and "truth" in last, last
+
+
+def test_bench_config_with_bogus_masks_fails_in_one_line():
+    from grare_sim.bench import BenchConfig
+    from grare_sim.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"^unknown mask provider 'bogus'; valid choices: own, truth$"):
+        BenchConfig(suite="smoke", masks="bogus").validate()
 
 
 toml_values = st.one_of(st.integers(-3, 50), st.booleans(), st.text(max_size=5), st.floats(allow_nan=True),

@@ -165,20 +165,24 @@ def test_registry():
         make_mask_provider("sam")
 
 
-def test_eval_masks_option_defaults_to_truth():
+def test_masks_option_defaults_to_own():
     from grare_sim.cli import build_parser
 
     p = build_parser()
-    assert p.parse_args(["eval"]).masks == "truth"
-    assert p.parse_args(["eval", "--masks", "own"]).masks == "own"
-    with pytest.raises(SystemExit):
-        p.parse_args(["eval", "--masks", "sam"])
+    for cmd in ("eval", "bench"):
+        assert p.parse_args([cmd]).masks == "own"
+        assert p.parse_args([cmd, "--masks", "truth"]).masks == "truth"
+        with pytest.raises(SystemExit):
+            p.parse_args([cmd, "--masks", "sam"])
 
 
 def test_grare_order_takes_the_provider_by_name():
     from grare_sim.ordering import make_order
 
-    assert isinstance(make_order("grare").mask_provider, SegmentationMaskProvider)  # default unchanged: truth
-    assert isinstance(make_order("grare", masks="own").mask_provider, GeometricMaskProvider)
-    with pytest.raises(ConfigError, match="unknown mask provider"):
+    own = make_order("grare")
+    assert isinstance(own.mask_provider, GeometricMaskProvider) and own.masks == "own"  # the default
+    assert not own.privileged
+    truth = make_order("grare", masks="truth")
+    assert isinstance(truth.mask_provider, SegmentationMaskProvider) and truth.privileged
+    with pytest.raises(ConfigError, match="unknown mask provider 'sam'; valid choices: own, truth"):
         make_order("grare", masks="sam")

@@ -2,10 +2,15 @@
 
 Mask providers for GraRe's object context, by name:
 
+- ``own`` (the default of ``eval``, ``bench`` and :func:`grare_sim.ordering.make_order`):
+  :class:`grare_sim.perception.segmenter.GeometricMaskProvider`, a geometric
+  promptable segmenter on RGB-D (never reads ``frame.segmentation``).
 - ``truth``: :class:`grare_sim.rerank.features.SegmentationMaskProvider`, the
   simulator's segmentation (privileged; an upper bound).
-- ``own``: :class:`grare_sim.perception.segmenter.GeometricMaskProvider`, a
-  geometric promptable segmenter on RGB-D (never reads ``frame.segmentation``).
+
+:func:`grare_sim.perception.bin_contents.observed_objects` tells from the
+observation alone whether the grasping tray still holds objects (the
+stopping rule's "no segmented objects").
 """
 
 from __future__ import annotations
@@ -14,6 +19,8 @@ from grare_sim.errors import unknown
 
 #: Mask-provider names accepted by :func:`make_mask_provider` (``--masks``).
 MASK_PROVIDERS = ("own", "truth")
+#: The mask provider used unless ``--masks`` / ``masks=`` says otherwise: the one that sees only the observation.
+DEFAULT_MASKS = "own"
 
 
 def make_mask_provider(name: str, cfg=None):
@@ -29,4 +36,4 @@ def make_mask_provider(name: str, cfg=None):
     raise unknown("mask provider", name, MASK_PROVIDERS)
 
 
-__all__ = ["MASK_PROVIDERS", "make_mask_provider"]
+__all__ = ["DEFAULT_MASKS", "MASK_PROVIDERS", "make_mask_provider"]
