@@ -220,6 +220,15 @@ def frame_sample(strata: list, census: set, per_frame: int, rng) -> dict:
     return out
 
 
+def probe_frames(num_scenes: int, frames: int) -> list:
+    """Which of ``grare-sim eval``'s frames (0-based frame index f: scene ``1 + f % num_scenes``) a probe of
+    ``frames`` frames takes: evenly spread over the suite's scenes when fewer than its scenes (suites list
+    easy, medium then hard scenes, so the first N alone would all be easy), else the first ``frames``."""
+    if frames >= num_scenes:
+        return list(range(int(frames)))
+    return sorted({int(round(x)) for x in np.linspace(0, num_scenes - 1, int(frames))})
+
+
 def _ranked(cands, scores, labels, top_k: int) -> list:
     """First ``top_k`` rows of the AP ranking (NMS, MAX_PER_OBJECT per object) of an order."""
     from grare_sim.labels.metrics import graspnet_ap_frame
@@ -315,8 +324,9 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
             records.append(cfg)
         for suite in suites:
             src = FrameSource(suite, seed, det, label_modes=("graspnet", "pad"))
-            slots = frame_slots(src.suite.num_scenes, frames)
-            todo = sorted(range(len(slots)), key=lambda i: slots[i])  # scene by scene
+            picked = probe_frames(src.suite.num_scenes, frames)
+            slots = frame_slots(src.suite.num_scenes, max(picked) + 1)
+            todo = sorted(picked, key=lambda i: slots[i])  # scene by scene
             probe, probe_scene = None, None
             for fi in todo:
                 frame_recs = [r for r in records if r.get("kind") == "frame" and r["suite"] == suite
@@ -390,21 +400,31 @@ def weighted_auc(score, positive, weight) -> float:
     return float((p * (below + 0.5 * n)).sum() / (P * N))
 
 
-def _complete_frames(records: list) -> tuple[list, dict]:
-    """Frame records whose sampled grasps are all probed, and the grasp records by key."""
+def _complete_frames(records: list, selection=None) -> tuple[list, dict]:
+    """Frame records (of ``selection``, a set of (suite, frame), when given) whose sampled grasps are all
+    probed, and the grasp records by key."""
     grasps = {(r["suite"], r["frame"], r["candidate"]): r for r in records if r.get("kind") == "grasp"}
     frames = [r for r in records if r.get("kind") == "frame"
+              and (selection is None or (r["suite"], r["frame"]) in selection)
               and all((r["suite"], r["frame"], int(c)) in grasps for c in r["weights"])]
     return frames, grasps
 
 
-def summarise(records: list, top_k: int | None = None) -> dict:
-    """Calibration, AUC and physics AP per suite (and pooled) from a result file's records."""
+def selection(suites: list, frames: int) -> set:
+    """The (suite, frame) keys a probe of ``frames`` frames per suite covers (:func:`probe_frames`)."""
+    from grare_sim.sim.suites import load_suite
+
+    return {(s, f) for s in suites for f in probe_frames(load_suite(s).num_scenes, frames)}
+
+
+def summarise(records: list, top_k: int | None = None, selection=None) -> dict:
+    """Calibration, AUC and physics AP per suite (and pooled) from a result file's records (the frames
+    of ``selection``, a set of (suite, frame), when given)."""
     from grare_sim.labels import LABEL_MODES
 
     cfg = next((r for r in records if r.get("kind") == "config"), {})
     top_k = int(top_k or cfg.get("top_k", 50))
-    frames, grasps = _complete_frames(records)
+    frames, grasps = _complete_frames(records, selection)
     suites = sorted({f["suite"] for f in frames})
     out = {"top_k": top_k, "suites": {}}
     for suite in suites + (["all"] if len(suites) > 1 else []):
@@ -412,6 +432,7 @@ def summarise(records: list, top_k: int | None = None) -> dict:
         recs = [grasps[(f["suite"], f["frame"], int(c))] for f in fr for c in f["weights"]]
         reach = [r for r in recs if r["outcome"] != "unreachable"]
         s = {"frames": len(fr), "grasps": len(recs), "unreachable": len(recs) - len(reach),
+             "scenes": {d: sorted(f["scene"] for f in fr if f.get("difficulty") == d) for d in ("easy", "medium", "hard")},
              "outcomes": {o: sum(r["outcome"] == o for r in recs) for o in OUTCOMES},
              "cpu_s_per_grasp": float(np.mean([r["cpu_s"] for r in recs])) if recs else float("nan"),
              "calibration": {}, "auc": {}, "physics_ap": {}}
@@ -449,6 +470,7 @@ def format_summary(summ: dict) -> str:
         lines.append(f"== probe {suite}: {s['frames']} frames, {s['grasps']} grasps executed in physics "
                      f"({s['unreachable']} unreachable, left out of calibration and AUC), "
                      f"{s['cpu_s_per_grasp']:.3f} CPU s per grasp")
+        lines.append("   scenes: " + "; ".join(f"{d} {', '.join(map(str, v))}" for d, v in s["scenes"].items() if v))
         lines.append("   outcomes: " + ", ".join(f"{o} {n}" for o, n in s["outcomes"].items() if n))
         lines.append("   held after lift + 2 s hold, % (weighted to all candidates; n probed, held):")
         lines.append("   label class    " + "".join(f"{m:>22}" for m in LABEL_MODES))
@@ -478,7 +500,8 @@ def add_parser(sub) -> None:
                        "hold 2 s): label calibration, ROC AUC and physics AP per label mode")
     p.add_argument("--suite", default="test-seen,test-similar,test-novel",
                    help="comma list of suites (default: the three test splits)")
-    p.add_argument("--frames", type=int, default=8, help="frames per suite (default 8)")
+    p.add_argument("--frames", type=int, default=8, help="frames per suite (default 8), spread evenly over its "
+                   "scenes (easy, medium, hard) while fewer than its scenes")
     p.add_argument("--detector", default="antipodal", help="frozen grasp detector (default antipodal)")
     p.add_argument("--seed", type=int, default=0, help="base seed of scenes, noise and the sample (default 0)")
     p.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
@@ -523,7 +546,7 @@ def cmd_probe(args) -> int:
         records = run_probe(suites, args.frames, out=out, detector=args.detector, seed=args.seed,
                             top_k=args.top_k, per_frame=args.per_frame, checkpoint=args.checkpoint,
                             progress=not args.quiet)
-    summ = summarise(records)
+    summ = summarise(records, selection=selection(suites, args.frames))
     print(format_summary(summ))
     if args.json:
         with open(args.json, "w") as f:
