@@ -349,6 +349,10 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                           for r in range(n)]
                 census = {r for rows in ranked.values() for r in rows}
                 weights = frame_sample(strata, census, per_frame, np.random.default_rng([seed, index, view, 31]))
+                if frame_recs and (frame_recs[0]["ranked"] != ranked
+                                   or frame_recs[0]["weights"] != {str(r): w for r, w in sorted(weights.items())}):
+                    raise ConfigError(f"{out}: {suite} frame {fi} now ranks or samples other candidates than it "
+                                      f"recorded (the frame, detector or orders changed); use another --out")
                 if (suite, fi) not in framed:
                     rec = {"kind": "frame", "suite": suite, "frame": fi, "scene": index, "view": view,
                            "difficulty": lf.difficulty, "candidates": n, "ranked": ranked,
