@@ -318,22 +318,26 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
     det = make_detector(detector)
     orders = {"detector": make_order("detector"), "grare": make_order("grare", detector=detector,
                                                                       checkpoint=checkpoint)}
-    with open(out, "a") as f:
-        if not records:
-            _append(f, cfg)
-            records.append(cfg)
-        for suite in suites:
-            src = FrameSource(suite, seed, det, label_modes=("graspnet", "pad"))
-            picked = probe_frames(src.suite.num_scenes, frames)
-            slots = frame_slots(src.suite.num_scenes, max(picked) + 1)
-            todo = sorted(picked, key=lambda i: slots[i])  # scene by scene
-            probe, probe_scene = None, None
-            for fi in todo:
+    sources: dict = {}
+    plan = []  # round robin over the suites, each alternating its easy-to-hard spread: a stopped run covers all
+    for suite in suites:
+        sources[suite] = FrameSource(suite, seed, det, label_modes=("graspnet", "pad"))
+        picked = probe_frames(sources[suite].suite.num_scenes, frames)
+        plan.append([(suite, fi) for fi in picked[::2] + picked[1::2]])
+    plan = [x for rnd in zip(*plan) for x in rnd] + [x for p in plan for x in p[min(map(len, plan)):]]
+    probe, probe_key = None, None
+    try:
+        with open(out, "a") as f:
+            if not records:
+                _append(f, cfg)
+                records.append(cfg)
+            for suite, fi in plan:
                 frame_recs = [r for r in records if r.get("kind") == "frame" and r["suite"] == suite
                               and r["frame"] == fi]
                 if frame_recs and all((suite, fi, int(c)) in done for c in frame_recs[0]["weights"]):
                     continue
-                index, view = slots[fi]
+                src = sources[suite]
+                index, view = frame_slots(src.suite.num_scenes, fi + 1)[fi]
                 lf = src.get(index, view)
                 gn, pad = lf.label_modes["graspnet"], lf.label_modes["pad"]
                 cands = lf.candidates
@@ -360,17 +364,15 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                     _append(f, rec)
                     records.append(rec)
                     framed.add((suite, fi))
-                if probe_scene != index:
+                if probe_key != (suite, index):
                     if probe is not None:
                         probe.close()
-                    probe, probe_scene = GraspProbe(src._scene), index
+                    probe, probe_key = GraspProbe(src._scene), (suite, index)
                 T = lf.frame.T_world_cam
                 tcps = cands.tcp_positions() @ T[:3, :3].T + T[:3, 3]
-                rows = [r for r in sorted(weights) if (suite, fi, r) not in done]
-                for r in rows:
-                    R = T[:3, :3] @ cands.rotations[r]
+                for r in [r for r in sorted(weights) if (suite, fi, r) not in done]:
                     c0, w0 = time.process_time(), time.perf_counter()
-                    res = probe.run(R, tcps[r], float(cands.widths[r]))
+                    res = probe.run(T[:3, :3] @ cands.rotations[r], tcps[r], float(cands.widths[r]))
                     rec = dict(res, kind="grasp", suite=suite, frame=fi, candidate=int(r), weight=weights[r],
                                labels={"graspnet": _label_dict(gn, r), "pad": _label_dict(pad, r)},
                                cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - w0)
@@ -380,10 +382,12 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                 if progress:
                     ok = sum(1 for r in records if r.get("kind") == "grasp" and r["suite"] == suite
                              and r["frame"] == fi and r["success"])
-                    print(f"probe {suite} frame {fi} (scene {index} view {view}): {len(weights)} grasps, "
-                          f"{ok} held", flush=True)
-            if probe is not None:
-                probe.close()
+                    print(f"probe {suite} frame {fi} (scene {index} view {view}, {lf.difficulty}): "
+                          f"{len(weights)} grasps, {ok} held", flush=True)
+    finally:
+        if probe is not None:
+            probe.close()
+        for src in sources.values():
             src.close()
     return records
 
