@@ -46,7 +46,21 @@ def test_same_seed_same_observations_and_rewards():
 
     a, b = run(3), run(3)
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
-    assert "privileged_labels" in gym.make("GraRePick-v0", **KW).reset(seed=3)[1]
+
+
+def test_ground_truth_only_when_asked():
+    env = gym.make("GraRePick-v0", **KW).unwrapped
+    obs, info = env.reset(seed=3)
+    assert "privileged_labels" not in info and "remaining" not in info and env.labels is None
+    obs, r, term, trunc, info = env.step(np.linspace(1, -1, 64).astype(np.float32))
+    assert "privileged_labels" not in info and "remaining" not in info and not info["attempt"]["label"]
+    env.close()
+    env = gym.make("GraRePick-v0", privileged_labels=True, **KW).unwrapped
+    obs, info = env.reset(seed=3)
+    k = int(obs["valid"].sum())
+    assert len(info["privileged_labels"]["mu"]) == k and env.labels is not None
+    assert sorted(info["remaining"]) == list(range(len(info["scene"]["objects"])))
+    env.close()
 
 
 def test_async_vector_env_runs_two_copies():

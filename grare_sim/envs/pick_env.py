@@ -88,8 +88,11 @@ class GraRePickEnv(gym.Env):
 
     Info:
         ``attempt`` (the last :class:`AttemptRecord` as a dict), ``scene``,
-        ``remaining``, and under ``privileged_labels`` the ground-truth labels
-        of the current candidates (for the oracle and training only).
+        ``cycle`` and ``end_reason``. Ground truth only when asked for with
+        ``privileged_labels=True`` (for the oracle order, training and
+        scoring; off by default, so a policy sees only the observation):
+        ``privileged_labels``, the ground-truth labels of the current
+        candidates, and ``remaining``, the objects still in the grasping bin.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
@@ -97,7 +100,7 @@ class GraRePickEnv(gym.Env):
     def __init__(self, detector: str = "antipodal", suite: str = "paper10", scene_index: int | None = None,
                  scene_seed: int | None = None, planner: str = "rrtstar", max_candidates: int = 300,
                  depth_noise: bool = True, detector_kwargs: dict | None = None, render_mode: str | None = None,
-                 privileged_labels: bool = True):
+                 privileged_labels: bool = False):
         from grare_sim.detectors.base import make_detector
         from grare_sim.planning.motion import PLANNERS
         from grare_sim.sim.suites import load_suite
@@ -118,7 +121,7 @@ class GraRePickEnv(gym.Env):
         self.scene_index, self.scene_seed = scene_index, scene_seed
         self.planner, self.depth_noise = planner, depth_noise
         self.render_mode = render_mode
-        self.privileged = privileged_labels
+        self.privileged = bool(privileged_labels)  # labels and remaining objects in info (ground truth)
         self.n = int(max_candidates)
         n = self.n
         h, w = IMAGE_SHAPE
@@ -251,7 +254,7 @@ class GraRePickEnv(gym.Env):
 
     @property
     def labels(self):
-        """Privileged ground-truth labels of the current candidates (oracle / training only)."""
+        """Privileged ground-truth labels of the current candidates (None unless ``privileged_labels=True``)."""
         return self.obs_internal.labels
 
     def _obs(self) -> dict:
@@ -283,13 +286,14 @@ class GraRePickEnv(gym.Env):
         info = {
             "scene": {"suite": self.suite.name, "index": loop.scene.recipe.index, "seed": loop.scene.recipe.seed,
                       "difficulty": loop.scene.recipe.difficulty, "objects": list(loop.scene.recipe.object_ids)},
-            "remaining": loop.remaining(),
             "cycle": loop.cycle,
             "end_reason": loop.end_reason,
         }
         if rec is not None:
             info["attempt"] = rec.to_dict()
             info["attempt"]["timings"] = WallTimes(info["attempt"]["timings"])
+        if self.privileged:
+            info["remaining"] = loop.remaining()
         lab = self.obs_internal.labels if self.obs_internal is not None else None
         if self.privileged and lab is not None:
             k = min(len(lab.mu), self.n)
