@@ -33,6 +33,9 @@ Steps:
     /tmp/me-venv/bin/python benchmarks/parity_eg.py compare --frames /tmp/eg_frames.npz \\
         --upstream /tmp/eg-upstream [--record tests/fixtures/eg]
 
+    # 3. latency of our port per frame (system python, 2 threads)
+    nice -n 10 python3 benchmarks/parity_eg.py latency --frames /tmp/eg_frames.npz --threads 2
+
 Prints, per configuration and stage, the largest absolute difference, the
 largest value, and PASS when the difference is within 1e-5 of the scale.
 """
@@ -382,6 +385,64 @@ def choose_bias(ueg, cfg, cloud):
     return [0.0, float(-np.median(margin)), float(0.1 - np.median(grasp))]
 
 
+def latency_cmd(args) -> int:
+    """Seconds per frame of our port at upstream's widths and point count (random weights)."""
+    import time
+
+    import torch
+
+    from grare_sim.detectors.upstream import candidates_from_grasp_array
+    from grare_sim.nets import economicgrasp as N
+
+    torch.set_num_threads(args.threads)
+    model = N.EconomicGrasp().eval()
+    state = N.random_state_dict(model.state_dict(), WEIGHT_SEED)
+    clouds = np.load(args.frames)
+    print(f"EconomicGrasp port, {N.count_parameters(model):,} parameters, torch {torch.__version__}, "
+          f"{args.threads} thread(s), random weights with the graspable bias set from the data")
+    rows = []
+    for name in clouds.files:
+        pts = torch.from_numpy(clouds[name][: N.NUM_POINT])
+        # A graspable fraction like a trained model's on a bin scene: about a quarter of the points.
+        state["graspable.conv_graspable.bias"] = torch.zeros(3)
+        model.load_state_dict(state)
+        with torch.no_grad():
+            x, inverse = model.voxelize(pts)
+            obj, grasp = model.graspable(model.backbone(x).F.T.unsqueeze(0))
+        margin = (obj[0, 1] - obj[0, 0])[inverse].numpy()
+        state["graspable.conv_graspable.bias"] = torch.tensor(
+            [0.0, float(-np.median(margin)), float(0.1 - np.median(grasp[0][inverse].numpy()))])
+        model.load_state_dict(state)
+        for rep in range(args.repeats + 1):
+            c0, t0 = time.process_time(), time.perf_counter()
+            with torch.no_grad():
+                x, inverse = model.voxelize(pts)
+                model.backbone(x)
+                c1, t1 = time.process_time(), time.perf_counter()
+                end = model(pts)
+            c2, t2 = time.process_time(), time.perf_counter()
+            cands = candidates_from_grasp_array(N.decode(end), 300)
+            c3, t3 = time.process_time(), time.perf_counter()
+            backbone_cpu, backbone_wall = c1 - c0, t1 - t0
+            total_cpu = (c2 - c1) + (c3 - c2)  # one full forward + decode + NMS
+            total_wall = (t2 - t1) + (t3 - t2)
+            if rep:  # the first pass warms the allocator
+                rows.append((total_wall, total_cpu, backbone_wall, backbone_cpu))
+            print(f"  {name} pass {rep}: {len(x.F)} voxels, {int(end['graspable_mask'].sum())} graspable, "
+                  f"{len(cands)} candidates after NMS; frame {total_wall:.3f} s wall / {total_cpu:.3f} s CPU, "
+                  f"backbone alone {backbone_wall:.3f} s wall / {backbone_cpu:.3f} s CPU")
+    a = np.array(rows)
+    print(f"median per frame: {np.median(a[:, 0]):.3f} s wall, {np.median(a[:, 1]):.3f} s CPU "
+          f"(backbone {np.median(a[:, 2]):.3f} s wall, {np.median(a[:, 3]):.3f} s CPU); target <= 1.5 s")
+    try:
+        import os
+
+        print(f"load average during the run: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    except OSError:
+        pass
+    return 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -395,7 +456,13 @@ def main(argv=None) -> int:
     c.add_argument("--upstream", default="/tmp/eg-upstream", help="an unpacked EconomicGrasp checkout")
     c.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     c.add_argument("--record", default=None, help="write fixtures to this folder")
+    t = sub.add_parser("latency", help="seconds per frame of our port (system python)")
+    t.add_argument("--frames", default="/tmp/eg_frames.npz")
+    t.add_argument("--threads", type=int, default=2)
+    t.add_argument("--repeats", type=int, default=3)
     args = p.parse_args(argv)
+    if args.cmd == "latency":
+        return latency_cmd(args)
     if args.cmd == "frames":
         make_frames(args.out, args.suite, args.scenes, args.seed)
         return 0
