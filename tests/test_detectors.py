@@ -80,7 +80,8 @@ def test_unknown_name_lists_known_ones(registry):
         make_detector("no_such_detector")
     msg = str(err.value)
     assert "\n" not in msg
-    assert msg == "unknown detector 'no_such_detector'; valid choices: antipodal, cgn"
+    assert msg == f"unknown detector 'no_such_detector'; valid choices: {', '.join(available_detectors())}"
+    assert {"antipodal", "cgn"} <= set(msg.split(": ")[1].split(", "))
 
 
 def test_register_and_overwrite(registry):

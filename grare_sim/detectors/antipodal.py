@@ -6,20 +6,24 @@ intrinsics of the frame are used (never segmentation or scene geometry).
 Pipeline, per frame:
 
 1. Back-project the depth image with a pixel stride and voxel-downsample it.
-2. Find the support: the dominant plane facing the camera (RANSAC), then a
-   higher parallel plane when one covers a large area (a bin floor above the
-   table). Points up to ``plane_clearance`` above the support, and every point
-   below it, are background; the rest is the *object cloud*. Large vertical
-   planes (bin walls) stay obstacles but give no seeds.
+2. Find the support: the dominant plane facing the camera (MSAC with a 4 mm
+   band, then the densest 1 mm slice, refitted), then a higher parallel plane
+   when one covers a large area (a bin floor above the table). Points up to
+   max(``plane_clearance``, 4 x the floor's noise) above the support (about
+   3 mm), and every point below it, are background; the rest is the *object
+   cloud*. Large vertical planes (bin walls) stay obstacles but give no seeds.
 3. PCA normals over k nearest object points, oriented towards the camera.
 4. Seeds are drawn from the object cloud. Each seed gets a set of hand
    orientations (rows of ``R_cam_grasp``: approach a, closing y, height z):
    top-down approaches along the support normal with the closing axis along
    the projected surface normal (or the seed patch's narrow direction) and
-   rotated about the approach, the same tilted by 25 degrees, and Darboux
-   frames (closing along the normal, approach in the tangent plane, rotated
-   by 0 / +-45 degrees). Approaches more than 60 degrees off "down" are
-   dropped.
+   rotated about the approach; the same tilted by 25 and 45 degrees (about
+   the closing axis, and within the closing plane: a side grasp); approaches
+   against the surface normal where it tilts more than 15 degrees (a face on
+   a sloped wall or a leaning object), closing at 0 / 45 / 90 / 135 degrees;
+   and Darboux frames (closing along the normal, approach in the tangent
+   plane, rotated by 0 / +-45 degrees). Approaches more than ``MAX_TILT``
+   (55 degrees) off "down" are dropped.
 5. Each hypothesis' neighbourhood is projected into its grasp frame and
    reduced to two *profiles* over the closing axis (2.5 mm bins): the
    smallest approach coordinate of the points in the finger-height slab and
@@ -28,7 +32,8 @@ Pipeline, per frame:
    can advance before touching the cloud (or the support plane), and the top
    of what lies between the fingers. The middle collision-free offset wins;
    the depth is the largest of (a seeded target in [15, 40] mm, 30, 20,
-   10 mm) that the collision limit allows and at which the points between
+   10 mm, or down to 4 mm where the support stops the fingertips first: a
+   thin object on the floor) that the collision limit allows and at which the points between
    the jaws span at most 85 mm minus the margins; the hand is then
    re-centred on that span, the width set to span + 2 * ``width_margin``, and
    fingers and palm re-checked at the new place.
@@ -59,6 +64,9 @@ from ..types import GraspCandidates, RGBDFrame
 GRASP_HEIGHT = 0.02
 #: GraspNet-1Billion depth range, grid {0.01, 0.02, 0.03, 0.04} m (Fang et al. 2020).
 DEPTH_MIN, DEPTH_MAX = 0.01, 0.04
+#: Shallowest depth [m] where the support, not the cloud, stops the fingers (a thin object lying
+#: on the floor: the fingertips close at the floor, 1 mm above it, on its sides).
+THIN_DEPTH_MIN = 0.004
 #: Fallback depths tried below the seeded target [m].
 _DEPTH_LEVELS = (0.03, 0.02, 0.01)
 #: Closing-axis profile resolution and half range [m] (covers the palm at any offset).
@@ -66,6 +74,11 @@ _BIN = 0.0025
 _Y_HALF = 0.13
 _NBINS = int(round(2 * _Y_HALF / _BIN))
 _C0 = _NBINS // 2  # boundary index of the seed (Y = 0)
+
+#: Most an approach may tilt off "down" (towards the support) [deg]. The UR3 reaches 45-60 degree
+#: tilts over the whole tray only sideways (benchmarks/bench_detectors.py --reach), and
+#: episode.approach_axis_ok allows 78.
+MAX_TILT = 55.0
 
 #: Upper bound on max_candidates (GraspNet evaluation keeps at most 1024 per frame).
 MAX_CANDIDATES_LIMIT = 1024
@@ -107,13 +120,18 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
 
 
 def ransac_plane(points: np.ndarray, rng: np.random.Generator, iters: int, thresh: float,
-                 normal_ok=None, sample: int = 2000):
+                 normal_ok=None, sample: int = 2000, tight: float | None = None):
     """Largest plane by RANSAC, refined by iterated least squares.
 
     Hypotheses are scored by inlier count (``|distance| < thresh``) on a
     subsample; the winner is refitted three times on its inliers with a
     shrinking band (thresh, 0.75 thresh, 0.6 thresh), which removes the tilt a
-    noisy 3-point sample leaves.
+    noisy 3-point sample leaves. With ``tight`` [m] hypotheses are scored with
+    that band (MSAC's truncated quadratic), and the winner is moved onto the densest 1 mm slice of its
+    inliers and refitted with bands shrinking to ``tight``: two parallel
+    surfaces closer than ``thresh`` (a tray floor 10 mm above the table)
+    otherwise give one tilted plane between them, whose inflated noise hid
+    thin objects in the support clearance.
 
     Returns ``(normal, offset, inlier_mask, noise)`` with ``normal . p + offset
     = 0`` on the plane, ``offset >= 0`` (the camera origin on the positive
@@ -135,11 +153,24 @@ def ransac_plane(points: np.ndarray, rng: np.random.Generator, iters: int, thres
         return None
     off = -(nrm * a).sum(axis=1)
     sub = points if n <= sample else points[rng.choice(n, sample, replace=False)]
-    counts = (np.abs(sub @ nrm.T + off) < thresh).sum(axis=0)
+    if tight is None:
+        counts = (np.abs(sub @ nrm.T + off) < thresh).sum(axis=0)
+    else:  # MSAC: a truncated quadratic prefers the flattest of the samples on one surface
+        counts = np.clip(1.0 - ((sub @ nrm.T + off) / tight) ** 2, 0.0, None).sum(axis=0)
     counts[~good] = -1
     j = int(np.argmax(counts))
     normal, offset = nrm[j], float(off[j])
-    for band in (thresh, 0.75 * thresh, 0.6 * thresh):
+    if tight is None:
+        bands = (thresh, 0.75 * thresh, 0.6 * thresh)
+    else:
+        bands = (tight, 0.75 * tight, 0.5 * tight)
+        # onto the densest 1 mm slice (3-bin smoothed) within thresh
+        d = points @ normal + offset
+        d = d[np.abs(d) < thresh]
+        hist, edges = np.histogram(d, bins=max(3, int(round(2 * thresh / 0.001))), range=(-thresh, thresh))
+        j = int(np.argmax(np.convolve(hist, np.ones(3), mode="same")))
+        offset -= 0.5 * (edges[j] + edges[j + 1])
+    for band in bands:
         inl = np.abs(points @ normal + offset) < band
         if inl.sum() < 3:
             break
@@ -154,7 +185,8 @@ def ransac_plane(points: np.ndarray, rng: np.random.Generator, iters: int, thres
     inl = np.abs(dist) < thresh
     if inl.sum() < 3:
         return None
-    noise = 1.4826 * float(np.median(np.abs(dist[inl])))
+    core = np.abs(dist) < (thresh if tight is None else min(tight, thresh))
+    noise = 1.4826 * float(np.median(np.abs(dist[core if core.sum() >= 3 else inl])))
     return normal, offset, inl, noise
 
 
@@ -275,7 +307,7 @@ class AntipodalDetector:
 
     def __init__(self, seed: int = 0, max_candidates: int = 300, *, num_seeds: int | None = None,
                  voxel_size: float = 0.005, stride: int = 2, max_depth: float = 1.5,
-                 plane_clearance: float = 0.006, width_margin: float = 0.005,
+                 plane_clearance: float = 0.003, width_margin: float = 0.005,
                  neighbours: int = 512, normal_k: int = 10):
         if not (1 <= int(max_candidates) <= MAX_CANDIDATES_LIMIT):
             raise ConfigError(f"max_candidates must be in [1, {MAX_CANDIDATES_LIMIT}], got {max_candidates!r}")
@@ -327,12 +359,14 @@ class AntipodalDetector:
         """Support plane, object mask and seedable mask of the voxel cloud."""
         n = len(cloud)
         out = {"up": np.array([0.0, 0.0, -1.0]), "offset": None, "object": np.ones(n, bool)}
-        plane = ransac_plane(cloud, rng, 128, 0.008, normal_ok=lambda m: np.abs(m[:, 2]) > 0.5)
+        # 512 hypotheses: under a full pile the floor can be a fifth of the cloud (1 % of 3-point samples)
+        plane = ransac_plane(cloud, rng, 512, 0.008, normal_ok=lambda m: np.abs(m[:, 2]) > 0.5, tight=0.004)
         noise = 0.0
         if plane is not None and plane[2].sum() >= max(100, 0.1 * n):
             up, off, _, noise = plane
             # Depth noise widens every band: support clearance, layers, walls.
-            clearance = max(self.plane_clearance, 3.0 * noise)
+            # 4 sigma of the refined floor (about 2.7 mm for the D435 at 0.4 m): thin objects stay objects
+            clearance = max(self.plane_clearance, 4.0 * noise)
             band = max(0.004, 2.5 * noise)
             h = cloud @ up + off  # height above the plane, camera side positive
             # A higher parallel layer covering a large area is the real support
@@ -404,15 +438,31 @@ class AntipodalDetector:
             A.append(vv)
             Y.append(math.cos(phi) * y0 + math.sin(phi) * x0)
             ok.append(ones)
-        ca, sa = math.cos(math.radians(25)), math.sin(math.radians(25))
-        for sgn in (1.0, -1.0):  # tilt about the closing axis
-            A.append(ca * vv + sgn * sa * x0)
-            Y.append(y0)
-            ok.append(ones)
-        for sgn in (1.0, -1.0):  # tilt within the closing plane
-            A.append(ca * vv + sgn * sa * y0)
-            Y.append(ca * y0 - sgn * sa * vv)
-            ok.append(ones)
+        for tilt in (25.0, 45.0):
+            ca, sa = math.cos(math.radians(tilt)), math.sin(math.radians(tilt))
+            for sgn in (1.0, -1.0):  # tilt about the closing axis
+                A.append(ca * vv + sgn * sa * x0)
+                Y.append(y0)
+                ok.append(ones)
+            for sgn in (1.0, -1.0):  # tilt within the closing plane (a side grasp on a flat object)
+                A.append(ca * vv + sgn * sa * y0)
+                Y.append(ca * y0 - sgn * sa * vv)
+                ok.append(ones)
+        # Against the surface normal (a face tilted on a sloped wall or a leaning object), at most
+        # MAX_TILT off "down", closing at 0 / 45 / 90 / 135 degrees about the approach.
+        an = -normals
+        cos_t = an @ v
+        side = an - cos_t[:, None] * vv
+        side = side / np.maximum(np.linalg.norm(side, axis=1), 1e-12)[:, None]
+        cm, sm = math.cos(math.radians(MAX_TILT)), math.sin(math.radians(MAX_TILT))
+        an = np.where((cos_t < cm)[:, None], cm * vv + sm * side, an)
+        tilted = cos_t < math.cos(math.radians(15.0))  # flatter faces are covered by the top-down set
+        yn = _unit(y0 - (y0 * an).sum(1, keepdims=True) * an)
+        xn = np.cross(an, yn)
+        for phi in (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4):
+            A.append(an)
+            Y.append(math.cos(phi) * yn + math.sin(phi) * xn)
+            ok.append(tilted)
         # Darboux frames: closing along the normal, approach in the tangent plane.
         at = vv - (normals @ v)[:, None] * normals
         at_len = np.linalg.norm(at, axis=1)
@@ -425,7 +475,7 @@ class AntipodalDetector:
         A = _unit(np.stack(A, axis=1))
         Y = np.stack(Y, axis=1)
         Y = _unit(Y - (Y * A).sum(-1, keepdims=True) * A)
-        ok = np.stack(ok, axis=1) & ((A @ v) >= 0.5)  # at most 60 degrees off "down"
+        ok = np.stack(ok, axis=1) & ((A @ v) >= math.cos(math.radians(MAX_TILT)) - 1e-9)
         return A, Y, ok
 
     def _grasps(self, obj, normals, tree, seeds, scene, rng, frame) -> GraspCandidates:
@@ -495,13 +545,17 @@ class AntipodalDetector:
             down = -(a_f @ up)  # > 0.5 by the orientation filter
             yu, zu = y_f @ up, np.abs(z_f @ up)
             offs = _OFFSETS * _BIN
-            floor = 0.003  # fingertips stay this far above the support [m]
+            floor = 0.001  # fingertips stay this far above the support [m] (the approach is guarded)
             reach = (h_seed[:, None] + offs[None, :] * yu[:, None]
                      - (G.MAX_WIDTH / 2 + G.FINGER_THICKNESS) * np.abs(yu)[:, None]
-                     - hf * zu[:, None] - floor) / down[:, None]
+                     - hf * zu[:, None] - floor) / np.maximum(down, 1e-6)[:, None]
+            # a thin object on the support: the fingertips reach the floor before DEPTH_MIN
+            depth_min = np.where(reach < tcp_max, THIN_DEPTH_MIN, DEPTH_MIN)
             tcp_max = np.minimum(tcp_max, reach)
+        else:
+            depth_min = DEPTH_MIN
         avail = tcp_max - top
-        okc = ok.reshape(H)[:, None] & np.isfinite(top) & (avail >= DEPTH_MIN)
+        okc = ok.reshape(H)[:, None] & np.isfinite(top) & (avail >= depth_min)
         kk = np.arange(len(cs))
         cnt = okc.sum(1)
         centre = (okc * kk).sum(1) / np.maximum(cnt, 1)
