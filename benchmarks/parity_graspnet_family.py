@@ -1,26 +1,37 @@
-"""Record upstream GraspNet-baseline activations on random weights, as parity fixtures for our port.
+"""Record upstream GraspNet-baseline / Scale-Balanced-Grasp activations on random weights, as parity fixtures.
 
-Runs the *upstream* model code (graspnet/graspnet-baseline ``models/``) on
+Runs the *upstream* model code (graspnet/graspnet-baseline and
+mahaoxiang822/Scale-Balanced-Grasp ``models/``) on
 the CPU, with its compiled ``pointnet2._ext`` ops replaced by the plain numpy
 stand-ins below (written from the CUDA kernels' semantics, independently of
 ``grare_sim.nets.pointops``), on seeded random weights in the official
 state-dict layout, for two simulated frames; stores the official key ->
 shape layout and slices of every stage's activations under
-``tests/fixtures/gn/``. ``tests/test_gn.py`` then compares our port with
-them, without the upstream code.
+``tests/fixtures/gn/`` and ``tests/fixtures/sbg/``. ``tests/test_gn.py`` and
+``tests/test_sbg.py`` then compare our ports with them, without the upstream
+code.
 
 Install (nothing to build: upstream's model code needs only torch + numpy,
 both in the system python; its CUDA extensions are not built)::
 
     git clone https://github.com/graspnet/graspnet-baseline /tmp/graspnet-baseline
     # recorded at commit 280c215129f759ed8649cb4e89fc5dfee55f4f80 (2025-02-17)
-    MUJOCO_GL=egl python3 benchmarks/parity_graspnet_family.py --gn /tmp/graspnet-baseline
+    git clone https://github.com/mahaoxiang822/Scale-Balanced-Grasp /tmp/sbg
+    # recorded at commit 995d6f892474c91fbfcdf58f7d79589be4cbb41c (2023-05-26)
+    MUJOCO_GL=egl python3 benchmarks/parity_graspnet_family.py --gn /tmp/graspnet-baseline --sbg /tmp/sbg
+
+SBG's ``models/graspnet.py`` imports open3d (unused at inference): a stub
+module stands in. Both repositories share module names (``graspnet``,
+``modules``, ``pointnet2_utils``): the harness forgets one's modules before
+importing the other's.
 
 What is recorded per frame (``frame<i>.npz``): the input cloud, the FPS
 indices of sa1 and sa2 (whole), and the first ``--keep`` seeds of sa1/sa4/fp2
 features, objectness, view scores and top views, the crop features (first
 64 channels), the operation / tolerance outputs, and the decoded grasp
-array. ``meta.json`` holds the weight seed, point counts and the commit.
+array (SBG: sa1 and fp2 indices, the transformer-1 output and each of the
+four crops instead of sa2 / sa4). ``meta.json`` holds the weight seed, the
+objectness shift, point counts and decoded grasps.
 
 Stand-in semantics (pointnet2/_ext_src/src/*_gpu.cu): FPS from index 0,
 distances from 1e10, points with |p|^2 <= 1e-3 skipped, equal maxima to the
@@ -156,15 +167,41 @@ def install_stand_ins() -> None:
     sys.modules["knn_pytorch"] = types.ModuleType("knn_pytorch")
 
 
+_UPSTREAM_NAMES: set = set()
+
+
+def _import_upstream(repo: Path, module: str):
+    """Import ``module`` from ``repo/models`` with upstream's sys.path; forget earlier upstream imports first
+    (graspnet-baseline and Scale-Balanced-Grasp share module names)."""
+    for name in list(_UPSTREAM_NAMES):
+        sys.modules.pop(name, None)
+    install_stand_ins()
+    sys.modules.setdefault("open3d", types.ModuleType("open3d"))  # imported by SBG's graspnet.py, unused at inference
+    before = set(sys.modules)
+    paths = [str(repo / sub) for sub in ("", "models", "pointnet2", "utils")]
+    sys.path[:0] = paths
+    try:
+        mod = __import__(module)
+    finally:
+        for p in paths:
+            sys.path.remove(p)
+    _UPSTREAM_NAMES.update(set(sys.modules) - before)
+    return mod
+
+
 def upstream_graspnet(repo: Path):
     """Upstream GraspNet (demo.py settings) and its pred_decode, from a checkout of graspnet-baseline."""
-    install_stand_ins()
-    for sub in ("", "models", "pointnet2", "utils"):
-        sys.path.insert(0, str(repo / sub))
-    import graspnet as up  # upstream models/graspnet.py
-
+    up = _import_upstream(repo, "graspnet")
     net = up.GraspNet(input_feature_dim=0, num_view=300, num_angle=12, num_depth=4, cylinder_radius=0.05,
                       hmin=-0.02, hmax_list=[0.01, 0.02, 0.03, 0.04], is_training=False)
+    return net.eval(), up.pred_decode
+
+
+def upstream_sbg(repo: Path):
+    """Upstream Scale-Balanced-Grasp (test.py: GraspNet_MSCQ, radius 0.08) and its pred_decode."""
+    up = _import_upstream(repo, "graspnet")
+    net = up.GraspNet_MSCQ(input_feature_dim=0, num_view=300, num_angle=12, num_depth=4, cylinder_radius=0.08,
+                           hmin=-0.02, hmax_list=[0.01, 0.02, 0.03, 0.04], is_training=False)
     return net.eval(), up.pred_decode
 
 
@@ -191,67 +228,94 @@ def simulated_frames():
 #: The bias of the objectness / view logits (rows 0, 1: not-object, object).
 OBJECTNESS_BIAS = "view_estimator.vpmodule.conv3.bias"
 
-GN_STAGES = ("sa1_features", "sa4_features", "fp2_features", "objectness_score", "view_score",
-             "grasp_top_view_inds", "grasp_top_view_xyz", "vp_features", "grasp_score_pred",
-             "grasp_angle_cls_pred", "grasp_width_pred", "grasp_tolerance_pred")
-
-
 def gn_slices(ep: dict, keep: int) -> dict:
-    """The recorded part of each GN stage (seed axis cut to ``keep``), float32 / int64 numpy."""
-    out = {f"sa{i}_inds": ep[f"sa{i}_inds"][0].long().numpy() for i in (1, 2)}
+    """The recorded part of each GN stage (seed axis cut to ``keep``), numpy."""
+    out = {f"sa{i}_inds": ep[f"sa{i}_inds"][0].long() for i in (1, 2)}
     out["sa1_features"] = ep["sa1_features"][0, :, :keep]
     out["sa4_features"] = ep["sa4_features"][0, :, :keep]
-    out["fp2_features"] = ep["fp2_features"][0, :, :keep]
-    out["objectness_score"] = ep["objectness_score"][0]
-    out["view_score"] = ep["view_score"][0, :keep]
-    out["grasp_top_view_inds"] = ep["grasp_top_view_inds"][0].long().numpy()
-    out["grasp_top_view_xyz"] = ep["grasp_top_view_xyz"][0, :keep]
-    out["vp_features"] = ep["vp_features"][0, :64, :keep]
+    out.update(_head_slices(ep, keep))
+    return _np(out)
+
+
+def sbg_slices(ep: dict, keep: int) -> dict:
+    """The recorded part of each SBG stage: GN's head stages, the transformer outputs, the four crops."""
+    out = {"sa1_inds": ep["sa1_inds"][0].long(), "fp2_inds": ep["fp2_inds"][0].long()}
+    out["sa1_features"] = ep["sa1_features"][0, :, :keep]  # after transformer1
+    for i, crop in enumerate(ep["crop_features"], start=1):
+        out[f"crop{i}_features"] = crop[0, :64, :keep]
+    out.update(_head_slices(ep, keep))
+    return _np(out)
+
+
+def _head_slices(ep: dict, keep: int) -> dict:
+    out = {"fp2_features": ep["fp2_features"][0, :, :keep], "objectness_score": ep["objectness_score"][0],
+           "view_score": ep["view_score"][0, :keep], "grasp_top_view_inds": ep["grasp_top_view_inds"][0].long(),
+           "grasp_top_view_xyz": ep["grasp_top_view_xyz"][0, :keep], "vp_features": ep["vp_features"][0, :64, :keep]}
     for k in ("grasp_score_pred", "grasp_angle_cls_pred", "grasp_width_pred", "grasp_tolerance_pred"):
         out[k] = ep[k][0, :, :keep]
-    return {k: (v.detach().numpy() if torch.is_tensor(v) else v) for k, v in out.items()}
+    return out
 
 
-def record_gn(repo: Path, out_dir: Path, points: list[int], keep: int, seed: int) -> None:
-    net, decode = upstream_graspnet(repo)
+def _np(d: dict) -> dict:
+    return {k: (v.detach().numpy() if torch.is_tensor(v) else v) for k, v in d.items()}
+
+
+def record(kind: str, repo: Path, out_dir: Path, points: list[int], keep: int, seed: int) -> None:
+    """Run upstream ``kind`` ("gn" or "sbg") on the simulated frames; write layout, meta and frame<i>.npz."""
+    net, decode = (upstream_graspnet if kind == "gn" else upstream_sbg)(repo)
     layout = {k: list(v.shape) for k, v in net.state_dict().items()}
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "layout.json").write_text(json.dumps(layout, indent=0))
     state = U.random_state_dict(layout, seed)
     net.load_state_dict(state, strict=True)
+    # locals of upstream's forward, captured by hooks: the crop features and the fused vp_features
+    store = {}
+    stage2 = net.grasp_generator
+    if kind == "gn":
+        stage2.crop.register_forward_hook(lambda m, i, o: store.__setitem__("vp_features", o))
+    else:
+        crops = [getattr(stage2, f"crop{i}") for i in range(1, 5)]
+        for j, c in enumerate(crops):
+            c.register_forward_hook(lambda m, i, o, j=j: store.__setitem__(f"crop{j}", o))
+        bb = net.view_estimator.backbone
+        bb.sa1.register_forward_hook(lambda m, i, o: store.__setitem__("sa1_inds", o[2]))
+        bb.transformer1.register_forward_hook(lambda m, i, o: store.__setitem__("sa1_features", o))
+        # vp_features = fused + gated seed features: the operation net's input
+        stage2.operation.register_forward_pre_hook(lambda m, a: store.__setitem__("vp_features", a[0]))
+    frames = simulated_frames()
     # Random weights call every seed an object (or none); shift the objectness logit so that about half
     # of frame 0's seeds are, and both branches of the decode run. The tests apply the same shift.
-    first = simulated_frames()[0][1]
     with torch.no_grad():
-        ep = net({"point_clouds": torch.from_numpy(U.upstream_cloud(first, U.sampling_rng(0, first), points[0]))[None]})
-        diff = ep["objectness_score"][0, 1] - ep["objectness_score"][0, 0]
-        shift = float(diff.median())
+        ep = net({"point_clouds": torch.from_numpy(U.upstream_cloud(frames[0][1], U.sampling_rng(0, frames[0][1]),
+                                                                     points[0]))[None]})
+        shift = float((ep["objectness_score"][0, 1] - ep["objectness_score"][0, 0]).median())
         state[OBJECTNESS_BIAS][1] -= shift
         net.load_state_dict(state, strict=True)
-    # vp_features is a local of GraspNetStage2.forward: capture the crop's output
-    store = {}
-    net.grasp_generator.crop.register_forward_hook(lambda m, i, o: store.__setitem__("vp_features", o))
-    meta = {"upstream": "graspnet/graspnet-baseline", "weight_seed": seed, "objectness_bias_shift": shift,
-            "keep": keep, "frames": []}
-    for i, ((name, frame), n) in enumerate(zip(simulated_frames(), points)):
+    meta = {"upstream": {"gn": "graspnet/graspnet-baseline", "sbg": "mahaoxiang822/Scale-Balanced-Grasp"}[kind],
+            "weight_seed": seed, "objectness_bias_shift": shift, "keep": keep, "frames": []}
+    for i, ((name, frame), n) in enumerate(zip(frames, points)):
         cloud = U.upstream_cloud(frame, U.sampling_rng(0, frame), n)
         with torch.no_grad():
             ep = net({"point_clouds": torch.from_numpy(cloud)[None]})
             ep["vp_features"] = store["vp_features"]
+            if kind == "sbg":
+                ep["crop_features"] = [store[f"crop{j}"] for j in range(4)]
+                ep["sa1_inds"], ep["sa1_features"] = store["sa1_inds"], store["sa1_features"]
             grasps = decode(ep)[0].numpy()
-        rec = gn_slices(ep, keep)
+        rec = (gn_slices if kind == "gn" else sbg_slices)(ep, keep)
         rec["point_clouds"] = cloud
         rec["grasps"] = grasps
         np.savez_compressed(out_dir / f"frame{i}.npz", **rec)
         pos = int((ep["objectness_score"][0].argmax(0) == 1).sum())
         meta["frames"].append({"name": name, "points": n, "grasps": len(grasps), "objectness_positive": pos})
-        print(f"gn frame {i} ({name}, {n} points): {len(grasps)} grasps, {pos}/1024 seeds positive")
+        print(f"{kind} frame {i} ({name}, {n} points): {len(grasps)} grasps, {pos}/1024 seeds positive")
     (out_dir / "meta.json").write_text(json.dumps(meta, indent=1))
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--gn", type=Path, help="checkout of graspnet/graspnet-baseline")
+    ap.add_argument("--sbg", type=Path, help="checkout of mahaoxiang822/Scale-Balanced-Grasp")
     ap.add_argument("--out", type=Path, default=ROOT / "tests" / "fixtures")
     ap.add_argument("--points", default="20000,8192", help="input points of the two frames")
     ap.add_argument("--keep", type=int, default=64, help="seeds recorded per stage")
@@ -260,7 +324,9 @@ def main(argv=None) -> int:
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     points = [int(p) for p in args.points.split(",")]
     if args.gn:
-        record_gn(args.gn, args.out / "gn", points, args.keep, args.seed)
+        record("gn", args.gn, args.out / "gn", points, args.keep, args.seed)
+    if args.sbg:
+        record("sbg", args.sbg, args.out / "sbg", points, args.keep, args.seed)
     return 0
 
 

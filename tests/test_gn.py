@@ -22,6 +22,15 @@ META = json.loads((FIX / "meta.json").read_text())
 ATOL = 1e-5
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread: the point ops' many small steps only spin a second thread on a shared CPU."""
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)
+
+
 def _parity_state() -> dict:
     """The harness's random weights: seeded, with the objectness shift that splits the seeds."""
     state = U.random_state_dict(LAYOUT, META["weight_seed"])
@@ -129,7 +138,7 @@ def gn_cache(tmp_path, monkeypatch):
 def test_detector_on_a_frame(gn_cache):
     from grare_sim.detectors.base import detect_checked, make_detector, synthetic_tabletop_frame
 
-    det = make_detector("gn", seed=0, max_candidates=50, threads=1)
+    det = make_detector("gn", seed=0, max_candidates=50)
     frame = synthetic_tabletop_frame(width=320, height=240, fx=308.0, fy=308.0)
     cands, rejected, _ = detect_checked(det, frame)
     assert 0 < len(cands) <= 50 and not rejected
