@@ -12,8 +12,9 @@ the same process (the machine is shared: only ratios measured side by side mean 
     python benchmarks/bench_loop.py --compare af3143e --scenes 8,9,10 --order oracle
 
 ``--compare-transfer`` does the same with this tree's physics for both, the transfer and the way
-back planned once with the grasp motion's planner (RRT*, as before issue #14) and once with
-``episode.TRANSFER_PLANNER`` (RRTConnect). Every mode also prints CPU-time ratios
+back planned once with the grasp motion's planner (RRT*, six seeds of 40,000 checks, as before
+issue #14) and once with ``episode.transfer_planner`` (RRTConnect, TRANSFER_SEEDS and
+TRANSFER_CHECK_BUDGET). Every mode also prints CPU-time ratios
 (``time.process_time``), which a loaded machine distorts far less than wall time.
 """
 
@@ -145,6 +146,8 @@ def compare_transfer(args, det, pol, scenes):
     """Every attempt from the same state with the transfer planned by RRT* (old) and by
     episode.TRANSFER_PLANNER (new), alternating which goes first."""
     new_planner = episode_mod.TRANSFER_PLANNER
+    new_cfg = (episode_mod.TRANSFER_PLANNER, episode_mod.TRANSFER_SEEDS, episode_mod.TRANSFER_CHECK_BUDGET)
+    old_cfg = (args.planner, motion.SEEDS, 40000)  # before issue #14: the grasp motion's planner
     pairs = []
     t_total = {"old": 0.0, "new": 0.0}
     for idx in scenes:
@@ -163,11 +166,12 @@ def compare_transfer(args, det, pol, scenes):
             order = (old, new) if len(pairs) % 2 == 0 else (new, old)
             recs = {}
             for loop in order:
-                episode_mod.TRANSFER_PLANNER = new_planner if loop is new else args.planner
+                (episode_mod.TRANSFER_PLANNER, episode_mod.TRANSFER_SEEDS,
+                 episode_mod.TRANSFER_CHECK_BUDGET) = new_cfg if loop is new else old_cfg
                 c = time.process_time()
                 recs[loop is new] = _attempt(loop, obs, scores)
                 t_total["new" if loop is new else "old"] += time.process_time() - c
-            episode_mod.TRANSFER_PLANNER = new_planner
+            episode_mod.TRANSFER_PLANNER, episode_mod.TRANSFER_SEEDS, episode_mod.TRANSFER_CHECK_BUDGET = new_cfg
             r_old, r_new = recs[False], recs[True]
             if r_new.timings.get("execute_wall", 0) > 0 and r_old.timings.get("execute_wall", 0) > 0:
                 pairs.append((idx, scene.recipe.difficulty, r_old, r_new))

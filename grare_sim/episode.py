@@ -50,8 +50,13 @@ FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "phys
 SCORE_QUANTILES = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)  # of the order's scores per cycle, for the figures
 # The transfer with the held object and the way back use RRTConnect: its first solution, then
 # shortcutting (issue #14). RRT* spent its whole 40,000-check budget refining a path the arm drives
-# once, 13-32 s per blocked transfer; the paper's RRT* stays for the grasp motion.
+# once, 13-32 s per blocked transfer; the paper's RRT* stays for the grasp motion. Two runs of
+# 20,000 checks: in paper10 (seed 0, oracle) every transfer RRTConnect solved did so on its first
+# seed, and the one it could not solve failed on all six seeds (240,000 checks) before the fallback
+# below; a failed transfer falls back to a straight joint move, as before.
 TRANSFER_PLANNER = "rrtconnect"
+TRANSFER_SEEDS = (0, 1)
+TRANSFER_CHECK_BUDGET = 20000
 
 
 @dataclass
@@ -476,14 +481,16 @@ class PickLoop:
 
 
 def transfer_planner(planner):
-    """The planner for the transfer and the way back: TRANSFER_PLANNER on ``planner``'s checker,
-    with its resolution and check budget."""
+    """The planner for the transfer and the way back: TRANSFER_PLANNER with TRANSFER_SEEDS and
+    TRANSFER_CHECK_BUDGET on ``planner``'s checker, at its resolution (``planner`` itself if it
+    already is that planner)."""
     from grare_sim.planning.motion import MotionPlanner
 
-    if planner.planner == TRANSFER_PLANNER:
+    seeds = tuple(TRANSFER_SEEDS)
+    if (planner.planner, planner.seeds, planner.check_budget) == (TRANSFER_PLANNER, seeds, TRANSFER_CHECK_BUDGET):
         return planner
     return MotionPlanner(planner.checker, TRANSFER_PLANNER, time_limit=planner.time_limit,
-                         resolution=planner.resolution, check_budget=planner.check_budget)
+                         resolution=planner.resolution, check_budget=TRANSFER_CHECK_BUDGET, seeds=seeds)
 
 
 def check_scores(scores, n: int) -> np.ndarray:

@@ -143,7 +143,7 @@ def test_plans_depend_on_the_seed_only(ik_solver):
 def test_transfer_planner_stops_at_its_first_solution(ik_solver):
     """Issue #14: the transfer is planned by RRTConnect (first solution, then shortcutting) on the
     grasp motion's checker, not by RRT* refining until its whole check budget is spent."""
-    from grare_sim.episode import TRANSFER_PLANNER, transfer_planner
+    from grare_sim.episode import TRANSFER_CHECK_BUDGET, TRANSFER_PLANNER, TRANSFER_SEEDS, transfer_planner
 
     model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
     goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True)
@@ -151,7 +151,9 @@ def test_transfer_planner_stops_at_its_first_solution(ik_solver):
     grasp_motion = MotionPlanner(checker, "rrtstar", check_budget=12000)
     transfer = transfer_planner(grasp_motion)
     assert TRANSFER_PLANNER == "rrtconnect" and transfer.planner == "rrtconnect"
-    assert transfer.checker is checker and transfer.check_budget == grasp_motion.check_budget
+    assert transfer.checker is checker and transfer.resolution == grasp_motion.resolution
+    assert (transfer.seeds, transfer.check_budget) == (tuple(TRANSFER_SEEDS), TRANSFER_CHECK_BUDGET)
+    assert grasp_motion.seeds == (0, 1, 2, 3, 4, 5)  # the grasp motion keeps its six seeds
     assert transfer_planner(transfer) is transfer
     used = {}
     for name, mp in (("rrtstar", grasp_motion), ("transfer", transfer)):

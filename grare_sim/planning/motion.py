@@ -197,6 +197,7 @@ class MotionPlanner:
         planner: 'rrtstar' (the paper's) or 'rrtconnect'.
         time_limit: nominal planning time [s]; the wall-clock cap per run is
             max(120 s, 20 x this), a safety net against a hung query only.
+        seeds: planner seeds tried in turn until one run's path validates.
         check_budget: validity checks per planner run. Runs end on this
             budget (or on the first solution for RRTConnect), not on the
             clock, so the same seed gives the same path on any machine.
@@ -205,7 +206,7 @@ class MotionPlanner:
     """
 
     def __init__(self, checker: CollisionChecker, planner: str = "rrtstar", time_limit: float = 0.25,
-                 resolution: float = 0.01, check_budget: int = 40000):
+                 resolution: float = 0.01, check_budget: int = 40000, seeds=SEEDS):
         if planner not in PLANNERS:
             from grare_sim.errors import unknown
 
@@ -215,9 +216,11 @@ class MotionPlanner:
         self.time_limit = time_limit
         self.resolution = resolution
         self.check_budget = int(check_budget)
+        self.seeds = tuple(int(s) for s in seeds)
 
-    def plan(self, q_start: np.ndarray, q_goal: np.ndarray, seeds=SEEDS) -> PlanResult:
-        """Plan from ``q_start`` to ``q_goal``, retrying over ``seeds``."""
+    def plan(self, q_start: np.ndarray, q_goal: np.ndarray, seeds=None) -> PlanResult:
+        """Plan from ``q_start`` to ``q_goal``, retrying over ``seeds`` (default: the planner's)."""
+        seeds = self.seeds if seeds is None else tuple(seeds)
         t0 = time.perf_counter()
         q_start, q_goal = np.asarray(q_start, float), np.asarray(q_goal, float)
         if not self.checker.valid(q_start):
