@@ -270,7 +270,8 @@ def _append(f, rec: dict) -> None:
     f.flush()
 
 
-def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoint: str | None) -> dict:
+def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoint: str | None,
+                 detector_file: str | None = None) -> dict:
     """What a result file's records depend on (a resume with another config is refused)."""
     import hashlib
 
@@ -287,12 +288,16 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
 
     pkg = os.path.dirname(os.path.abspath(grare_sim.__file__))
     src = lambda sub: [os.path.join(pkg, sub, n) for n in os.listdir(os.path.join(pkg, sub)) if n.endswith(".py")]  # noqa: E731
-    # the detector, the labels and the executor may change between a run and its resume: refuse mixed code
+    from grare_sim.bench import physics_fingerprint
+
+    # the detector's module, the labels, the cell, the executor and the loop's grasp code may change between a
+    # run and its resume: a resume over other code is refused
     return {"kind": "config", "detector": detector, "seed": int(seed), "top_k": int(top_k),
             "per_frame": int(per_frame), "hold_s": HOLD_SECONDS, "checkpoint": os.path.basename(str(ck)),
-            "checkpoint_hash": digest([ck]), "detector_source": digest(src("detectors")),
+            "checkpoint_hash": digest([ck]),
+            "detector_source": digest([detector_file]) if detector_file else None,
             "labels_source": digest(src("labels")),
-            "physics_source": digest(src("planning") + [os.path.join(pkg, "episode.py")]),
+            "physics_source": physics_fingerprint() + "-" + digest([os.path.join(pkg, "episode.py")]),
             "version": grare_sim.__version__}
 
 
@@ -304,7 +309,11 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
     from grare_sim.labels.metrics import oracle_scores
     from grare_sim.ordering import make_order
 
-    cfg = probe_config(detector, seed, top_k, per_frame, checkpoint)
+    import sys
+
+    det = make_detector(detector)
+    cfg = probe_config(detector, seed, top_k, per_frame, checkpoint,
+                       getattr(sys.modules.get(type(det).__module__), "__file__", None))
     records = read_results(out)
     if records:
         old = records[0]
@@ -315,7 +324,6 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
     done = {(r["suite"], r["frame"], r["candidate"]) for r in records if r.get("kind") == "grasp"}
     framed = {(r["suite"], r["frame"]) for r in records if r.get("kind") == "frame"}
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    det = make_detector(detector)
     orders = {"detector": make_order("detector"), "grare": make_order("grare", detector=detector,
                                                                       checkpoint=checkpoint)}
     sources: dict = {}
