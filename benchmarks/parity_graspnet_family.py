@@ -288,7 +288,13 @@ def record(kind: str, repo: Path, out_dir: Path, points: list[int], keep: int, s
     with torch.no_grad():
         ep = net({"point_clouds": torch.from_numpy(U.upstream_cloud(frames[0][1], U.sampling_rng(0, frames[0][1]),
                                                                      points[0]))[None]})
-        shift = float((ep["objectness_score"][0, 1] - ep["objectness_score"][0, 0]).median())
+        d = torch.sort(ep["objectness_score"][0, 1] - ep["objectness_score"][0, 0]).values
+        # the midpoint of the widest gap among the middle 10 %: no seed sits near the decision boundary,
+        # where a last-bit difference would flip it
+        lo = len(d) // 2 - len(d) // 20
+        gaps = d[lo + 1:len(d) - lo] - d[lo:len(d) - lo - 1]
+        j = lo + int(torch.argmax(gaps))
+        shift = float((d[j] + d[j + 1]) / 2)
         state[OBJECTNESS_BIAS][1] -= shift
         net.load_state_dict(state, strict=True)
     meta = {"upstream": {"gn": "graspnet/graspnet-baseline", "sbg": "mahaoxiang822/Scale-Balanced-Grasp"}[kind],

@@ -227,9 +227,16 @@ def _make_gn(**kwargs) -> Detector:
     return make_gn(**kwargs)
 
 
+def _make_sbg(**kwargs) -> Detector:
+    from .sbg import make_sbg
+
+    return make_sbg(**kwargs)
+
+
 register("antipodal", _make_antipodal)
 register("cgn", _make_cgn)
 register("gn", _make_gn)
+register("sbg", _make_sbg)
 register("eg", _make_eg)
 
 
