@@ -80,7 +80,8 @@ def _fps(points, npoint):
     old = 0
     for j in range(1, npoint):
         if len(live):
-            d = ((pts[live, 0] - pts[old, 0]) ** 2 + (pts[live, 1] - pts[old, 1]) ** 2) + (pts[live, 2] - pts[old, 2]) ** 2
+            q = pts[live]
+            d = ((q[:, 0] - pts[old, 0]) ** 2 + (q[:, 1] - pts[old, 1]) ** 2) + (q[:, 2] - pts[old, 2]) ** 2
             temp[live] = np.minimum(d.astype(np.float32), temp[live])
             old = int(live[int(np.argmax(temp[live]))])
         out[j] = old
@@ -132,7 +133,8 @@ def _three_nn(unknown, known):
         i = np.argsort(d, kind="stable")[:3]
         d_all.append(d[i])
         i_all.append(i)
-    return torch.from_numpy(np.stack(d_all).astype(np.float32))[None], torch.from_numpy(np.stack(i_all).astype(np.int32))[None]
+    dist2 = torch.from_numpy(np.stack(d_all).astype(np.float32))[None]
+    return dist2, torch.from_numpy(np.stack(i_all).astype(np.int32))[None]
 
 
 def _three_interpolate(features, idx, weight):

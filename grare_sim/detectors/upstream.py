@@ -133,7 +133,8 @@ def load_published(path: str | os.PathLike, key: str = "model_state_dict") -> di
         raise CheckpointError(f"{path} is corrupt or not a torch checkpoint file ({type(exc).__name__})") from exc
     state = obj.get(key, obj) if isinstance(obj, dict) else None
     if not isinstance(state, dict) or not state or not all(torch.is_tensor(v) for v in state.values()):
-        raise CheckpointError(f"{path} holds no state dict under {key!r} (keys: {sorted(obj)[:8] if isinstance(obj, dict) else type(obj).__name__})")
+        found = sorted(map(str, obj))[:8] if isinstance(obj, dict) else type(obj).__name__
+        raise CheckpointError(f"{path} holds no state dict under {key!r} (found: {found})")
     if all(k.startswith("module.") for k in state):
         state = {k[len("module."):]: v for k, v in state.items()}
     return state
@@ -278,7 +279,8 @@ def voxel_coords(points: np.ndarray, voxel_size: float) -> np.ndarray:
 # output
 # --------------------------------------------------------------------------
 def candidates_from_grasp_array(arr: np.ndarray, max_candidates: int = MAX_CANDIDATES_LIMIT, *, nms: bool = True,
-                                trans_thresh: float = NMS_TRANS, rot_thresh_deg: float = NMS_ROT_DEG) -> GraspCandidates:
+                                trans_thresh: float = NMS_TRANS,
+                                rot_thresh_deg: float = NMS_ROT_DEG) -> GraspCandidates:
     """Upstream's (K, 17) GraspGroup array -> our candidates (see the module docstring).
 
     Rows with a non-finite score are dropped first (NMS cannot order them).

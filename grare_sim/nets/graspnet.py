@@ -133,7 +133,8 @@ class Backbone(nn.Module):
             end_points[f"sa{i}_inds"] = inds
             end_points[f"sa{i}_xyz"] = cur
             end_points[f"sa{i}_features"] = feats
-        f = self.fp1(end_points["sa3_xyz"], end_points["sa4_xyz"], end_points["sa3_features"], end_points["sa4_features"])
+        ep = end_points
+        f = self.fp1(ep["sa3_xyz"], ep["sa4_xyz"], ep["sa3_features"], ep["sa4_features"])
         f = self.fp2(end_points["sa2_xyz"], end_points["sa3_xyz"], end_points["sa2_features"], f)
         end_points["fp2_features"] = f
         end_points["fp2_xyz"] = end_points["sa2_xyz"]
@@ -153,7 +154,8 @@ def grasp_views(n: int = NUM_VIEW) -> torch.Tensor:
     views = []
     for i in range(n):
         z = (2 * i + 1) / n - 1
-        views.append([np.sqrt(1 - z ** 2) * np.cos(2 * i * np.pi * phi), np.sqrt(1 - z ** 2) * np.sin(2 * i * np.pi * phi), z])
+        r = np.sqrt(1 - z ** 2)
+        views.append([r * np.cos(2 * i * np.pi * phi), r * np.sin(2 * i * np.pi * phi), z])
     return torch.from_numpy(np.array(views).astype(np.float32))
 
 
