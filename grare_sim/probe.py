@@ -265,6 +265,16 @@ def read_results(path: str) -> list:
     return out
 
 
+def _drop_torn_tail(path: str) -> None:
+    """Cut a killed write's unterminated last line, so that appended records start on a line of their own."""
+    if not os.path.exists(path):
+        return
+    with open(path, "rb+") as f:
+        data = f.read()
+        if data and not data.endswith(b"\n"):
+            f.truncate(data.rfind(b"\n") + 1)
+
+
 def _append(f, rec: dict) -> None:
     f.write(json.dumps(rec, sort_keys=True) + "\n")
     f.flush()
@@ -321,6 +331,7 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
         if old.get("kind") != "config" or diff:
             raise ConfigError(f"{out} was probed with other settings ({', '.join(diff) or 'no config line'}); "
                               f"use another --out or the same options")
+    _drop_torn_tail(out)
     done = {(r["suite"], r["frame"], r["candidate"]) for r in records if r.get("kind") == "grasp"}
     framed = {(r["suite"], r["frame"]) for r in records if r.get("kind") == "frame"}
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
