@@ -32,3 +32,38 @@ def test_paired_stats_pair_by_scene_episode_and_count_exclusions():
                        "episodes_per_scene": 1, "planner": "rrtstar"}, eps)
     text = format_tables(s)
     assert "1 excluded" in text and "GSR" in text
+
+
+def test_tables_name_the_masks_and_the_segmentation_share_of_latency():
+    eps = [_ep("detector", 1, ["success"]), _ep("grare", 1, ["empty_grasp", "success"])]
+    for a, seg in zip(eps[1]["attempts"], (0.02, 0.04)):
+        a["timings"].update(order=seg + 0.01, segment=seg)
+    cfg = {"detector": "antipodal", "suite": "x", "seed": 0, "orders": ["detector", "grare"],
+           "episodes_per_scene": 1, "planner": "rrtstar"}
+    old = format_tables(summarize_run(cfg, eps))
+    assert "GraRe masks truth" in old  # a run recorded before --masks existed used the truth
+    s = summarize_run(dict(cfg, masks="own"), eps)
+    text = format_tables(s)
+    assert "GraRe masks own" in text and "includes its object segmentation" in text
+    seg = s["orders"]["grare"]["latency"]["segment"]
+    assert seg["n"] == 2 and np.isclose(seg["mean"], 0.03) and "segment" not in s["orders"]["detector"]["latency"]
+    assert np.isclose(s["orders"]["grare"]["LAT"], 0.1 + 0.04)  # detect + order, the segmentation inside
+    line = next(x for x in text.splitlines() if x.strip().startswith("grare") and "segment" in x)
+    assert line.index("order") < line.index("segment 0.03") < line.index("ik")
+
+
+def test_report_refuses_to_pool_runs_of_different_masks(tmp_path):
+    import contextlib
+    import io
+
+    from grare_sim.bench import BenchConfig
+    from grare_sim.cli import main
+    from grare_sim.rundir import RunDir
+
+    for name, masks in (("a", "own"), ("b", "truth")):
+        RunDir(tmp_path / name).check_or_write_config(BenchConfig(suite="smoke", masks=masks).to_dict())
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["report", str(tmp_path / "a"), str(tmp_path / "b")]) == 2
+    msg = err.getvalue().strip()
+    assert "\n" not in msg and "masks own" in msg and "masks truth" in msg, msg
