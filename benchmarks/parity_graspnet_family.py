@@ -20,6 +20,13 @@ both in the system python; its CUDA extensions are not built)::
     # recorded at commit 995d6f892474c91fbfcdf58f7d79589be4cbb41c (2023-05-26)
     MUJOCO_GL=egl python3 benchmarks/parity_graspnet_family.py --gn /tmp/graspnet-baseline --sbg /tmp/sbg
 
+``--graspnetapi-python PY`` also records demo.py's post-processing of frame
+0's grasps (upstream's ModelFreeCollisionDetector, graspnetAPI's nms() and
+sort_by_score()) with a python that has graspnetAPI and open3d, e.g. the
+venv of ``benchmarks/graspnet_crosscheck.py``
+(``~/.cache/grare-sim/venv-graspnetapi/bin/python``); ``--post-only`` skips
+re-recording the model stages.
+
 SBG's ``models/graspnet.py`` imports open3d (unused at inference): a stub
 module stands in. Both repositories share module names (``graspnet``,
 ``modules``, ``pointnet2_utils``): the harness forgets one's modules before
@@ -320,10 +327,48 @@ def record(kind: str, repo: Path, out_dir: Path, points: list[int], keep: int, s
     (out_dir / "meta.json").write_text(json.dumps(meta, indent=1))
 
 
+_POSTPROCESS = r"""
+import sys
+import numpy as np
+sys.path.insert(0, sys.argv[1] + "/utils")
+from collision_detector import ModelFreeCollisionDetector
+from graspnetAPI import GraspGroup
+d = np.load(sys.argv[2])
+gg = GraspGroup(d["grasps"])
+mask = ModelFreeCollisionDetector(d["scene"].astype(np.float32), voxel_size=0.01).detect(
+    gg, approach_dist=0.05, collision_thresh=0.01)
+kept = gg[~mask].nms().sort_by_score()
+nms_all = GraspGroup(d["grasps"]).nms().sort_by_score()
+np.savez_compressed(sys.argv[3], collision=mask, kept=kept.grasp_group_array, nms_all=nms_all.grasp_group_array)
+"""
+
+
+def record_postprocess(repo: Path, python: str, out_dir: Path) -> None:
+    """demo.py's post-processing on frame 0's decoded GN grasps, by upstream's collision_detector.py and
+    graspnetAPI (GraspGroup.nms, sort_by_score) in their own venv (they need open3d): ``postprocess.npz``."""
+    import subprocess
+    import tempfile
+
+    rec = np.load(out_dir / "frame0.npz")
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / "in.npz"
+        np.savez(src, grasps=rec["grasps"], scene=rec["point_clouds"])
+        script = Path(tmp) / "post.py"
+        script.write_text(_POSTPROCESS)
+        subprocess.run([python, str(script), str(repo), str(src), str(out_dir / "postprocess.npz")], check=True)
+    post = np.load(out_dir / "postprocess.npz")
+    print(f"gn post-processing: {int(post['collision'].sum())} of {len(post['collision'])} grasps collide, "
+          f"{len(post['kept'])} kept after NMS; NMS alone keeps {len(post['nms_all'])}")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--gn", type=Path, help="checkout of graspnet/graspnet-baseline")
     ap.add_argument("--sbg", type=Path, help="checkout of mahaoxiang822/Scale-Balanced-Grasp")
+    ap.add_argument("--graspnetapi-python", default=None,
+                    help="python of a venv with graspnetAPI + open3d: also record the demo's collision filter and NMS")
+    ap.add_argument("--post-only", action="store_true", help="with --gn: only the post-processing, on the "
+                    "recorded frame 0")
     ap.add_argument("--out", type=Path, default=ROOT / "tests" / "fixtures")
     ap.add_argument("--points", default="20000,8192", help="input points of the two frames")
     ap.add_argument("--keep", type=int, default=64, help="seeds recorded per stage")
@@ -331,8 +376,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
     points = [int(p) for p in args.points.split(",")]
-    if args.gn:
+    if args.gn and not args.post_only:
         record("gn", args.gn, args.out / "gn", points, args.keep, args.seed)
+    if args.gn and args.graspnetapi_python:
+        record_postprocess(args.gn, args.graspnetapi_python, args.out / "gn")
     if args.sbg:
         record("sbg", args.sbg, args.out / "sbg", points, args.keep, args.seed)
     return 0

@@ -159,3 +159,17 @@ def test_eval_and_bench_end_to_end(gn_cache, tmp_path, capsys):
                      "--orders", "detector", "--workers", "1", "--max-candidates", "50",
                      "--out", str(tmp_path / "run"), "--json", str(tmp_path / "b.json"), "--quiet"]) == 0
     assert (tmp_path / "b.json").exists()
+
+
+def test_demo_post_processing_matches_upstream():
+    """collision_detector.py + graspnetAPI's nms() / sort_by_score() on frame 0's grasps (recorded in their venv)."""
+    rec, post = np.load(FIX / "frame0.npz"), np.load(FIX / "postprocess.npz")
+    arr = rec["grasps"].astype(np.float64)
+    mask = U.collision_mask(rec["point_clouds"].astype(np.float64), arr)
+    assert np.array_equal(mask, post["collision"]) and 0 < mask.sum() < len(mask)
+    for kept_arr, want in ((arr[~mask], post["kept"]), (arr, post["nms_all"])):
+        ours = U.candidates_from_grasp_array(kept_arr, 1024).to_graspnet_array()
+        assert ours.shape == want.shape and len(want) > 0
+        want = want.copy()
+        want[:, 1] = np.minimum(want[:, 1], 0.085)  # our widths are the 2F-85's
+        assert np.abs(ours - want).max() <= 1e-6

@@ -111,3 +111,17 @@ def test_random_state_dict_is_seeded_and_scaled():
     assert all(torch.equal(s1[k], s2[k]) for k in layout) and not torch.equal(s1["a.conv.weight"], s3["a.conv.weight"])
     assert {k: tuple(v.shape) for k, v in s1.items()} == layout
     assert (s1["a.bn.running_var"] >= 0.5).all() and s1["a.bn.num_batches_tracked"].dtype == torch.int64
+
+
+def test_collision_mask_counts_points_in_the_fingers_not_between_them():
+    # one grasp at the origin, approach +x, width 4 cm, depth 2 cm: fingers at |y| in (2, 3) cm, x in (-4, 2) cm
+    g = _row(1.0, 0.04, [0.0, 0.0, 0.0])[None]
+    between = np.array([[0.0, 0.0, 0.0], [0.01, 0.005, 0.0]])
+    in_finger = np.array([[0.0, 0.025, 0.0]])
+    assert not U.collision_mask(between, g)[0]
+    assert U.collision_mask(np.vstack([between, in_finger]), g)[0]  # 1 point / 96 voxels of parts > 0.01
+    behind = np.array([[-0.08, 0.0, 0.0]])  # on the approach path (5 cm behind the 1 cm bottom)
+    assert U.collision_mask(behind, g)[0] and not U.collision_mask(behind, g, approach_dist=0.01)[0]
+    assert len(U.collision_mask(between, np.zeros((0, 17)))) == 0
+    with pytest.raises(ConfigError, match="collision_thresh"):
+        U.UpstreamDetector(collision_thresh=-1)

@@ -37,8 +37,10 @@ network lives here, shared:
   shapes match, else one :class:`CheckpointError` listing the first
   offenders. Never ``strict=False``.
 
-Not applied: the demo's optional ``ModelFreeCollisionDetector`` (voxel-based
-collision pre-filter); grare-sim's executor and labellers judge collisions.
+* **Collision filter, as the demo** (:func:`collision_mask`): before NMS,
+  upstream's ``ModelFreeCollisionDetector`` (collision_detector.py) on the
+  whole crop cloud voxelised at 1 cm, approach distance 5 cm, threshold
+  0.01 (demo.py defaults); ``collision_thresh=0`` turns it off.
 """
 
 from __future__ import annotations
@@ -52,6 +54,7 @@ import numpy as np
 
 from .. import gripper as G
 from ..errors import CheckpointError, ConfigError, DetectorError
+from ..labels.graspnet import voxel_down_sample
 from ..labels.metrics import grasp_nms
 from ..paths import cache_dir
 from ..types import GRASPNET_COLUMNS, GraspCandidates, RGBDFrame
@@ -60,6 +63,13 @@ from .antipodal import depth_hash, workspace_mask
 #: graspnetAPI GraspGroup.nms() defaults (translation_thresh=0.03, rotation_thresh=30 deg).
 NMS_TRANS = 0.03
 NMS_ROT_DEG = 30.0
+#: demo.py --collision_thresh / --voxel_size and its detect(approach_dist=0.05).
+COLLISION_THRESH = 0.01
+COLLISION_VOXEL = 0.01
+APPROACH_DIST = 0.05
+#: ModelFreeCollisionDetector's fixed finger (collision_detector.py) [m].
+FINGER_WIDTH = 0.01
+FINGER_LENGTH = 0.06
 #: Most candidates a detector may return (GN/SBG decode 1024 seeds per frame).
 MAX_CANDIDATES_LIMIT = 1024
 #: Fewer valid points than this in the crop: no candidates (the network needs a scene).
@@ -306,6 +316,49 @@ def candidates_from_grasp_array(arr: np.ndarray, max_candidates: int = MAX_CANDI
     return out
 
 
+def collision_mask(scene_points: np.ndarray, arr: np.ndarray, voxel_size: float = COLLISION_VOXEL,
+                   approach_dist: float = APPROACH_DIST, collision_thresh: float = COLLISION_THRESH,
+                   chunk: int = 64) -> np.ndarray:
+    """(K,) True where a GraspGroup row collides with the scene, as ModelFreeCollisionDetector.detect.
+
+    The scene is voxelised as open3d does; in each grasp's frame the points
+    in the two fingers (x in (depth - 0.06, depth), 1 cm beyond each jaw), the
+    bottom (1 cm behind the fingers) and the approach path (``approach_dist``
+    behind that), all within the grasp height, are counted; a collision is a
+    count above ``collision_thresh`` times the volume of those parts in voxels.
+    """
+    arr = np.asarray(arr)
+    k = len(arr)
+    out = np.zeros(k, dtype=bool)
+    if k == 0:
+        return out
+    pts = voxel_down_sample(scene_points, voxel_size)
+    approach_dist = max(approach_dist, FINGER_WIDTH)
+    fl, fw = FINGER_LENGTH, FINGER_WIDTH
+    for s in range(0, k, chunk):
+        a = arr[s:s + chunk]
+        T, R = a[:, 13:16], a[:, 4:13].reshape(-1, 3, 3)
+        h, d, w = a[:, 2:3], a[:, 3:4], a[:, 1:2]
+        t = np.matmul(pts[None, :, :] - T[:, None, :], R)
+        x, y, z = t[:, :, 0], t[:, :, 1], t[:, :, 2]
+        m1 = (z > -h / 2) & (z < h / 2)
+        m2 = (x > d - fl) & (x < d)
+        m3 = y > -(w / 2 + fw)
+        m4 = y < -w / 2
+        m5 = y < (w / 2 + fw)
+        m6 = y > w / 2
+        m7 = (x <= d - fl) & (x > d - fl - fw)
+        m8 = (x <= d - fl - fw) & (x > d - fl - fw - approach_dist)
+        hit = (m1 & m2 & m3 & m4) | (m1 & m2 & m5 & m6) | (m1 & m3 & m5 & m7) | (m1 & m3 & m5 & m8)
+        v3 = voxel_size ** 3
+        lr = h * fl * fw / v3
+        bottom = h * (w + 2 * fw) * fw / v3
+        shifting = h * (w + 2 * fw) * approach_dist / v3
+        volume = (lr * 2 + bottom + shifting).reshape(-1)
+        out[s:s + chunk] = hit.sum(axis=1) / (volume + 1e-6) > collision_thresh
+    return out
+
+
 # --------------------------------------------------------------------------
 # detector base
 # --------------------------------------------------------------------------
@@ -319,6 +372,8 @@ class UpstreamDetector:
         seed: base seed of the per-frame point draw.
         max_candidates: most candidates returned after NMS (1..1024).
         nms: apply graspnetAPI's NMS as the demo does.
+        collision_thresh: the demo's model-free collision filter threshold
+            (0.01); 0 turns the filter off.
         min_range, max_range: camera-range window of the input cloud [m].
     """
 
@@ -326,7 +381,7 @@ class UpstreamDetector:
     num_points = 20000
 
     def __init__(self, seed: int = 0, max_candidates: int = 300, *, nms: bool = True,
-                 min_range: float = 0.1, max_range: float = 1.5):
+                 collision_thresh: float = COLLISION_THRESH, min_range: float = 0.1, max_range: float = 1.5):
         if not (1 <= int(max_candidates) <= MAX_CANDIDATES_LIMIT):
             raise ConfigError(f"max_candidates must be in [1, {MAX_CANDIDATES_LIMIT}], got {max_candidates!r}")
         if not (0.0 <= float(min_range) < float(max_range)):
@@ -334,6 +389,9 @@ class UpstreamDetector:
         self.seed = int(seed)
         self.max_candidates = int(max_candidates)
         self.nms = bool(nms)
+        if not (np.isfinite(float(collision_thresh)) and float(collision_thresh) >= 0.0):
+            raise ConfigError(f"collision_thresh must be a number >= 0 (0 = off), got {collision_thresh!r}")
+        self.collision_thresh = float(collision_thresh)
         self.min_range = float(min_range)
         self.max_range = float(max_range)
 
@@ -346,8 +404,11 @@ class UpstreamDetector:
 
     def detect(self, frame: RGBDFrame) -> GraspCandidates:
         """Candidates in the camera frame, in NMS / score order (detector rank 0 first)."""
-        pts = upstream_cloud(frame, sampling_rng(self.seed, frame), self.num_points,
-                             min_range=self.min_range, max_range=self.max_range)
-        if pts is None:
+        crop = crop_cloud(frame, self.min_range, self.max_range)
+        if len(crop) < MIN_POINTS:
             return GraspCandidates.empty()
-        return candidates_from_grasp_array(self.predict(pts), self.max_candidates, nms=self.nms)
+        pts = sample_points(crop, self.num_points, sampling_rng(self.seed, frame)).astype(np.float32)
+        arr = self.predict(pts)
+        if self.collision_thresh > 0 and len(arr):
+            arr = arr[~collision_mask(crop, arr, collision_thresh=self.collision_thresh)]
+        return candidates_from_grasp_array(arr, self.max_candidates, nms=self.nms)
