@@ -79,6 +79,10 @@ class GraspProbe:
         mj.mj_resetData(self.model, self.data)
         mj.mj_setState(self.model, self.data, self._state, self._spec)
         mj.mj_forward(self.model, self.data)
+        # the executor's clock too: its timeouts and stall timer compare differences of this running sum,
+        # whose rounding would otherwise depend on how many grasps ran before
+        self.loop.executor.sim_time = 0.0
+        self.loop.executor.steps = 0
 
     def state(self) -> np.ndarray:
         """The current integration state (for bit-for-bit comparisons)."""
@@ -300,14 +304,15 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
     src = lambda sub: [os.path.join(pkg, sub, n) for n in os.listdir(os.path.join(pkg, sub)) if n.endswith(".py")]  # noqa: E731
     from grare_sim.bench import physics_fingerprint
 
-    # the detector's module, the labels, the cell, the executor and the loop's grasp code may change between a
-    # run and its resume: a resume over other code is refused
+    # the detector's module, the labels, the cell, the executor, the loop's grasp code and this module may
+    # change between a run and its resume: a resume over other code is refused
     return {"kind": "config", "detector": detector, "seed": int(seed), "top_k": int(top_k),
             "per_frame": int(per_frame), "hold_s": HOLD_SECONDS, "checkpoint": os.path.basename(str(ck)),
             "checkpoint_hash": digest([ck]),
             "detector_source": digest([detector_file]) if detector_file else None,
             "labels_source": digest(src("labels")),
-            "physics_source": physics_fingerprint() + "-" + digest([os.path.join(pkg, "episode.py")]),
+            "physics_source": physics_fingerprint() + "-" + digest([os.path.join(pkg, "episode.py"),
+                                                                   os.path.join(pkg, "probe.py")]),
             "version": grare_sim.__version__}
 
 

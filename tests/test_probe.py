@@ -45,6 +45,9 @@ def test_the_same_grasp_probed_twice_gives_the_same_outcome_bit_for_bit(smoke_pr
     second = probe.run(*a)
     assert second == first
     assert np.array_equal(probe.state(), end_first)
+    # however long the executor has run before (its clock's rounding)
+    probe.loop.executor.sim_time = 1234.5678
+    assert probe.run(*a) == first and np.array_equal(probe.state(), end_first)
     probe.restore()
     assert np.array_equal(probe.state(), start)
     assert first["sim_s"] > 2.0  # the lift and the 2 s hold ran in physics
