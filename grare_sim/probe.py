@@ -19,7 +19,8 @@ Sample of a frame (seeded, "census + stratified"):
   Horvitz-Thompson estimates for all of the frame's candidates, not for the biased census.
 
 Results are one JSON line per probed grasp keyed by (suite, frame, candidate), after one config
-line and one line per frame (its orders' rankings); a killed run resumes where it stopped and
+line and one line per frame (its orders' rankings, the sample's weights and the sampled grasps'
+world poses, which a resume executes as recorded); a killed run resumes where it stopped and
 prints the same table.
 """
 
@@ -381,10 +382,18 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                                    or frame_recs[0]["weights"] != {str(r): w for r, w in sorted(weights.items())}):
                     raise ConfigError(f"{out}: {suite} frame {fi} now ranks or samples other candidates than it "
                                       f"recorded (the frame, detector or orders changed); use another --out")
+                T = lf.frame.T_world_cam
+                tcps = cands.tcp_positions() @ T[:3, :3].T + T[:3, 3]
+                # the sampled grasps in the world, as executed: a resume probes these recorded numbers (the
+                # detector's last bits may differ between processes; contact dynamics would amplify them)
+                poses = {str(r): [*(T[:3, :3] @ cands.rotations[r]).ravel().tolist(), *tcps[r].tolist(),
+                                  float(cands.widths[r])] for r in sorted(weights)}
+                if frame_recs:
+                    poses = frame_recs[0].get("poses", poses)
                 if (suite, fi) not in framed:
                     rec = {"kind": "frame", "suite": suite, "frame": fi, "scene": index, "view": view,
                            "difficulty": lf.difficulty, "candidates": n, "ranked": ranked,
-                           "weights": {str(r): w for r, w in sorted(weights.items())}}
+                           "weights": {str(r): w for r, w in sorted(weights.items())}, "poses": poses}
                     _append(f, rec)
                     records.append(rec)
                     framed.add((suite, fi))
@@ -392,11 +401,10 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                     if probe is not None:
                         probe.close()
                     probe, probe_key = GraspProbe(src._scene), (suite, index)
-                T = lf.frame.T_world_cam
-                tcps = cands.tcp_positions() @ T[:3, :3].T + T[:3, 3]
                 for r in [r for r in sorted(weights) if (suite, fi, r) not in done]:
+                    pose = np.asarray(json.loads(json.dumps(poses[str(r)])), dtype=np.float64)  # as recorded
                     c0, w0 = time.process_time(), time.perf_counter()
-                    res = probe.run(T[:3, :3] @ cands.rotations[r], tcps[r], float(cands.widths[r]))
+                    res = probe.run(pose[:9].reshape(3, 3), pose[9:12], float(pose[12]))
                     rec = dict(res, kind="grasp", suite=suite, frame=fi, candidate=int(r), weight=weights[r],
                                labels={"graspnet": _label_dict(gn, r), "pad": _label_dict(pad, r)},
                                cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - w0)
