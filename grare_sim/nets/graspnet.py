@@ -208,19 +208,38 @@ class ApproachNet(nn.Module):
         return end_points
 
 
-def cylinder_group(pointcloud, seed_xyz, vp_rot, radius, hmin, hmax_list, nsample):
-    """(B, 3, S, D, nsample) rotated local xyz of the cylinder crops at each depth (CylinderQueryAndGroup)."""
-    idxs = P.cylinder_query(radius, hmin, list(hmax_list), nsample, pointcloud, seed_xyz, vp_rot)
-    xyz_t = pointcloud.transpose(1, 2).contiguous()
-    out = []
-    for idx in idxs:
-        g = P.group_points(xyz_t, idx) - seed_xyz.transpose(1, 2).unsqueeze(-1)  # (B, 3, S, ns)
-        g = torch.matmul(g.permute(0, 2, 3, 1).contiguous(), vp_rot)  # rows p^T R: the approach frame
-        out.append(g.permute(0, 3, 1, 2).contiguous())
-    return torch.stack(out, dim=3)
+def crop_max_features(mlp: nn.Module, pointcloud, seed_xyz, vp_rot, idxs) -> torch.Tensor:
+    """(B, C, S, D) max-pooled MLP features of each seed's crops, each distinct point through the MLP once.
+
+    Equal to upstream's group -> MLP over (S * D, nsample) -> max-pool: the
+    MLP is pointwise and a point's rotated local xyz is the same in every
+    depth crop of a seed (the crops share the cylinder axis), so each
+    distinct (seed, point) is computed once (about 100 of the 256 slots) and
+    every crop takes the max over its members; repeated slots (the padding)
+    do not change a max.
+    """
+    B, S, ns = idxs[0].shape
+    D = len(idxs)
+    slots = torch.stack(idxs, dim=2).reshape(B, S, D * ns)
+    srt, perm = slots.sort(dim=2)
+    first = torch.ones_like(srt, dtype=torch.bool)
+    first[..., 1:] = srt[..., 1:] != srt[..., :-1]
+    bi, si, ki = torch.nonzero(first, as_tuple=True)  # distinct (b, s, point), row-major
+    pi = srt[bi, si, ki]
+    local = (pointcloud[bi, pi] - seed_xyz[bi, si]).unsqueeze(1)  # (P, 1, 3)
+    local = torch.matmul(local, vp_rot[bi, si]).squeeze(1)  # rows p^T R: the approach frame
+    feats = mlp(local.t().contiguous()[None, :, :, None])[0, :, :, 0].t().contiguous()  # (P, C): rows gather fast
+    counts = first.sum(dim=2).reshape(-1)
+    offset = (torch.cumsum(counts, 0) - counts).reshape(B, S, 1)
+    uid_sorted = torch.cumsum(first, dim=2) - 1 + offset
+    uid = torch.empty_like(uid_sorted).scatter_(2, perm, uid_sorted).reshape(B, S, D, ns)
+    out = [feats[uid[:, :, d].reshape(-1)].reshape(B, S, ns, -1).amax(dim=2) for d in range(D)]
+    return torch.stack(out, dim=3).permute(0, 2, 1, 3).contiguous()  # (B, C, S, D)
 
 
 class CloudCrop(nn.Module):
+    """Cylinder crops at each depth (CylinderQueryAndGroup, rotated local xyz), shared MLP, max-pool."""
+
     def __init__(self, nsample: int = 64, radius: float = CYLINDER_RADIUS, hmin: float = HMIN,
                  hmax_list=HMAX_LIST, widths=(3, 64, 128, 256)):
         super().__init__()
@@ -228,12 +247,9 @@ class CloudCrop(nn.Module):
         self.mlps = SharedMLP(widths)
 
     def forward(self, seed_xyz, pointcloud, vp_rot):
-        B, S = seed_xyz.shape[:2]
-        D = len(self.hmax_list)
-        g = cylinder_group(pointcloud, seed_xyz, vp_rot, self.radius, self.hmin, self.hmax_list, self.nsample)
-        f = self.mlps(g.view(B, -1, S * D, self.nsample))
-        f = F.max_pool2d(f, kernel_size=[1, f.size(3)])
-        return f.view(B, -1, S, D)
+        idxs = P.cylinder_query(self.radius, self.hmin, list(self.hmax_list), self.nsample, pointcloud, seed_xyz,
+                                vp_rot)
+        return crop_max_features(self.mlps, pointcloud, seed_xyz, vp_rot, idxs)
 
 
 class _Head(nn.Module):
