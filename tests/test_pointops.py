@@ -144,3 +144,14 @@ def test_three_nn_interpolate_and_grouping():
 @pytest.mark.parametrize("n,expected", [(1, 1), (3, 2), (512, 512), (20000, 512), (300, 256)])
 def test_block_size(n, expected):
     assert P._block_size(n) == expected
+
+
+def test_cylinder_query_over_several_radii_equals_one_radius_at_a_time():
+    g = np.random.default_rng(8)
+    pts = torch.from_numpy(_cloud(600, 9, 0.05))[None]
+    centres = pts[:, :40].contiguous()
+    rot = torch.from_numpy(np.stack([_rot(g) for _ in range(40)]))[None]
+    many = P.cylinder_query([0.01, 0.03], -0.02, [0.01, 0.04], 16, pts, centres, rot)
+    for r, per_r in zip([0.01, 0.03], many):
+        for h, got in zip([0.01, 0.04], per_r):
+            assert torch.equal(got, P.cylinder_query(r, -0.02, h, 16, pts, centres, rot))

@@ -28,8 +28,10 @@ import torch
 
 #: pointnet2 cuda_utils.h TOTAL_THREADS: the largest FPS block.
 _TOTAL_THREADS = 512
-#: Query-by-point work per chunk (queries x points), bounds the temporaries.
-_CHUNK = 1 << 22
+
+
+#: Centres per query group (see _local_chunks); smaller groups test fewer far points.
+CHUNK_CENTRES = 32
 
 
 def _block_size(n: int) -> int:
@@ -99,66 +101,113 @@ def _first_hits(mask: torch.Tensor, nsample: int) -> torch.Tensor:
     return torch.where(slot[None, :] < total[:, None], out, out[:, :1])
 
 
-def _chunks(m: int, n: int):
-    step = max(1, _CHUNK // max(n, 1))
-    for s in range(0, m, step):
-        yield s, min(m, s + step)
+def _mapped(cand: torch.Tensor, local: torch.Tensor, hit: torch.Tensor) -> torch.Tensor:
+    """Candidate-local first hits -> point indices; rows without a hit stay 0 (the kernel's zeros)."""
+    return torch.where(hit.any(dim=1, keepdim=True), cand[local], torch.zeros_like(local))
+
+
+def _spread(v: torch.Tensor) -> torch.Tensor:
+    """Bits of a 10-bit integer spread three apart (for a Morton code)."""
+    v = v & 0x3FF
+    v = (v | (v << 16)) & 0x30000FF
+    v = (v | (v << 8)) & 0x300F00F
+    v = (v | (v << 4)) & 0x30C30C3
+    return (v | (v << 2)) & 0x9249249
+
+
+def _local_chunks(centres: torch.Tensor, points: torch.Tensor, reach: float, size: int = CHUNK_CENTRES):
+    """Spatially compact groups of centres and, per group, the points that can be within ``reach``.
+
+    Centres are visited in Morton order of a ``reach`` grid, ``size`` at a
+    time; a group's candidates are the points inside its bounding box grown
+    by ``reach`` (+ a 1e-4 m guard against rounding), in index order, so the
+    first hits among them are the first hits among all points.
+
+    Yields:
+        (centre indices (Q,), candidate point indices (W,)).
+    """
+    m = centres.shape[0]
+    if m == 0:
+        return
+    lo = centres.min(dim=0).values
+    cell = torch.clamp(((centres - lo) / max(reach, 1e-6)).floor().long(), 0, 1023)
+    code = (_spread(cell[:, 0]) << 2) | (_spread(cell[:, 1]) << 1) | _spread(cell[:, 2])
+    order = torch.argsort(code, stable=True)
+    grow = reach + 1e-4
+    for s in range(0, m, size):
+        sel = order[s:s + size]
+        c = centres[sel]
+        bmin = c.min(dim=0).values - grow
+        bmax = c.max(dim=0).values + grow
+        inside = ((points >= bmin) & (points <= bmax)).all(dim=1)
+        yield sel, torch.nonzero(inside, as_tuple=True)[0]
 
 
 def ball_query(radius: float, nsample: int, xyz: torch.Tensor, new_xyz: torch.Tensor) -> torch.Tensor:
     """(B, M, nsample) indices of points of ``xyz`` (B, N, 3) with ``d^2 < radius^2`` from each centre."""
     B, m, _ = new_xyz.shape
-    n = xyz.shape[1]
     r2 = torch.tensor(radius, dtype=torch.float32) * torch.tensor(radius, dtype=torch.float32)
     out = torch.zeros(B, m, nsample, dtype=torch.int64, device=xyz.device)
     for b in range(B):
-        px, py, pz = (xyz[b, :, i][None, :] for i in range(3))
-        for s, e in _chunks(m, n):
-            c = new_xyz[b, s:e]
-            dx = c[:, :1] - px
-            dy = c[:, 1:2] - py
-            dz = c[:, 2:3] - pz
+        for sel, cand in _local_chunks(new_xyz[b], xyz[b], float(radius)):
+            if len(cand) == 0:
+                continue
+            c = new_xyz[b, sel]
+            p = xyz[b, cand]
+            dx = c[:, :1] - p[None, :, 0]
+            dy = c[:, 1:2] - p[None, :, 1]
+            dz = c[:, 2:3] - p[None, :, 2]
             d2 = ((dx * dx) + (dy * dy)) + (dz * dz)
-            out[b, s:e] = _first_hits(d2 < r2, nsample)
+            out[b, sel] = _mapped(cand, _first_hits(d2 < r2, nsample), d2 < r2)
     return out
 
 
-def cylinder_query(radius: float, hmin: float, hmax, nsample: int, xyz: torch.Tensor, new_xyz: torch.Tensor,
+def cylinder_query(radius, hmin: float, hmax, nsample: int, xyz: torch.Tensor, new_xyz: torch.Tensor,
                    rot: torch.Tensor):
     """Indices of points in each oriented cylinder: ``y'^2 + z'^2 < r^2`` and ``hmin < x' < hmax``.
 
     ``p' = R^T (p - c)`` with ``R = rot`` (B, M, 3, 3) (cylinder to camera frame).
-    ``hmax`` may be a list: one query per height sharing the rotated
-    coordinates (GraspNet's four crop depths); then a list of results.
+    ``hmax`` may be a list (GraspNet's four crop depths) and ``radius`` too
+    (SBG's four crop radii): the queries share the rotated coordinates.
 
     Returns:
-        (B, M, nsample) int64, or a list of them when ``hmax`` is a list.
+        (B, M, nsample) int64; a list over ``hmax`` when it is a list; a list
+        over ``radius`` (of those) when it is a list.
     """
-    many = isinstance(hmax, (list, tuple))
-    hmaxs = list(hmax) if many else [hmax]
+    many_h = isinstance(hmax, (list, tuple))
+    many_r = isinstance(radius, (list, tuple))
+    hmaxs = list(hmax) if many_h else [hmax]
+    radii = list(radius) if many_r else [radius]
     B, m, _ = new_xyz.shape
-    n = xyz.shape[1]
     f32 = lambda v: torch.tensor(v, dtype=torch.float32)  # noqa: E731  (the kernel's float arguments)
-    r2 = f32(radius) * f32(radius)
+    r2s = [f32(r) * f32(r) for r in radii]
     lo = f32(hmin)
     his = [f32(h) for h in hmaxs]
-    outs = [torch.zeros(B, m, nsample, dtype=torch.int64, device=xyz.device) for _ in hmaxs]
+    reach = math.sqrt(max(radii) ** 2 + max([hmin ** 2] + [h ** 2 for h in hmaxs]))  # bounding ball of every cylinder
+    outs = [[torch.zeros(B, m, nsample, dtype=torch.int64, device=xyz.device) for _ in hmaxs] for _ in radii]
     R = rot.reshape(B, m, 9)
     for b in range(B):
-        px, py, pz = (xyz[b, :, i][None, :] for i in range(3))
-        for s, e in _chunks(m, n):
-            c = new_xyz[b, s:e]
-            r = R[b, s:e]
-            x = px - c[:, :1]
-            y = py - c[:, 1:2]
-            z = pz - c[:, 2:3]
+        for sel, cand in _local_chunks(new_xyz[b], xyz[b], reach):
+            if len(cand) == 0:
+                continue
+            c = new_xyz[b, sel]
+            r = R[b, sel]
+            p = xyz[b, cand]
+            x = p[None, :, 0] - c[:, :1]
+            y = p[None, :, 1] - c[:, 1:2]
+            z = p[None, :, 2] - c[:, 2:3]
             x_rot = (r[:, 0:1] * x + r[:, 3:4] * y) + r[:, 6:7] * z
             y_rot = (r[:, 1:2] * x + r[:, 4:5] * y) + r[:, 7:8] * z
             z_rot = (r[:, 2:3] * x + r[:, 5:6] * y) + r[:, 8:9] * z
-            base = ((y_rot * y_rot) + (z_rot * z_rot) < r2) & (x_rot > lo)
-            for out, hi in zip(outs, his):
-                out[b, s:e] = _first_hits(base & (x_rot < hi), nsample)
-    return outs if many else outs[0]
+            d2 = (y_rot * y_rot) + (z_rot * z_rot)
+            above = x_rot > lo
+            for per_r, r2 in zip(outs, r2s):
+                base = (d2 < r2) & above
+                for out, hi in zip(per_r, his):
+                    hit = base & (x_rot < hi)
+                    out[b, sel] = _mapped(cand, _first_hits(hit, nsample), hit)
+    res = [per_r if many_h else per_r[0] for per_r in outs]
+    return res if many_r else res[0]
 
 
 def three_nn(unknown: torch.Tensor, known: torch.Tensor):

@@ -27,8 +27,9 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from . import pointops as P
 from .graspnet import (GRASP_MAX_TOLERANCE, GRASP_MAX_WIDTH, HMAX_LIST, HMIN, NUM_ANGLE, ApproachNet, CloudCrop,
-                       OperationNet, SAModule, ToleranceNet, viewpoint_to_matrix)
+                       OperationNet, SAModule, ToleranceNet, crop_max_features, viewpoint_to_matrix)
 
 #: test.py: GraspNet_MSCQ(cylinder_radius=0.08); crops at 0.25, 0.5, 0.75 and 1 times it.
 CYLINDER_RADIUS = 0.08
@@ -120,7 +121,10 @@ class _Stage2(nn.Module):
 
     def forward(self, end_points: dict) -> dict:
         xyz, seeds, rot = end_points["input_xyz"], end_points["fp2_xyz"], end_points["grasp_top_view_rot"]
-        crops = [getattr(self, f"crop{i}")(seeds, xyz, rot) for i in range(1, len(CROP_SCALES) + 1)]
+        mods = [getattr(self, f"crop{i}") for i in range(1, len(CROP_SCALES) + 1)]
+        # one cylinder pass for the four radii (shared rotated coordinates), then each crop's features
+        idxs = P.cylinder_query([m.radius for m in mods], HMIN, list(HMAX_LIST), mods[0].nsample, xyz, seeds, rot)
+        crops = [crop_max_features(m.mlps, xyz, seeds, rot, ix) for m, ix in zip(mods, idxs)]
         B, _, S, D = crops[0].shape
         end_points["crop_features"] = crops
         fused = self.fuse_multi_scale(torch.cat(crops, dim=1).view(B, -1, S * D)).view(B, -1, S, D)
