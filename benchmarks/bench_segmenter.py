@@ -15,6 +15,14 @@ anyway; wall and CPU time (process time: on a shared machine wall time also
 counts other jobs' load).
 
     python3 benchmarks/bench_segmenter.py --frames 20
+
+``--bin-check`` also measures the stopping rule's test
+(:func:`grare_sim.perception.bin_contents.observed_objects`): views of an
+empty tray that see an object (false "not empty"; jittered observation poses,
+fresh depth noise each), and one-object trays, one per cached YCB object,
+where it sees none (false "empty").
+
+    python3 benchmarks/bench_segmenter.py --frames 0 --bin-check
 """
 
 from __future__ import annotations
@@ -115,32 +123,100 @@ def run_split(suite, frames, seed, repeats, cfg):
             "cpu_p90_ms": ms(cpus, 90), "truth_med_ms": ms(truth_walls, 50)}
 
 
+def _tray(object_ids, seed=0):
+    """(scene, data, camera) of a tray holding ``object_ids`` at the observation pose."""
+    from grare_sim.sim import cell as cellmod
+    from grare_sim.sim import robot
+    from grare_sim.sim.camera import DepthNoise, WristCamera
+    from grare_sim.sim.scene import build_scene
+    from grare_sim.sim.suites import SceneRecipe
+
+    scene = build_scene(SceneRecipe(suite="smoke", index=1, seed=seed, difficulty="easy", mode="packed",
+                                    split="seen", object_ids=tuple(object_ids)))
+    cam = WristCamera(scene.model, robot.CAMERA, scene.geom_to_object, noise=DepthNoise(),
+                      workspace=cellmod.grasp_workspace())
+    return scene, scene.make_data(), cam
+
+
+def bin_check(views: int) -> dict:
+    """False 'not empty' over ``views`` empty-tray views; false 'empty' over one-object trays."""
+    import mujoco
+
+    from grare_sim.frames import VIEW_JITTER
+    from grare_sim.paths import cache_dir
+    from grare_sim.perception.bin_contents import observed_objects
+    from grare_sim.sim import robot
+
+    scene, data, cam = _tray(["ycb/025_mug"])
+    m = scene.model
+    seen_empty, cpus = 0, []
+    try:
+        for v in range(views):
+            rng = np.random.default_rng([v, 23])
+            data.qpos[:] = scene.qpos0
+            adr = m.jnt_qposadr[m.body_jntadr[scene.body_ids[0]]]
+            data.qpos[adr:adr + 3] = [2.0, 2.0, 0.5]  # the mug far off the cell: an empty tray
+            q = robot.OBSERVE_Q + (rng.uniform(-1, 1, 6) * VIEW_JITTER if v else 0.0)
+            for j, qj in zip(robot.ARM_JOINTS, q):
+                data.qpos[m.joint(j).qposadr[0]] = qj
+            mujoco.mj_forward(m, data)
+            frame = dataclasses.replace(cam.render(data, rng=rng), segmentation=None)
+            c0 = time.process_time()
+            seen_empty += bool(observed_objects(frame))
+            cpus.append(time.process_time() - c0)
+    finally:
+        cam.close()
+    ids = sorted("ycb/" + p.name[len("ycb__"):] for p in (cache_dir() / "objects").glob("ycb__*"))
+    missed = []
+    for oid in ids:
+        scene, data, cam = _tray([oid])
+        try:
+            frame = dataclasses.replace(cam.render(data, rng=np.random.default_rng(0)), segmentation=None)
+        finally:
+            cam.close()
+        if not observed_objects(frame):
+            missed.append(oid)
+    return {"views": views, "seen_in_empty": seen_empty, "cpu_med_ms": 1000.0 * float(np.median(cpus)),
+            "objects": len(ids), "missed": missed}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--suites", default="test-seen,test-similar,test-novel")
     ap.add_argument("--frames", type=int, default=20, help="frames per split")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3, help="timed assign calls per frame (best of)")
+    ap.add_argument("--bin-check", action="store_true", help="also measure observed_objects (the stopping "
+                    "rule's test) on empty and one-object trays")
+    ap.add_argument("--empty-views", type=int, default=40, help="empty-tray views of --bin-check")
     ap.add_argument("--max-cpu-ms", type=float, default=None,
                     help="exit 1 if a split's median CPU time per frame exceeds this (the budget: 20)")
     args = ap.parse_args(argv)
-    if args.frames < 1 or args.repeats < 1:
-        print("bench_segmenter: --frames and --repeats must be at least 1", file=sys.stderr)
+    if args.frames < 0 or args.repeats < 1 or args.empty_views < 1:
+        print("bench_segmenter: --frames must be at least 0, --repeats and --empty-views at least 1",
+              file=sys.stderr)
         return 2
     cfg = GraReConfig()
     load0 = os.getloadavg()[0]
-    rows = [run_split(s.strip(), args.frames, args.seed, args.repeats, cfg) for s in args.suites.split(",") if s.strip()]
-    hdr = (f"{'split':<13}{'frames':>7}{'prompts':>8}{'scored':>7}{'no mask':>8}{'mIoU':>7}{'IoU>=.5':>8}"
-           f"{'wall med':>9}{'p90':>7}{'cpu med':>8}{'p90':>7}{'truth':>7}")
-    print(f"own segmenter vs ground truth; antipodal prompts; depth noise on; seed {args.seed}; "
-          f"times [ms] per frame, whole candidate set, best of {args.repeats}")
-    print(hdr)
-    for r in rows:
-        print(f"{r['suite']:<13}{r['frames']:>7}{r['prompts']:>8}{r['scored']:>7}{r['no_mask']:>8}"
-              f"{r['mIoU']:>7.3f}{r['iou50']:>8.1%}{r['wall_med_ms']:>9.1f}{r['wall_p90_ms']:>7.1f}"
-              f"{r['cpu_med_ms']:>8.1f}{r['cpu_p90_ms']:>7.1f}{r['truth_med_ms']:>7.1f}")
-    print(f"(scored = prompts with a reference object; 'truth' = the ground-truth provider's wall time; "
-          f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    rows = [run_split(s.strip(), args.frames, args.seed, args.repeats, cfg) for s in args.suites.split(",")
+            if s.strip()] if args.frames else []
+    if rows:
+        hdr = (f"{'split':<13}{'frames':>7}{'prompts':>8}{'scored':>7}{'no mask':>8}{'mIoU':>7}{'IoU>=.5':>8}"
+               f"{'wall med':>9}{'p90':>7}{'cpu med':>8}{'p90':>7}{'truth':>7}")
+        print(f"own segmenter vs ground truth; antipodal prompts; depth noise on; seed {args.seed}; "
+              f"times [ms] per frame, whole candidate set, best of {args.repeats}")
+        print(hdr)
+        for r in rows:
+            print(f"{r['suite']:<13}{r['frames']:>7}{r['prompts']:>8}{r['scored']:>7}{r['no_mask']:>8}"
+                  f"{r['mIoU']:>7.3f}{r['iou50']:>8.1%}{r['wall_med_ms']:>9.1f}{r['wall_p90_ms']:>7.1f}"
+                  f"{r['cpu_med_ms']:>8.1f}{r['cpu_p90_ms']:>7.1f}{r['truth_med_ms']:>7.1f}")
+        print(f"(scored = prompts with a reference object; 'truth' = the ground-truth provider's wall time; "
+              f"load average {load0:.1f} -> {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+    if args.bin_check:
+        b = bin_check(args.empty_views)
+        print(f"observed_objects: {b['seen_in_empty']}/{b['views']} empty-tray views see an object (CPU median "
+              f"{b['cpu_med_ms']:.1f} ms); {len(b['missed'])}/{b['objects']} one-object trays (YCB) seen empty"
+              + (f": {', '.join(b['missed'])}" if b["missed"] else ""))
     if args.max_cpu_ms is not None and any(r["cpu_med_ms"] > args.max_cpu_ms for r in rows):
         print(f"FAIL: median CPU time per frame above {args.max_cpu_ms:g} ms")
         return 1
