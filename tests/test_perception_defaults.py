@@ -177,3 +177,38 @@ def test_min_pixels_drops_small_segments():
 
     with pytest.raises(ConfigError, match="depth image"):
         observed_objects(dataclasses.replace(frame, depth=frame.depth.reshape(-1)))
+
+
+@pytest.mark.parametrize("away", [True, False])
+def test_stopping_rule_on_the_observed_tray(away):
+    """The loop's rule fed by observed_objects: an observed empty tray twice ends the episode as
+    'bin empty'; a tray where the thin scissors are seen does not count as empty."""
+    from grare_sim.detectors import make_detector
+    from grare_sim.episode import Observation, PickLoop
+    from grare_sim.sim.scene import build_scene
+    from grare_sim.sim.suites import SceneRecipe
+    from grare_sim.types import GraspCandidates
+
+    scene = build_scene(SceneRecipe(suite="smoke", index=1, seed=0, difficulty="easy", mode="packed", split="seen",
+                                    object_ids=("ycb/037_scissors",)))
+    loop = PickLoop(scene, make_detector("antipodal"), seed=0, label=False)
+    try:
+        if away:
+            m = scene.model
+            adr = m.jnt_qposadr[m.body_jntadr[scene.body_ids[0]]]
+            loop.data.qpos[adr:adr + 3] = [2.0, 2.0, 0.5]
+            mujoco.mj_forward(m, loop.data)
+        for cycle in (1, 2):
+            frame = _blind(loop.camera.render(loop.data, rng=np.random.default_rng(cycle)))
+            seen = observed_objects(frame)
+            assert bool(seen) is not away
+            # no candidates: nothing is tried, only the rule decides how the episode goes on
+            rec = loop.attempt(Observation(frame, GraspCandidates.empty(), None, seen, {}), np.zeros(0))
+            assert rec.outcome == "no_candidate"
+            if not away:
+                break
+            assert loop.done is (cycle == 2)  # the paper's rule: two consecutive empty observations
+        assert loop.done
+        assert loop.end_reason == ("bin empty" if away else "no candidate remains")
+    finally:
+        loop.close()
