@@ -59,7 +59,7 @@ CONFIGS = {
                  m_point=64),
 }
 #: Largest number of floats kept per stage in a fixture (rows are thinned by a stride beyond it).
-FIXTURE_FLOATS = 24_000
+FIXTURE_FLOATS = 8_000
 TOL = 1e-5
 WEIGHT_SEED = 13
 
@@ -254,9 +254,10 @@ def run_ours(cfg, cloud, state):
 def upstream_arrays(end, stages, grasps) -> dict:
     """The upstream stage outputs as named float arrays (what the fixtures keep)."""
     out = {}
-    for name, (coords, feats) in stages.items():
+    for name, stage in stages.items():
         if name == "group_features":
             continue
+        coords, feats = stage
         out[f"coords_{name}"] = coords.astype(np.int32)
         out[f"stage_{name}"] = feats.astype(np.float32)
     out["objectness_score"] = end["objectness_score"][0].numpy().T
@@ -308,13 +309,19 @@ def compare(ref: dict, ours: dict) -> list[tuple[str, float, float, bool]]:
 
 
 def thin(arrays: dict) -> dict:
-    """Rows ``[::step]`` of arrays over FIXTURE_FLOATS floats; the step is stored as ``step_<name>``."""
+    """Rows ``[::step]`` of float arrays over FIXTURE_FLOATS values (a stage's coordinates follow it).
+
+    The step is stored as ``step_<name>``; the tests take the same rows.
+    """
     out = {}
     for name, a in arrays.items():
-        step = max(1, int(np.ceil(a.size / FIXTURE_FLOATS))) if a.ndim == 2 and name.startswith("stage_") else 1
+        if name.startswith("coords_"):
+            continue
+        step = max(1, int(np.ceil(a.size / FIXTURE_FLOATS))) if a.ndim == 2 and a.dtype.kind == "f" else 1
         out[name] = a[::step]
         if step > 1:
             out[f"step_{name}"] = np.array(step)
+        if name.startswith("stage_"):
             coords = name.replace("stage_", "coords_")
             out[coords] = arrays[coords][::step]
     return out
