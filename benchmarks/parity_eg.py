@@ -6,7 +6,7 @@ the same camera-frame cloud into both, every stage compared; ``--record``
 writes the upstream activations as test fixtures (``tests/fixtures/eg/``)
 that ``tests/test_eg.py`` compares against without MinkowskiEngine.
 
-Reference environment (once, about 20-40 minutes on 2 loaded cores):
+Reference environment (once; the build took 54 minutes here on 2 cores under a load average of ~16):
 
     apt-get install -y libopenblas-dev ninja-build          # Debian packages
     python3 -m venv /tmp/me-venv
@@ -14,9 +14,11 @@ Reference environment (once, about 20-40 minutes on 2 loaded cores):
     cd /tmp/me-build && /tmp/me-venv/bin/pip download --no-deps --no-binary :all: MinkowskiEngine==0.5.4
     tar xzf MinkowskiEngine-0.5.4.tar.gz && cd MinkowskiEngine-0.5.4
     MAX_JOBS=2 nice -n 10 /tmp/me-venv/bin/python setup.py install --cpu_only --blas=openblas
-    # then, in the installed package, `from collections import Sequence` -> `from collections.abc import Sequence`
-    sed -i 's/from collections import Sequence/from collections.abc import Sequence/' \\
-        /tmp/me-venv/lib/python3.11/site-packages/MinkowskiEngine-0.5.4-*.egg/MinkowskiEngine/*.py
+    # then, in the installed package, `Sequence` comes from collections.abc (five files; in
+    # MinkowskiKernelGenerator.py the line also imports namedtuple, which stays in collections):
+    cd /tmp/me-venv/lib/python3.11/site-packages/MinkowskiEngine-0.5.4-*.egg/MinkowskiEngine
+    sed -i 's/from collections import Sequence, namedtuple/from collections import namedtuple\\nfrom collections.abc import Sequence/; s/from collections import Sequence$/from collections.abc import Sequence/' \\
+        *.py utils/*.py
 
 Upstream code (iSEE-Laboratory/EconomicGrasp, any checkout), unpacked e.g. with
 ``git -C MIRROR archive HEAD | tar -x -C /tmp/eg-upstream``. Its pointnet2 CUDA
@@ -57,7 +59,12 @@ CONFIGS = {
     "narrow": dict(points=2048, seed_feat_dim=32, init_dim=8, planes=(8, 16, 32, 64, 24, 24, 24, 24), m_point=256),
     "full": dict(points=600, seed_feat_dim=512, init_dim=32, planes=(32, 64, 128, 256, 192, 192, 192, 192),
                  m_point=64),
+    # upstream's own sizes (utils/arguments.py); compared on demand, too big for a fixture
+    "upstream": dict(points=20000, seed_feat_dim=512, init_dim=32, planes=(32, 64, 128, 256, 192, 192, 192, 192),
+                     m_point=1024),
 }
+#: Configurations recorded as fixtures by default.
+FIXTURE_CONFIGS = ("narrow", "full")
 #: Largest number of floats kept per stage in a fixture (rows are thinned by a stride beyond it).
 FIXTURE_FLOATS = 8_000
 TOL = 1e-5
@@ -230,9 +237,13 @@ def run_upstream(ueg, cfg, cloud, seed, bias=None):
     pts = cloud.astype(np.float32)
     end = {"point_clouds": torch.from_numpy(pts)[None],
            "coordinates_for_voxel": [torch.from_numpy(pts / 0.005)]}  # upstream: cloud / voxel_size, float32
+    import time
+
     with torch.no_grad():
+        c0 = time.process_time()
         end = net(end)
         grasps = ueg.pred_decode(end)[0].numpy()
+        end["cpu_seconds"] = time.process_time() - c0
     return end, stages, grasps, state
 
 
@@ -244,9 +255,15 @@ def run_ours(cfg, cloud, state):
     net = EconomicGrasp(seed_feat_dim=cfg["seed_feat_dim"], planes=cfg["planes"], init_dim=cfg["init_dim"],
                         m_point=cfg["m_point"]).eval()
     net.load_state_dict({official_rename(k): v for k, v in state.items()}, strict=True)
+    import time
+
     stages = {}
     with torch.no_grad():
+        c0 = time.process_time()
         end = net(torch.from_numpy(cloud.astype(np.float32)), stages)
+        seconds = time.process_time() - c0
+    if end is not None:
+        end["cpu_seconds"] = seconds
     ours = {k: _sorted_rows(v.C, v.F) for k, v in stages.items()}
     return end, ours, (decode(end) if end is not None and "grasp_score_pred" in end else None)
 
@@ -341,7 +358,9 @@ def compare_cmd(args) -> int:
             ref = upstream_arrays(end, stages, grasps)
             o_end, o_stages, o_grasps = run_ours(cfg, cloud, state)
             ours = our_arrays(o_end, o_stages, o_grasps)
-            print(f"== {cname} on {fname}: {len(cloud)} points, {float(end['D: Graspable Points']):.0f} graspable")
+            print(f"== {cname} on {fname}: {len(cloud)} points, {float(end['D: Graspable Points']):.0f} graspable; "
+                  f"forward CPU upstream {end['cpu_seconds']:.2f} s, ours {o_end['cpu_seconds']:.2f} s "
+                  f"(with the hooks and stand-ins)")
             for name, diff, scale, ok in compare(ref, ours):
                 ok_all &= ok
                 print(f"  {name:24s} max|diff| {diff:.3e}  max|ref| {scale:.3e}  {'PASS' if ok else 'FAIL'}")
@@ -461,7 +480,7 @@ def main(argv=None) -> int:
     c = sub.add_parser("compare", help="upstream (MinkowskiEngine) vs ours; --record writes fixtures")
     c.add_argument("--frames", default="/tmp/eg_frames.npz")
     c.add_argument("--upstream", default="/tmp/eg-upstream", help="an unpacked EconomicGrasp checkout")
-    c.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
+    c.add_argument("--configs", nargs="+", default=list(FIXTURE_CONFIGS), choices=list(CONFIGS))
     c.add_argument("--record", default=None, help="write fixtures to this folder")
     t = sub.add_parser("latency", help="seconds per frame of our port (system python)")
     t.add_argument("--frames", default="/tmp/eg_frames.npz")
