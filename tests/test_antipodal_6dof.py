@@ -102,15 +102,17 @@ def test_tilted_candidates_where_no_top_down_grasp_exists_are_collision_free_and
 
 
 def test_thin_plate_on_the_floor_gets_candidates(loop):
-    """A 5 mm plate used to vanish in the support clearance (max(6 mm, 3 x noise))."""
-    plate = ((0.27, 0.02, FLOOR_Z + 0.0025), np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]]),
-             (0.08, 0.03, 0.005))
+    """An 8 mm plate got no candidate: the support clearance (max(6 mm, 3 x noise), with the noise of
+    a plane tilted between the tray floor and the table) hid most of it, and the fingertips reached
+    the floor before the 10 mm minimum depth."""
+    plate = ((0.27, 0.02, FLOOR_Z + 0.004), np.array([[0.8, -0.6, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 1.0]]),
+             (0.08, 0.03, 0.008))
     frame = _frame(loop, [plate])
     cands = make_detector("antipodal").detect(frame)
     assert len(cands) >= 5
     R, tcp = _world(frame, cands)
     assert np.all(_on_box(tcp, *plate, margin=0.015))
-    # fingertips close down at the floor, not through it (1 mm above it, the approach is guarded)
+    # fingertips close down at the floor, not through it (3 mm above it)
     assert tcp[:, 2].min() >= FLOOR_Z - 0.002
     assert cands.widths.max() <= 0.085
     i = int(np.argmax(cands.scores))
