@@ -6,6 +6,42 @@ import torch
 from grare_sim.nets import sparse as S
 
 
+def dense_reference(coords: torch.Tensor, feats: torch.Tensor, kernel: torch.Tensor, kernel_size: int,
+                    stride: int = 1, transposed: bool = False,
+                    out_coords: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """The same convolution by brute force over a dense grid (``torch.nn.functional.conv3d``), for tests.
+
+    One batch, unit input stride, non-negative coordinates. Returns the output
+    coordinates (``[M, 4]``, sorted) and features. For a transposed convolution
+    ``out_coords`` names the finer coordinates to read out.
+    """
+    K = kernel_size
+    cin, cout = kernel.shape[-2], kernel.shape[-1]
+    # [K^3, in, out] with x fastest -> conv3d's [out, in, kx, ky, kz].
+    w = kernel.reshape(K, K, K, cin, cout).permute(4, 3, 2, 1, 0)
+    xyz = coords[:, 1:].long()
+    size = [int(v) + K + 2 for v in xyz.max(0).values]
+    grid = feats.new_zeros(1, cin, *size)
+    grid[0, :, xyz[:, 0], xyz[:, 1], xyz[:, 2]] = feats.T
+    F = torch.nn.functional
+    if transposed:
+        dense = F.conv_transpose3d(grid, w.transpose(0, 1), stride=stride)  # out[s*p + k] += in[p] W[k]
+        oc = out_coords
+        xyz_o = oc[:, 1:].long()
+    elif stride == 1:
+        dense = F.conv3d(grid, w, padding=K // 2)  # out[o] = sum_k in[o + k - K//2] W[k]
+        oc = coords
+        xyz_o = xyz
+    else:
+        dense = F.conv3d(grid, w, stride=stride)  # out[j] = sum_k in[s*j + k] W[k]  (even K)
+        down = torch.div(coords[:, 1:], stride, rounding_mode="floor") * stride
+        oc = torch.unique(torch.cat([coords[:, :1], down], dim=1), dim=0)
+        xyz_o = oc[:, 1:].long() // stride
+    order = torch.argsort(S.pack_keys(oc))
+    oc, xyz_o = oc[order], xyz_o[order]
+    return oc, dense[0][:, xyz_o[:, 0], xyz_o[:, 1], xyz_o[:, 2]].T
+
+
 def _cloud(n=60, extent=9, seed=0):
     g = torch.Generator().manual_seed(seed)
     xyz = torch.randint(0, extent, (n, 3), generator=g)
@@ -30,7 +66,7 @@ def test_stride1_conv_matches_dense(K):
     conv = _conv(4, 5, K)
     out = conv(S.SparseTensor.from_coords(feats, coords))
     kernel = conv.kernel.detach().reshape(K ** 3, 4, 5)
-    oc, ref = S.dense_reference(coords, feats, kernel, K)
+    oc, ref = dense_reference(coords, feats, kernel, K)
     c, f = _sorted(out)
     assert torch.equal(c, oc)
     torch.testing.assert_close(f, ref, rtol=1e-10, atol=1e-10)
@@ -42,7 +78,7 @@ def test_strided_and_transposed_conv_match_dense():
     down = _conv(4, 6, 2, stride=2)
     y = down(x)
     assert y.stride == 2
-    oc, ref = S.dense_reference(coords, feats, down.kernel.detach(), 2, stride=2)
+    oc, ref = dense_reference(coords, feats, down.kernel.detach(), 2, stride=2)
     c, f = _sorted(y)
     assert torch.equal(c, oc)
     assert torch.all(c[:, 1:] % 2 == 0)
@@ -54,7 +90,7 @@ def test_strided_and_transposed_conv_match_dense():
     # Dense: scatter y onto the coarse grid (coordinate / 2), conv_transpose, read at the fine coordinates.
     yc, yf = _sorted(y)
     coarse = torch.cat([yc[:, :1], yc[:, 1:] // 2], 1)
-    oc, ref = S.dense_reference(coarse, yf, up.kernel.detach(), 2, stride=2, transposed=True, out_coords=coords)
+    oc, ref = dense_reference(coarse, yf, up.kernel.detach(), 2, stride=2, transposed=True, out_coords=coords)
     c, f = _sorted(z)
     assert torch.equal(c, oc)
     torch.testing.assert_close(f, ref, rtol=1e-10, atol=1e-10)

@@ -268,41 +268,5 @@ class BasicBlock(nn.Module):
         return out.replace(torch.relu(out.F + residual.F))
 
 
-def dense_reference(coords: torch.Tensor, feats: torch.Tensor, kernel: torch.Tensor, kernel_size: int,
-                    stride: int = 1, transposed: bool = False,
-                    out_coords: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """The same convolution by brute force over a dense grid (``torch.nn.functional.conv3d``), for tests.
-
-    One batch, unit input stride, non-negative coordinates. Returns the output
-    coordinates (``[M, 4]``, sorted) and features. For a transposed convolution
-    ``out_coords`` names the finer coordinates to read out.
-    """
-    K = kernel_size
-    cin, cout = kernel.shape[-2], kernel.shape[-1]
-    # [K^3, in, out] with x fastest -> conv3d's [out, in, kx, ky, kz].
-    w = kernel.reshape(K, K, K, cin, cout).permute(4, 3, 2, 1, 0)
-    xyz = coords[:, 1:].long()
-    size = [int(v) + K + 2 for v in xyz.max(0).values]
-    grid = feats.new_zeros(1, cin, *size)
-    grid[0, :, xyz[:, 0], xyz[:, 1], xyz[:, 2]] = feats.T
-    F = torch.nn.functional
-    if transposed:
-        dense = F.conv_transpose3d(grid, w.transpose(0, 1), stride=stride)  # out[s*p + k] += in[p] W[k]
-        oc = out_coords
-        xyz_o = oc[:, 1:].long()
-    elif stride == 1:
-        dense = F.conv3d(grid, w, padding=K // 2)  # out[o] = sum_k in[o + k - K//2] W[k]
-        oc = coords
-        xyz_o = xyz
-    else:
-        dense = F.conv3d(grid, w, stride=stride)  # out[j] = sum_k in[s*j + k] W[k]  (even K)
-        down = torch.div(coords[:, 1:], stride, rounding_mode="floor") * stride
-        oc = torch.unique(torch.cat([coords[:, :1], down], dim=1), dim=0)
-        xyz_o = oc[:, 1:].long() // stride
-    order = torch.argsort(pack_keys(oc))
-    oc, xyz_o = oc[order], xyz_o[order]
-    return oc, dense[0][:, xyz_o[:, 0], xyz_o[:, 1], xyz_o[:, 2]].T
-
-
 __all__ = ["SparseTensor", "CoordinateManager", "SparseConv", "SparseBatchNorm", "SparseReLU", "BasicBlock",
-           "cat", "quantize", "pack_keys", "kernel_offsets", "dense_reference"]
+           "cat", "quantize", "pack_keys", "kernel_offsets"]
