@@ -9,7 +9,9 @@ folder (``~/.cache/grare-sim/weights/<name>/``), else (``--random`` or no file)
 seeded random tensors in the official layout recorded under
 ``tests/fixtures/<name>/layout.json`` (latency does not depend on the values,
 the candidate count does: for gn / sbg the objectness bias is raised so that
-every seed is an object, the decode and NMS at their largest). Frames: the ray-cast two-box table top (640 x 480,
+every seed is an object, the decode at its largest; the demo's collision
+filter then drops most random-weight grasps, ``--collision-thresh 0`` sends
+all 1024 through NMS). Frames: the ray-cast two-box table top (640 x 480,
 all of it in view) and, with ``--scenes``, rendered paper10 observations.
 
 Prints per detector and thread count: median / min wall ms and median CPU ms
@@ -85,6 +87,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", default="", help="paper10 scene indices to render, e.g. 1,2")
     ap.add_argument("--checkpoint", action="append", default=[], help="NAME=PATH (repeatable)")
     ap.add_argument("--random", action="store_true", help="random weights even where the published file exists")
+    ap.add_argument("--collision-thresh", type=float, default=None,
+                    help="detector collision_thresh (default: the detector's, the demo's 0.01; 0 = off)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     import torch
@@ -105,7 +109,8 @@ def main(argv=None) -> int:
                 continue
             for th in [int(t) for t in args.threads.split(",")]:
                 torch.set_num_threads(th)
-                det = make_detector(name, seed=0, max_candidates=300, checkpoint=ck)
+                kw = {} if args.collision_thresh is None else {"collision_thresh": args.collision_thresh}
+                det = make_detector(name, seed=0, max_candidates=300, checkpoint=ck, **kw)
                 det.detect(frames[0][1])  # warm-up
                 wall, cpu, counts = [], [], []
                 load0 = os.getloadavg()[0]
