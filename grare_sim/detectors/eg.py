@@ -4,8 +4,14 @@ Weights as published on EconomicGrasp's release page
 (``economicgrasp_realsense.tar`` / ``economicgrasp_kinect.tar``, the
 ``model_state_dict`` inside loaded by name; files from before July 2024 name
 the view head ``rotation``, both load). Nothing is downloaded: pass
-``checkpoint=PATH`` or put the file in ``<user cache>/weights/``
-(:func:`grare_sim.detectors.upstream.weights_dir`).
+``checkpoint=PATH`` or put the file in the weights folder under the user cache
+(:func:`grare_sim.detectors.upstream.weights_dir`; the missing-file error
+names the exact path).
+
+Speed: about 1.0 s of CPU per frame on one core at 20 000 points
+(``benchmarks/parity_eg.py latency``). On a machine whose cores are already
+busy, pass ``threads=1`` (or set ``OMP_WAIT_POLICY=PASSIVE``): a second torch
+thread that cannot get a core spins and made a frame five times slower here.
 
 Input and output go through :class:`~grare_sim.detectors.upstream.UpstreamDetector`:
 20 000 camera-frame points of the workspace crop (upstream's
