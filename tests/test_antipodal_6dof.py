@@ -112,7 +112,7 @@ def test_thin_plate_on_the_floor_gets_candidates(loop):
     assert len(cands) >= 5
     R, tcp = _world(frame, cands)
     assert np.all(_on_box(tcp, *plate, margin=0.015))
-    # fingertips close down at the floor, not through it (3 mm above it)
+    # fingertips close down at the floor, not through it (1 mm above it, the approach is guarded)
     assert tcp[:, 2].min() >= FLOOR_Z - 0.002
     assert cands.widths.max() <= 0.085
     i = int(np.argmax(cands.scores))
