@@ -497,8 +497,35 @@ def summarise(records: list, top_k: int | None = None, selection=None) -> dict:
                 aps.append(float((hits / np.arange(1, top_k + 1)).mean() * 100.0))
             s["physics_ap"][order] = float(np.mean(aps)) if aps else float("nan")
         s["held_rate_all"] = float((w * succ).sum() / w.sum() * 100.0) if len(w) else float("nan")
+        s["auc_pad_minus_graspnet"] = _auc_difference(fr, grasps)
         out["suites"][suite] = s
     return out
+
+
+AUC_BOOTSTRAP = 1000  # frame resamples of the AUC difference's interval
+
+
+def _auc_difference(frames: list, grasps: dict, seed: int = 0) -> dict:
+    """pad minus graspnet ROC AUC and its 95 % interval from a seeded bootstrap over frames (paired: both
+    modes score the same resampled grasps)."""
+    per = []
+    for f in frames:
+        rs = [grasps[(f["suite"], f["frame"], int(c))] for c in f["weights"]]
+        rs = [r for r in rs if r["outcome"] != "unreachable"]
+        per.append((np.array([label_score(r["labels"]["pad"]["class"]) for r in rs]),
+                    np.array([label_score(r["labels"]["graspnet"]["class"]) for r in rs]),
+                    np.array([r["success"] for r in rs], bool), np.array([r["weight"] for r in rs], float)))
+    if not per:
+        return {"diff": float("nan"), "low": float("nan"), "high": float("nan")}
+
+    def diff(idx):
+        cat = [np.concatenate([per[i][k] for i in idx]) for k in range(4)]
+        return weighted_auc(cat[0], cat[2], cat[3]) - weighted_auc(cat[1], cat[2], cat[3])
+
+    rng = np.random.default_rng(seed)
+    boot = [diff(rng.integers(0, len(per), len(per))) for _ in range(AUC_BOOTSTRAP)]
+    low, high = np.nanpercentile(boot, [2.5, 97.5])
+    return {"diff": float(diff(range(len(per)))), "low": float(low), "high": float(high)}
 
 
 def format_summary(summ: dict) -> str:
@@ -523,6 +550,9 @@ def format_summary(summ: dict) -> str:
         lines.append(f"   all reachable  {s['held_rate_all']:6.1f}")
         lines.append("   ROC AUC of the label for physical success (1/mu; no finite mu 0; collision, empty lowest): "
                      + ", ".join(f"{m} {s['auc'][m]:.3f}" for m in LABEL_MODES))
+        d = s["auc_pad_minus_graspnet"]
+        lines.append(f"   AUC pad - graspnet: {d['diff']:+.3f} (95 % interval, {AUC_BOOTSTRAP} frame resamples: "
+                     f"{d['low']:+.3f} to {d['high']:+.3f})")
         lines.append(f"   physics AP (AP arithmetic over the first {summ['top_k']} ranks, success = held): "
                      + ", ".join(f"{o} {v:.2f}" for o, v in s["physics_ap"].items()))
     lines.append("sample: every candidate in each order's first top_k AP ranks (census: physics AP exact) plus a "

@@ -132,6 +132,8 @@ def test_summarise_physics_ap_calibration_and_incomplete_frames():
     assert cal["no finite mu"]["n"] == 1 and cal["no finite mu"]["rate"] == 0.0
     assert s["held_rate_all"] == pytest.approx(2 / 7 * 100)
     assert s["auc"]["graspnet"] == pytest.approx(1.0) and s["auc"]["pad"] == pytest.approx(0.85)
+    d = s["auc_pad_minus_graspnet"]  # one frame: every resample is that frame
+    assert d["diff"] == pytest.approx(-0.15) and d["low"] == pytest.approx(-0.15) == d["high"]
 
 
 def test_result_file_drops_a_torn_last_line_and_a_resume_with_other_settings_is_refused(tmp_path):
