@@ -41,6 +41,7 @@ class BenchConfig:
     planner: str = "rrtstar"
     depth_noise: bool = True
     max_candidates: int = 300
+    detector_kwargs: dict = field(default_factory=dict)  # the detector's own options (e.g. checkpoint=PATH)
     checkpoint: str | None = None
     lam: float = 1.0
     masks: str = "own"  # GraRe's object masks: the RGB-D segmenter (own) or the simulator's (truth, an upper bound)
@@ -52,6 +53,8 @@ class BenchConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["orders"], d["scenes"] = list(self.orders), list(self.scenes)
+        if not d["detector_kwargs"]:
+            del d["detector_kwargs"]  # so runs recorded before the option keep their config hash
         return d
 
     def validate(self) -> None:
@@ -81,6 +84,13 @@ class BenchConfig:
                                 ("--max-cycles", self.max_cycles, 1, 1000)):
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise ConfigError(f"{name} must be an integer in {lo}-{hi}, got {v!r}")
+        for k, v in self.detector_kwargs.items():
+            if not isinstance(k, str) or not k.isidentifier():
+                raise ConfigError(f"--detector-kwargs key must be a name, got {k!r}")
+            if k in ("max_candidates", "seed"):
+                raise ConfigError(f"--detector-kwargs cannot set {k!r}: use --{k.replace('_', '-')}")
+            if v is not None and not isinstance(v, (str, int, float, bool)):
+                raise ConfigError(f"--detector-kwargs {k}= must be a number, true/false, none or text, got {v!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**31:
             raise ConfigError(f"--seed must be an integer in 0-{2**31 - 1}, got {self.seed!r}")
         suite = load_suite(self.suite)
@@ -183,7 +193,12 @@ def _preflight(cfg_dict: dict) -> str | None:
 
 
 def _config(cfg_dict: dict) -> BenchConfig:
-    return BenchConfig(**{**cfg_dict, "orders": tuple(cfg_dict["orders"]), "scenes": tuple(cfg_dict["scenes"])})
+    return BenchConfig(**{**cfg_dict, "orders": tuple(cfg_dict["orders"]), "scenes": tuple(cfg_dict["scenes"]),
+                          "detector_kwargs": dict(cfg_dict.get("detector_kwargs", {}))})
+
+
+def _detector_key(cfg: BenchConfig) -> tuple:
+    return ("detector", cfg.detector, cfg.max_candidates, tuple(sorted(cfg.detector_kwargs.items())))
 
 
 def _components(cfg: BenchConfig) -> None:
@@ -191,9 +206,9 @@ def _components(cfg: BenchConfig) -> None:
     from grare_sim.detectors.base import make_detector
     from grare_sim.ordering import make_order
 
-    key = ("detector", cfg.detector, cfg.max_candidates)
+    key = _detector_key(cfg)
     if key not in _WORKER_CACHE:
-        _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates)
+        _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates, **cfg.detector_kwargs)
     for order in cfg.orders:
         okey = ("order", order, cfg.checkpoint, cfg.lam, cfg.masks)
         if okey not in _WORKER_CACHE:
@@ -212,7 +227,7 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
 
     t0 = time.perf_counter()
     _components(cfg)
-    detector = _WORKER_CACHE[("detector", cfg.detector, cfg.max_candidates)]
+    detector = _WORKER_CACHE[_detector_key(cfg)]
     policy = _WORKER_CACHE[("order", task.order, cfg.checkpoint, cfg.lam, cfg.masks)]
     if hasattr(policy, "rng"):  # the random order restarts from the episode's seed
         policy.rng = np.random.default_rng([cfg.seed, task.scene_index, task.episode])

@@ -12,12 +12,19 @@ from grare_sim.perception import DEFAULT_MASKS, MASK_PROVIDERS
 
 def _add_common(p, detector=True, suite="paper10", seed=True):
     if detector:
-        p.add_argument("--detector", default="antipodal", help="frozen grasp detector: antipodal (built in, default), cgn (optional) "
-                       "or one registered through the grare_sim.detectors entry points")
+        p.add_argument("--detector", default="antipodal", help="frozen grasp detector: antipodal (built in, default), gn, sbg, eg (the paper's, with "
+                       "their published weights), cgn (optional) or one registered through the grare_sim.detectors "
+                       "entry points")
     if suite is not None:
         p.add_argument("--suite", default=suite, help=f"scene suite from envs/*.toml (default: {suite})")
     if seed:
         p.add_argument("--seed", type=int, default=0, help="base seed of scenes and noise (default: 0)")
+
+
+def _add_detector_kwargs(p) -> None:
+    p.add_argument("--detector-kwargs", default=None, metavar="K=V[,K=V]",
+                   help="the detector's own options, e.g. checkpoint=PATH for gn, sbg, eg (its published weights), "
+                   "threads=1, camera=kinect")
 
 
 def _add_masks(p) -> None:
@@ -55,10 +62,20 @@ def cmd_scene(args) -> int:
 def _detector(args):
     from grare_sim.detectors.base import make_detector
 
-    kw = {}
+    from grare_sim.errors import ConfigError
+
+    kw = _detector_kwargs(args)
     if getattr(args, "max_candidates", None) is not None:
+        if "max_candidates" in kw:
+            raise ConfigError("--detector-kwargs cannot set 'max_candidates': use --max-candidates")
         kw["max_candidates"] = args.max_candidates
     return make_detector(args.detector, **kw)
+
+
+def _detector_kwargs(args) -> dict:
+    from grare_sim.detectors.base import parse_detector_kwargs
+
+    return parse_detector_kwargs(getattr(args, "detector_kwargs", None))
 
 
 def _check_eval_args(args) -> None:
@@ -114,7 +131,8 @@ def cmd_eval(args) -> int:
         print(format_table(res))
         results.append(res)
     payload = {"version": grare_sim.__version__, "detector": args.detector, "seed": args.seed,
-               "lambda": args.lam, "labels": args.labels, "masks": args.masks, "suites": results}
+               "detector_kwargs": _detector_kwargs(args), "lambda": args.lam, "labels": args.labels,
+               "masks": args.masks, "suites": results}
     if len(results) > 1:
         payload["average"] = average_over_splits(results)
         print("Average AP: " + ", ".join(f"{n} {v['AP']:.2f}" for n, v in payload["average"].items()))
@@ -148,6 +166,8 @@ def _record_card(args, grare_order, results, average) -> None:
         cmd += f" --checkpoint {args.checkpoint}"
     if args.max_candidates:
         cmd += f" --max-candidates {args.max_candidates}"
+    if args.detector_kwargs:
+        cmd += f" --detector-kwargs {args.detector_kwargs}"
     if args.labels != "graspnet":
         cmd += f" --labels {args.labels}"
     cmd += f" --masks {args.masks}"  # always: the AP depends on which masks GraRe saw
@@ -181,6 +201,7 @@ def cmd_bench(args) -> int:
     from pathlib import Path
 
     from grare_sim.bench import BenchConfig, load_records, repair_run, run_bench
+    from grare_sim.detectors.base import parse_detector_kwargs
     from grare_sim.errors import ConfigError
     from grare_sim.ordering import parse_orders
     from grare_sim.report import format_tables, summarize_run, write_plots
@@ -201,7 +222,7 @@ def cmd_bench(args) -> int:
                       seed=args.seed, episodes_per_scene=args.episodes_per_scene,
                       scenes=_int_list(args.scenes, "--scenes") if args.scenes else (),
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
-                      checkpoint=args.checkpoint, lam=args.lam, masks=args.masks, rerun=args.rerun,
+                      detector_kwargs=parse_detector_kwargs(args.detector_kwargs), checkpoint=args.checkpoint, lam=args.lam, masks=args.masks, rerun=args.rerun,
                       max_cycles=args.max_cycles)
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
     run_bench(cfg, out, workers=args.workers, progress=not args.quiet,
@@ -308,6 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="label mode of the oracle, DS@K and top-K: graspnet (the official evaluator's, default) "
                    "or pad (the 2F-85's pads); AP is always graspnet and AP[pad] pad")
     e.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")
+    _add_detector_kwargs(e)
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
     e.add_argument("--card", action="store_true",
                    help="write the measured AP into the checkpoint's model card (needs grare in --orders)")
@@ -336,6 +358,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
     _add_masks(b)
     b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget (default 300)")
+    _add_detector_kwargs(b)
     b.add_argument("--max-cycles", type=int, default=30, help="cycles per episode (default 30, the paper's "
                    "stopping rule; fewer only for quick checks)")
     b.add_argument("--no-noise", action="store_true", help="exact depth (no D435 noise model)")

@@ -1,6 +1,5 @@
 """EconomicGrasp port: layout, checkpoint loading, the detector end to end, parity fixtures."""
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -229,36 +228,23 @@ def test_every_stage_matches_upstream(path):
 
 # --- the CLI end to end on a random-weight checkpoint ---------------------------------------------
 
-@pytest.fixture
-def weights_cache(checkpoint, tmp_path, monkeypatch):
-    """A user cache with the real object library and the random checkpoint as the published file."""
-    from grare_sim.paths import cache_dir
-
-    real = cache_dir()
-    cache = tmp_path / "cache"
-    cache.mkdir()
-    for entry in real.iterdir():
-        if entry.name != "weights":
-            os.symlink(entry, cache / entry.name)
-    monkeypatch.setenv("GRARE_SIM_CACHE", str(cache))
-    where = _eg_weights_dir()
-    where.mkdir(parents=True)
-    os.symlink(checkpoint, where / "economicgrasp_realsense.tar")
-    return cache
-
-
-def test_cli_eval_and_one_bench_cycle_with_eg(weights_cache, tmp_path, capsys):
+def test_cli_eval_and_one_bench_cycle_with_eg(checkpoint, tmp_path, capsys):
+    """The published-layout file given as --detector-kwargs checkpoint=PATH (no weights folder)."""
     import json
 
     from grare_sim.cli import main
 
+    kw = ["--detector-kwargs", f"checkpoint={checkpoint},threads=1"]
     out = tmp_path / "eval.json"
     assert main(["eval", "--detector", "eg", "--suite", "smoke", "--frames", "1", "--orders", "detector,oracle",
-                 "--json", str(out), "--quiet"]) == 0
-    res = json.loads(out.read_text())["suites"][0]
+                 *kw, "--json", str(out), "--quiet"]) == 0
+    payload = json.loads(out.read_text())
+    assert payload["detector_kwargs"] == {"checkpoint": str(checkpoint), "threads": 1}
+    res = payload["suites"][0]
     assert res["frames"] == 1 and res["candidates_per_frame"] > 0
     run = tmp_path / "run"
     assert main(["bench", "--detector", "eg", "--suite", "smoke", "--scenes", "1", "--max-cycles", "1",
-                 "--orders", "detector", "--workers", "1", "--out", str(run), "--quiet"]) == 0
+                 "--orders", "detector", "--workers", "1", *kw, "--out", str(run), "--quiet"]) == 0
+    assert json.loads((run / "config.json").read_text())["detector_kwargs"]["checkpoint"] == str(checkpoint)
     episodes = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
     assert len(episodes) == 1 and episodes[0]["detector"] == "eg" and episodes[0]["cycles"] == 1

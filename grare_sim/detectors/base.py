@@ -112,6 +112,13 @@ def make_detector(name: str, **kwargs) -> Detector:
         det = factory(**kwargs)
     except (DetectorError, ConfigError):
         raise
+    except TypeError as exc:
+        if "unexpected keyword argument" not in str(exc):
+            raise DetectorError(f"cannot build detector {name!r} with arguments {sorted(kwargs)}: "
+                                f"{_one_line(exc)}") from exc
+        bad = str(exc).rsplit("argument", 1)[-1].strip(" '\"")
+        raise ConfigError(f"detector {name!r} has no option {bad!r} (given: {', '.join(sorted(kwargs))}); "
+                          f"its options are the keyword arguments of its class, see README 'Detectors'") from exc
     except Exception as exc:
         raise DetectorError(
             f"cannot build detector {name!r} with arguments {sorted(kwargs)}: {_one_line(exc)}"
@@ -119,6 +126,45 @@ def make_detector(name: str, **kwargs) -> Detector:
     if not isinstance(det, Detector):
         raise DetectorError(f"factory of detector {name!r} returned {type(det).__name__}, which has no name/detect()")
     return det
+
+
+def parse_detector_kwargs(text: str | None) -> dict:
+    """A detector's options from the command line: ``key=value[,key=value]``.
+
+    Values read as int, float, ``true`` / ``false`` or ``none`` where they look like one,
+    else as strings (paths). ``None`` or an empty text gives ``{}``.
+
+    Raises:
+        ConfigError: an item without ``=``, a key that is not a name, or a key given twice.
+    """
+    out: dict = {}
+    for item in (text or "").split(","):
+        item = item.strip()
+        if not item:
+            continue
+        key, sep, value = item.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key.isidentifier():
+            raise ConfigError(f"--detector-kwargs takes key=value items separated by commas "
+                              f"(e.g. checkpoint=weights/checkpoint-rs.tar,threads=1), got {item!r}")
+        if key in out:
+            raise ConfigError(f"--detector-kwargs gives {key!r} twice")
+        out[key] = _scalar(value)
+    return out
+
+
+def _scalar(text: str):
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low == "none":
+        return None
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
 
 
 def _one_line(exc: BaseException) -> str:
