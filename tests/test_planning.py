@@ -164,3 +164,20 @@ def test_transfer_planner_stops_at_its_first_solution(ik_solver):
         used[name] = checker.checks - before
     assert used["rrtstar"] >= 12000  # RRT* spends its budget
     assert used["transfer"] < used["rrtstar"] / 2, used
+
+
+def test_a_goal_beyond_pi_of_the_start_stays_inside_the_planning_bounds(ik_solver):
+    """The bounds are +-pi around the start; a goal outside them used to be unreachable for OMPL
+    (RRTConnect spun until the 120 s clock cap)."""
+    model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
+    checker = CollisionChecker(model, data, margin=0.01)
+    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True).q.copy()
+    start = robot.OBSERVE_Q.copy()
+    start[5] = goal[5] - np.pi - 0.4  # the last wrist joint turns more than pi
+    assert checker.valid(start) and checker.first_invalid([start, goal]) is not None
+    mp = MotionPlanner(checker, "rrtconnect", check_budget=20000, seeds=(0,))
+    t = __import__("time").perf_counter()
+    plan = mp.plan(start, goal)
+    assert plan.success, plan.reason
+    assert __import__("time").perf_counter() - t < 60
+    np.testing.assert_allclose(plan.path[-1], goal)

@@ -257,9 +257,11 @@ class MotionPlanner:
         space = ob.RealVectorStateSpace(6)
         bounds = ob.RealVectorBounds(6)
         for j, (lo, hi) in enumerate(robot.JOINT_LIMITS):
-            # plan within +-pi of the start: the UR3's +-2 pi range only adds wrap-around detours
-            bounds.setLow(j, max(lo, q_start[j] - np.pi))
-            bounds.setHigh(j, min(hi, q_start[j] + np.pi))
+            # plan within +-pi of the start: the UR3's +-2 pi range only adds wrap-around detours. The
+            # goal stays inside: outside the bounds RRTConnect never reached it and spun until the
+            # 120 s clock cap with no validity check (a transfer in paper10 scene 9, seed 0)
+            bounds.setLow(j, max(lo, min(q_start[j] - np.pi, q_goal[j])))
+            bounds.setHigh(j, min(hi, max(q_start[j] + np.pi, q_goal[j])))
         space.setBounds(bounds)
         ss = og.SimpleSetup(space)
         ss.setStateValidityChecker(lambda s: self.checker.valid(np.array([s[i] for i in range(6)])))
