@@ -289,6 +289,7 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
                  detector_file: str | None = None) -> dict:
     """What a result file's records depend on (a resume with another config is refused)."""
     import hashlib
+    import inspect
 
     import grare_sim
     from grare_sim.rerank.checkpoint import default_checkpoint
@@ -305,15 +306,15 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
     src = lambda sub: [os.path.join(pkg, sub, n) for n in os.listdir(os.path.join(pkg, sub)) if n.endswith(".py")]  # noqa: E731
     from grare_sim.bench import physics_fingerprint
 
-    # the detector's module, the labels, the cell, the executor, the loop's grasp code and this module may
-    # change between a run and its resume: a resume over other code is refused
+    # the detector's module, the labels, the cell, the executor, the loop's grasp code and GraspProbe may
+    # change between a run and its resume: a resume over other code is refused (the tables' code may change)
     return {"kind": "config", "detector": detector, "seed": int(seed), "top_k": int(top_k),
             "per_frame": int(per_frame), "hold_s": HOLD_SECONDS, "checkpoint": os.path.basename(str(ck)),
             "checkpoint_hash": digest([ck]),
             "detector_source": digest([detector_file]) if detector_file else None,
             "labels_source": digest(src("labels")),
-            "physics_source": physics_fingerprint() + "-" + digest([os.path.join(pkg, "episode.py"),
-                                                                   os.path.join(pkg, "probe.py")]),
+            "physics_source": physics_fingerprint() + "-" + digest([os.path.join(pkg, "episode.py")])
+            + "-" + hashlib.blake2b(inspect.getsource(GraspProbe).encode(), digest_size=8).hexdigest(),
             "version": grare_sim.__version__}
 
 
