@@ -319,7 +319,8 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
 
 
 def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal", seed: int = 0, top_k: int = 10,
-              per_frame: int = 16, checkpoint: str | None = None, progress: bool = True) -> list:
+              per_frame: int = 16, checkpoint: str | None = None, progress: bool = True,
+              detector_kwargs: dict | None = None) -> list:
     """Probe ``frames`` frames of each suite, appending to ``out``; returns all records."""
     from grare_sim.detectors.base import make_detector
     from grare_sim.frames import FrameSource, frame_slots
@@ -328,9 +329,11 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
 
     import sys
 
-    det = make_detector(detector)
+    det = make_detector(detector, **(detector_kwargs or {}))
     cfg = probe_config(detector, seed, top_k, per_frame, checkpoint,
                        getattr(sys.modules.get(type(det).__module__), "__file__", None))
+    if detector_kwargs:  # only when given, so files probed before the option keep their identity
+        cfg["detector_kwargs"] = dict(sorted(detector_kwargs.items()))
     records = read_results(out)
     if records:
         old = records[0]
@@ -574,6 +577,8 @@ def add_parser(sub) -> None:
     p.add_argument("--frames", type=int, default=8, help="frames per suite (default 8), spread evenly over its "
                    "scenes (easy, medium, hard) while fewer than its scenes")
     p.add_argument("--detector", default="antipodal", help="frozen grasp detector (default antipodal)")
+    p.add_argument("--detector-kwargs", default=None, metavar="K=V[,K=V]",
+                   help="the detector's own options, e.g. checkpoint=PATH for gn, sbg, eg")
     p.add_argument("--seed", type=int, default=0, help="base seed of scenes, noise and the sample (default 0)")
     p.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     p.add_argument("--top-k", type=int, default=50, help="ranks of each order probed in full (default 50, the AP's)")
@@ -607,6 +612,8 @@ def _check_args(args) -> list:
 
 
 def cmd_probe(args) -> int:
+    from grare_sim.detectors.base import parse_detector_kwargs
+
     suites = _check_args(args)
     out = args.out or os.path.join("runs", f"probe-{args.detector}-s{args.seed}.jsonl")
     if args.report:
@@ -616,7 +623,7 @@ def cmd_probe(args) -> int:
     else:
         records = run_probe(suites, args.frames, out=out, detector=args.detector, seed=args.seed,
                             top_k=args.top_k, per_frame=args.per_frame, checkpoint=args.checkpoint,
-                            progress=not args.quiet)
+                            progress=not args.quiet, detector_kwargs=parse_detector_kwargs(args.detector_kwargs))
     summ = summarise(records, selection=selection(suites, args.frames))
     print(format_summary(summ))
     if args.json:

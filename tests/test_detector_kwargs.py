@@ -50,3 +50,25 @@ def test_cli_passes_the_options_to_the_detector(capsys):
                      "--detector-kwargs", "bogus=1", "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "has no option 'bogus'" in err[0]
+
+
+def test_dataset_reproduce_command_carries_the_options():
+    from grare_sim.rerank.commands import _dataset_commands
+
+    manifest = {"detector": "eg", "labels": "pad", "runs": [
+        {"suite": "train", "frames": 4, "seed": 0, "detector_kwargs": {"max_candidates": 50, "checkpoint": "w.tar"}}]}
+    (cmd,) = _dataset_commands(manifest, "data/eg")
+    assert "--max-candidates 50" in cmd and "--detector-kwargs checkpoint=w.tar" in cmd
+
+
+def test_probe_and_dataset_refuse_bad_options_in_one_line(tmp_path, capsys):
+    from grare_sim import cli
+
+    for argv in (["dataset", "--suite", "smoke", "--frames", "1", "--out", str(tmp_path / "d"),
+                  "--detector-kwargs", "nope"],
+                 ["probe", "--suite", "smoke", "--frames", "1", "--out", str(tmp_path / "p.jsonl"),
+                  "--detector-kwargs", "a=1,a=2"]):
+        assert cli.main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--detector-kwargs" in err[0]
+    assert not (tmp_path / "d").exists() and not (tmp_path / "p.jsonl").exists()

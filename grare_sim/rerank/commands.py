@@ -49,6 +49,8 @@ def _add_dataset(sub):
     d.add_argument("--seed", type=int, default=0, help="base seed of scenes and noise (default: 0)")
     d.add_argument("--workers", type=int, default=2, help="worker processes (default: 2)")
     d.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")
+    d.add_argument("--detector-kwargs", default=None, metavar="K=V[,K=V]",
+                   help="the detector's own options, e.g. checkpoint=PATH for gn, sbg, eg")
     d.add_argument("--labels", default=DEFAULT_LABELS, help=f"label mode of the training targets: "
                    f"{' | '.join(LABEL_MODES)} (default: {DEFAULT_LABELS}); one per --out directory")
     d.add_argument("--strict", action="store_true", help="exit with status 1 when any frame failed "
@@ -94,7 +96,13 @@ def cmd_dataset(args) -> int:
         raise ConfigError(f"--frames must be >= 1, got {args.frames}")
     if args.workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {args.workers}")
-    kw = {"max_candidates": args.max_candidates} if args.max_candidates else {}
+    from grare_sim.detectors.base import parse_detector_kwargs
+
+    kw = parse_detector_kwargs(args.detector_kwargs)
+    if "max_candidates" in kw:
+        raise ConfigError("--detector-kwargs cannot set 'max_candidates': use --max-candidates")
+    if args.max_candidates:
+        kw["max_candidates"] = args.max_candidates
     summary = generate_dataset(args.detector, args.suite, args.frames, args.out, seed=args.seed,
                                workers=args.workers, detector_kwargs=kw, progress=not args.quiet,
                                labels=args.labels)
@@ -114,8 +122,11 @@ def _dataset_commands(manifest: dict, data_dir) -> list[str]:
         cmd = ["grare-sim", "dataset", "--detector", str(manifest.get("detector")), "--suite", str(r["suite"]),
                "--frames", str(r["frames"]), "--seed", str(r["seed"]), "--out", str(data_dir),
                "--labels", str(manifest.get("labels", LEGACY_LABELS))]
-        if r.get("detector_kwargs", {}).get("max_candidates"):
-            cmd += ["--max-candidates", str(r["detector_kwargs"]["max_candidates"])]
+        kw = dict(r.get("detector_kwargs", {}))
+        if kw.get("max_candidates"):
+            cmd += ["--max-candidates", str(kw.pop("max_candidates"))]
+        if kw:
+            cmd += ["--detector-kwargs", ",".join(f"{k}={v}" for k, v in sorted(kw.items()))]
         out.append(shlex.join(cmd))
     return out
 
