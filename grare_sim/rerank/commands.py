@@ -16,7 +16,8 @@ from pathlib import Path
 
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.labels import LABEL_MODES
-from grare_sim.rerank.dataset import DEFAULT_LABELS, LEGACY_LABELS
+from grare_sim.perception import MASK_PROVIDERS
+from grare_sim.rerank.dataset import DEFAULT_LABELS, DEFAULT_MASKS, LEGACY_LABELS, LEGACY_MASKS
 
 __all__ = ["add_parsers", "cmd_dataset", "cmd_train", "DEVIATIONS"]
 
@@ -24,12 +25,19 @@ __all__ = ["add_parsers", "cmd_dataset", "cmd_train", "DEVIATIONS"]
 DEVIATIONS = (
     "Data: simulated MuJoCo bin-picking frames (UR3 wrist D435 model with depth noise) with analytic "
     "force-closure labels, not GraspNet-1Billion captures and evaluator labels.",
-    "Object masks come from the simulator's segmentation (privileged) instead of MobileSAM prompts.",
     "Object encoder: a trainable Point-MAE-shaped stand-in (no pretrained weights available), so the "
     "parameter count is close to but not the paper's 0.547 M.",
     "mu_worst = 1.6 (the paper names mu_worst without a value).",
 )
 
+
+#: Where the stored object masks came from, as the model card states it.
+MASK_NOTES = {
+    "own": "Object masks (training and inference) come from grare-sim's geometric RGB-D segmenter prompted "
+           "with the projected grasp centre, instead of MobileSAM.",
+    "truth": "Object masks in training come from the simulator's segmentation (privileged); inference uses "
+             "grare-sim's RGB-D segmenter by default (--masks own), instead of MobileSAM.",
+}
 
 #: The training targets' label mode, as the model card states it.
 LABEL_NOTES = {
@@ -53,6 +61,9 @@ def _add_dataset(sub):
                    help="the detector's own options, e.g. checkpoint=PATH for gn, sbg, eg")
     d.add_argument("--labels", default=DEFAULT_LABELS, help=f"label mode of the training targets: "
                    f"{' | '.join(LABEL_MODES)} (default: {DEFAULT_LABELS}); one per --out directory")
+    d.add_argument("--masks", default=DEFAULT_MASKS, choices=MASK_PROVIDERS,
+                   help=f"object masks of the stored object context: own (the RGB-D segmenter, as at inference) or "
+                   f"truth (the simulator's segmentation) (default: {DEFAULT_MASKS}); one per --out directory")
     d.add_argument("--strict", action="store_true", help="exit with status 1 when any frame failed "
                    "(default: only when no frame could be written)")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -105,7 +116,7 @@ def cmd_dataset(args) -> int:
         kw["max_candidates"] = args.max_candidates
     summary = generate_dataset(args.detector, args.suite, args.frames, args.out, seed=args.seed,
                                workers=args.workers, detector_kwargs=kw, progress=not args.quiet,
-                               labels=args.labels)
+                               labels=args.labels, masks=args.masks)
     if args.quiet:
         print(summary["line"])
     if summary["failed"]:
@@ -121,7 +132,8 @@ def _dataset_commands(manifest: dict, data_dir) -> list[str]:
     for r in manifest.get("runs", []):
         cmd = ["grare-sim", "dataset", "--detector", str(manifest.get("detector")), "--suite", str(r["suite"]),
                "--frames", str(r["frames"]), "--seed", str(r["seed"]), "--out", str(data_dir),
-               "--labels", str(manifest.get("labels", LEGACY_LABELS))]
+               "--labels", str(manifest.get("labels", LEGACY_LABELS)),
+               "--masks", str(manifest.get("masks", LEGACY_MASKS))]
         kw = dict(r.get("detector_kwargs", {}))
         if kw.get("max_candidates"):
             cmd += ["--max-candidates", str(kw.pop("max_candidates"))]
@@ -152,6 +164,7 @@ def cmd_train(args) -> int:
     train_cmd = shlex.join(cmd)
     command = " && ".join(_dataset_commands(ds.manifest, data) + [train_cmd])
     deviations = list(DEVIATIONS)
+    deviations.append(MASK_NOTES[ds.masks])
     deviations.append(LABEL_NOTES[ds.labels])
     if rec.name == "fast":
         deviations.append(f"Recipe fast (sized for {rec.frames} frames): at most "

@@ -24,6 +24,13 @@ mode is refused, and the training data hands it to the checkpoint's meta and
 model card. A manifest (or shard) without the field predates the option and
 holds ``pad`` labels (:data:`LEGACY_LABELS`: the frame source's only mode then).
 
+Object masks (``--masks``, :data:`grare_sim.perception.MASK_PROVIDERS`): the
+object context stored in a shard is cut by our RGB-D segmenter (``own``, the
+default: what GraRe sees at inference) or by the simulator's segmentation
+(``truth``). One provider per directory, like the label mode (manifest
+``masks``, shard ``mask_source``); a directory without the field predates the
+option and holds ``truth`` masks (:data:`LEGACY_MASKS`).
+
 Crash safety: every shard is written to a temporary name in ``out_dir`` and
 moved into place with ``os.replace``; a rerun skips shards that exist and load
 completely and regenerates missing or unreadable (truncated, corrupt) ones, so
@@ -58,7 +65,8 @@ from grare_sim.rerank.config import GraReConfig
 
 __all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "VAL_FRACTION", "SPLIT_SEED",
            "shard_name", "shard_arrays", "write_shard", "shard_ok", "generate_dataset", "FrameRecord",
-           "ShardDataset", "scene_split", "read_manifest", "DatasetError", "DEFAULT_LABELS", "LEGACY_LABELS"]
+           "ShardDataset", "scene_split", "read_manifest", "DatasetError", "DEFAULT_LABELS", "LEGACY_LABELS",
+           "DEFAULT_MASKS", "LEGACY_MASKS"]
 
 #: Version of the manifest / directory layout.
 DATASET_VERSION = 1
@@ -71,6 +79,10 @@ SPLIT_SEED = 7
 DEFAULT_LABELS = "pad"
 #: What a manifest or shard without a label mode holds: pad labels (written before the option existed).
 LEGACY_LABELS = "pad"
+#: Object masks of ``grare-sim dataset`` unless ``--masks`` says otherwise: what inference sees.
+DEFAULT_MASKS = "own"
+#: What a manifest or shard without a mask source holds: the simulator's segmentation.
+LEGACY_MASKS = "truth"
 
 #: GraReConfig fields that :func:`prepare_frame` uses: a model trained on a
 #: dataset must agree with the dataset on these (the others only act in
@@ -110,12 +122,14 @@ def shard_name(suite: str, seed: int, index: int, view: int) -> str:
     return f"{suite}-s{int(seed)}-i{int(index)}-v{int(view)}.npz"
 
 
-def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels: str = LEGACY_LABELS) -> dict:
+def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels: str = LEGACY_LABELS,
+                 masks: str = LEGACY_MASKS) -> dict:
     """One :class:`~grare_sim.frames.LabelledFrame` -> the shard's arrays (see :data:`SHARD_KEYS`).
 
     ``labels``: the label mode stored; the frame's labels of that mode when it carries several
     (``label_modes``), else its ``labels``.
     """
+    from grare_sim.perception import make_mask_provider
     from grare_sim.rerank.features import prepare_frame
 
     cfg = cfg or GraReConfig()
@@ -124,7 +138,7 @@ def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels:
     if modes and label_mode not in modes:
         raise ValueError(f"the frame carries {', '.join(modes)} labels, not {label_mode}")
     cands, labels = lf.candidates, modes.get(label_mode, lf.labels)
-    inputs = prepare_frame(lf.frame, cands, cfg)
+    inputs = prepare_frame(lf.frame, cands, cfg, mask_provider=make_mask_provider(masks, cfg))
     oid = np.asarray(labels.object_id, dtype=np.int64).reshape(-1)
     classes = np.asarray(lf.class_index, dtype=np.int64).reshape(-1)
     known = (oid >= 0) & (oid < len(classes))
@@ -146,6 +160,7 @@ def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels:
         difficulty=np.array(str(lf.difficulty)),
         detector=np.array(str(detector_name)),
         label_mode=np.array(str(label_mode)),
+        mask_source=np.array(str(masks)),
     )
     return out
 
@@ -203,7 +218,8 @@ def _default_producer(suite: str, seed: int, detector_name: str, detector_kwargs
 _WORKER: dict = {}
 
 
-def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir, labels=LEGACY_LABELS):
+def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir, labels=LEGACY_LABELS,
+                 masks=LEGACY_MASKS):
     try:
         import torch
 
@@ -212,7 +228,7 @@ def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir,
         pass
     _WORKER.clear()
     _WORKER.update(producer=producer, args=(suite, seed, detector_name, dict(detector_kwargs)),
-                   out_dir=Path(out_dir), source=None, labels=labels)
+                   out_dir=Path(out_dir), source=None, labels=labels, masks=masks)
 
 
 def _worker_source():
@@ -229,7 +245,7 @@ def _make_frame(index: int, view: int) -> dict:
     try:
         lf = _worker_source().get(index, view)
         t_get = time.perf_counter() - t
-        arrays = shard_arrays(lf, detector_name, labels=_WORKER["labels"])
+        arrays = shard_arrays(lf, detector_name, labels=_WORKER["labels"], masks=_WORKER["masks"])
         write_shard(_WORKER["out_dir"] / name, arrays)
         timings = {k: float(v) for k, v in (getattr(lf, "timings", None) or {}).items()}
         timings["frame"] = t_get  # scene build (when new) + render + detect + label
@@ -286,13 +302,14 @@ def _write_manifest(out_dir: Path, manifest: dict) -> None:
     os.replace(tmp, path)
 
 
-def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str = DEFAULT_LABELS) -> dict:
+def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str = DEFAULT_LABELS,
+                     masks: str = DEFAULT_MASKS) -> dict:
     """Add / replace this (suite, seed) run in the manifest; one detector and one label mode per directory."""
     import grare_sim
 
     cfg = GraReConfig()
     manifest = read_manifest(out_dir) or {"version": DATASET_VERSION, "detector": detector_name, "runs": [],
-                                          "labels": labels}
+                                          "labels": labels, "masks": masks}
     if manifest.get("version") != DATASET_VERSION:
         raise DatasetError(f"dataset {out_dir} has manifest version {manifest.get('version')!r}; "
                            f"valid choices: {DATASET_VERSION} (use another --out)")
@@ -304,6 +321,11 @@ def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str =
         raise DatasetError(f"dataset {out_dir} holds {held} labels, not {labels}; use --labels {held} "
                            f"to resume it or another --out")
     manifest["labels"] = labels
+    held = manifest.get("masks", LEGACY_MASKS)
+    if held != masks:
+        raise DatasetError(f"dataset {out_dir} holds {held} object masks, not {masks}; use --masks {held} "
+                           f"to resume it or another --out")
+    manifest["masks"] = masks
     features = {k: getattr(cfg, k) for k in PREPARE_FIELDS}
     if manifest.get("feature_config", features) != features:
         raise DatasetError(f"dataset {out_dir} was prepared with feature settings {manifest['feature_config']}, "
@@ -330,7 +352,7 @@ def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str =
 
 def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed: int = 0, workers: int = 2,
                      detector_kwargs: dict | None = None, progress: bool = True, _producer=None,
-                     labels: str = DEFAULT_LABELS) -> dict:
+                     labels: str = DEFAULT_LABELS, masks: str = DEFAULT_MASKS) -> dict:
     """Render, detect, label and store ``frames`` frames of ``suite`` as shards in ``out_dir``.
 
     Args:
@@ -342,6 +364,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
         workers: worker processes (``spawn``); 1 runs in this process.
         detector_kwargs: passed to ``make_detector`` (e.g. ``max_candidates``).
         labels: label mode of the shards (``pad`` or ``graspnet``); the directory keeps one.
+        masks: object masks of the stored object context (``own`` or ``truth``); the directory keeps one.
         _producer: test seam, a picklable ``(suite, seed, detector_name, detector_kwargs) -> source``
             with ``source.get(index, view) -> LabelledFrame`` (default: a FrameSource).
 
@@ -359,6 +382,12 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
     from grare_sim.sim.suites import load_suite
 
     check_label_mode(labels)
+    from grare_sim.perception import MASK_PROVIDERS
+
+    if masks not in MASK_PROVIDERS:
+        from grare_sim.errors import unknown
+
+        raise unknown("mask provider", masks, MASK_PROVIDERS)
 
     if int(frames) < 1:
         raise ConfigError(f"--frames must be >= 1, got {frames}")
@@ -382,7 +411,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
     slots = frame_slots(suite_obj.num_scenes, int(frames))
     run = {"suite": suite_obj.name, "seed": int(seed), "frames": int(frames), "detector_kwargs": detector_kwargs,
            "complete": False}
-    _update_manifest(out_dir, detector_name, run, labels)
+    _update_manifest(out_dir, detector_name, run, labels, masks)
     for stale in out_dir.glob(".*.npz.*.tmp"):  # left by a killed run (one run per directory at a time)
         stale.unlink(missing_ok=True)
 
@@ -407,7 +436,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
         bar.set_postfix(cands=sum(r["candidates"] for r in results),
                         failed=sum(r["error"] is not None for r in results), refresh=False)
 
-    init_args = (_producer, suite_obj.name, int(seed), detector_name, detector_kwargs, str(out_dir), labels)
+    init_args = (_producer, suite_obj.name, int(seed), detector_name, detector_kwargs, str(out_dir), labels, masks)
     try:
         if n_pending and (int(workers) == 1 or len(tasks) == 1):
             _worker_init(*init_args)
@@ -440,7 +469,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
     n_cands = sum(r["candidates"] for r in results if r["error"] is None)
     run["complete"] = not failed
     run["shards"] = skipped + written
-    _update_manifest(out_dir, detector_name, run, labels)
+    _update_manifest(out_dir, detector_name, run, labels, masks)
     stages = defaultdict(float)
     for r in results:
         for k, v in r.get("timings", {}).items():
@@ -539,7 +568,7 @@ class ShardDataset:
                 raise ConfigError(f"dataset {self.data_dir} was prepared with other feature settings: "
                                   f"{', '.join(diff)}; regenerate it or use its settings")
         self.frames: list[FrameRecord] = []
-        detectors, modes = set(), set()
+        detectors, modes, sources = set(), set(), set()
         for p in tqdm(paths, desc="load shards", unit="shard", disable=not progress, leave=False):
             try:
                 d = _load_shard(p)
@@ -554,6 +583,7 @@ class ShardDataset:
             cands.detector_rank = np.asarray(d["detector_rank"], np.int64)
             detectors.add(str(d["detector"]))
             modes.add(str(d["label_mode"]) if "label_mode" in d else LEGACY_LABELS)
+            sources.add(str(d["mask_source"]) if "mask_source" in d else LEGACY_MASKS)
             self.frames.append(FrameRecord(
                 name=p.name, key=(str(d["suite"]), int(d["scene_index"]), int(d["scene_seed"])),
                 view=int(d["view"]), difficulty=str(d["difficulty"]), detector=str(d["detector"]),
@@ -568,6 +598,11 @@ class ShardDataset:
             raise ConfigError(f"dataset {self.data_dir} mixes label modes (manifest {held}, shards "
                               f"{', '.join(sorted(modes))}); one label mode per dataset")
         self.labels = held  # label mode of the training targets (manifest without it: pad)
+        held = self.manifest.get("masks", LEGACY_MASKS)
+        if sources != {held}:
+            raise ConfigError(f"dataset {self.data_dir} mixes object masks (manifest {held}, shards "
+                              f"{', '.join(sorted(sources))}); one mask provider per dataset")
+        self.masks = held  # object masks of the stored context (manifest without it: truth)
         self.val_scenes = scene_split([f.key for f in self.frames], val_fraction, split_seed)
         self.val_idx = [i for i, f in enumerate(self.frames) if f.key in self.val_scenes]
         self.train_idx = [i for i, f in enumerate(self.frames) if f.key not in self.val_scenes]
@@ -586,7 +621,7 @@ class ShardDataset:
     def summary(self) -> dict:
         suites = sorted({f.key[0] for f in self.frames})
         return {"frames": len(self.frames), "scenes": len(self.scenes), "suites": suites, "detector": self.detector,
-                "labels": self.labels,
+                "labels": self.labels, "masks": self.masks,
                 "train_frames": len(self.train_idx), "val_frames": len(self.val_idx),
                 "train_scenes": len(self.scenes) - len(self.val_scenes), "val_scenes": len(self.val_scenes),
                 "train_candidates": self.candidates(self.train_idx), "val_candidates": self.candidates(self.val_idx)}
