@@ -257,6 +257,9 @@ def write_model_card(path, info: dict) -> Path:
         ("Initialisation seed", g("seed")),
         ("Data directory", g("data_dir")),
         ("Suites", g("suites")),
+        # datasets written before these options held pad labels and truth masks
+        ("Training labels", g("labels") or "pad"),
+        ("Training object masks", g("masks") or "truth"),
         ("Frames (train / val)", f"{_fmt(g('frames'))} ({_fmt(g('train_frames'))} / {_fmt(g('val_frames'))})"),
         ("Scenes (train / val)", f"{_fmt(g('scenes'))} ({_fmt(g('train_scenes'))} / {_fmt(g('val_scenes'))})"),
         ("Candidates (train / val)", f"{_fmt(g('train_candidates'))} / {_fmt(g('val_candidates'))}"),
