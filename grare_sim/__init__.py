@@ -33,9 +33,11 @@ def _register_envs() -> None:
         import gymnasium
     except ImportError:  # gymnasium is a dependency; tolerate its absence at import time
         return
+    from grare_sim.protocol import MAX_CYCLES
+
     if "GraRePick-v0" not in gymnasium.registry:
         gymnasium.register(id="GraRePick-v0", entry_point="grare_sim.envs.pick_env:GraRePickEnv",
-                           max_episode_steps=30)
+                           max_episode_steps=MAX_CYCLES)
 
 
 _register_envs()

@@ -8,6 +8,7 @@ import sys
 import grare_sim
 from grare_sim.errors import GrareSimError
 from grare_sim.perception import DEFAULT_MASKS, MASK_PROVIDERS
+from grare_sim.protocol import MAX_CYCLES
 
 
 def _add_common(p, detector=True, suite="paper10", seed=True):
@@ -359,7 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_masks(b)
     b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget (default 300)")
     _add_detector_kwargs(b)
-    b.add_argument("--max-cycles", type=int, default=30, help="cycles per episode (default 30, the paper's "
+    b.add_argument("--max-cycles", type=int, default=MAX_CYCLES, help=f"cycles per episode (default {MAX_CYCLES}, the paper's "
                    "stopping rule; fewer only for quick checks)")
     b.add_argument("--no-noise", action="store_true", help="exact depth (no D435 noise model)")
     b.add_argument("--rerun", action="store_true", help="write one Rerun .rrd per episode under the run dir")

@@ -123,3 +123,34 @@ def test_step_before_reset_and_after_the_end_are_one_line_errors():
     env.reset(seed=0)  # a reset starts over
     assert env.step(np.zeros(64, np.float32))[4]["cycle"] == 1
     env.close()
+
+
+def test_max_episode_steps_is_the_cycle_limit():
+    """One source for the cycle limit: gym.make's max_episode_steps (default: the paper's 30) decides."""
+    import gymnasium as gym
+
+    from grare_sim.envs.pick_env import GraRePickEnv
+    from grare_sim.protocol import MAX_CYCLES
+
+    assert gym.spec("GraRePick-v0").max_episode_steps == MAX_CYCLES == 30
+    for steps, want in ((None, MAX_CYCLES), (50, 50)):
+        env = gym.make("GraRePick-v0", suite="smoke", **({} if steps is None else {"max_episode_steps": steps}))
+        try:
+            env.reset(seed=0)
+            assert env.spec.max_episode_steps == want and env.unwrapped.loop.max_cycles > want  # the loop never cuts first
+        finally:
+            env.close()
+    env = gym.make("GraRePick-v0", suite="smoke", scene_index=1, max_episode_steps=1)
+    try:
+        obs, _ = env.reset(seed=0)
+        _, _, terminated, truncated, _ = env.step(obs["confidences"].astype("float32").clip(-1, 1))
+        assert truncated or terminated  # one step allowed: the TimeLimit ends it (or the scene cleared)
+        assert truncated or env.unwrapped.loop.done
+    finally:
+        env.close()
+    direct = GraRePickEnv(suite="smoke")
+    try:
+        direct.reset(seed=0)
+        assert direct.loop.max_cycles == MAX_CYCLES  # built without gym.make: the paper's limit
+    finally:
+        direct.close()

@@ -79,7 +79,7 @@ class GraRePickEnv(gym.Env):
     Episode End:
         terminated when the grasping bin was seen empty in two consecutive
         observations (the paper's rule), when no candidate can be executed,
-        or on a physics blow-up; truncated after 30 cycles.
+        or on a physics blow-up; truncated after max_episode_steps cycles (30, the paper's, by default).
 
     Vector envs:
         ``gym.make_vec("GraRePick-v0", num_envs=N, vectorization_mode="async")``
@@ -164,10 +164,21 @@ class GraRePickEnv(gym.Env):
         if self.loop is not None:
             self.loop.close()
         self.loop = PickLoop(self._scene_cache[key], self.detector, planner=self.planner, seed=loop_seed,
-                             depth_noise=self.depth_noise, label=self.privileged)
+                             depth_noise=self.depth_noise, label=self.privileged, max_cycles=self._max_cycles())
         self.obs_internal = self._observe()
         self._stale = None
         return self._obs(), self._info(None)
+
+    def _max_cycles(self) -> int:
+        """The loop's own cycle limit.
+
+        Built by ``gym.make``, the episode length is the TimeLimit's (``max_episode_steps``,
+        registered as the paper's 30), so the loop must not stop first; built directly,
+        the paper's 30 cycles.
+        """
+        from grare_sim.protocol import MAX_CYCLES
+
+        return MAX_CYCLES if self.spec is None else 2**31 - 1
 
     def step(self, action):
         if self._stale:
