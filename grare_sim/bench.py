@@ -23,6 +23,7 @@ import numpy as np
 
 import grare_sim
 from grare_sim.errors import ConfigError
+from grare_sim.protocol import MAX_CYCLES
 from grare_sim.rundir import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RunDir, config_hash, dumps, \
     write_atomic
 
@@ -46,7 +47,7 @@ class BenchConfig:
     lam: float = 1.0
     masks: str = "own"  # GraRe's object masks: the RGB-D segmenter (own) or the simulator's (truth, an upper bound)
     rerun: bool = False
-    max_cycles: int = 30  # paper's stopping rule; smaller only for quick checks
+    max_cycles: int = MAX_CYCLES  # paper's stopping rule; smaller only for quick checks
     version: str = field(default=grare_sim.__version__)
     physics: str = field(default_factory=lambda: physics_fingerprint())  # a run never mixes physics versions
 
@@ -103,7 +104,8 @@ class BenchConfig:
 
 
 def physics_fingerprint() -> str:
-    """Hash of what decides an episode's physics: the cell and robot models, the executor, MuJoCo's version."""
+    """Hash of what decides an episode's outcome: the cell and robot models, the loop, its planners and
+    executor, MuJoCo's version."""
     import hashlib
 
     import mujoco
@@ -112,7 +114,9 @@ def physics_fingerprint() -> str:
 
     h = hashlib.sha1(mujoco.__version__.encode())
     files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
-    files.append(Path(__file__).parent / "planning" / "executor.py")
+    # the loop and its planners decide outcomes as much as the executor does
+    files += [Path(__file__).parent / "episode.py", Path(__file__).parent / "protocol.py"]
+    files += sorted((Path(__file__).parent / "planning").glob("*.py"))
     for f in files:
         h.update(f.read_bytes())
     return h.hexdigest()[:12]

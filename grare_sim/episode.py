@@ -18,12 +18,11 @@ import numpy as np
 from grare_sim import gripper as gspec
 from grare_sim.errors import OrderError
 from grare_sim.planning.executor import Executor, PhysicsError
+from grare_sim.protocol import EMPTY_OBSERVATIONS_TO_STOP, MAX_CYCLES  # noqa: F401  (the paper's rule; re-exported)
 from grare_sim.sim import cell as cellmod
 from grare_sim.sim import robot
 from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame
 
-MAX_CYCLES = 30  # paper's stopping rule
-EMPTY_OBSERVATIONS_TO_STOP = 2  # paper: two consecutive observations with an empty bin
 MIN_OBJECT_PIXELS = 50  # an object counts as seen in the bin from this many pixels
 MAX_IK_TRIES = 40  # candidates examined per cycle
 MAX_PLAN_TRIES = 6  # candidates sent to the planner per cycle
@@ -64,7 +63,7 @@ class Observation:
     frame: RGBDFrame
     candidates: GraspCandidates
     labels: GraspLabels | None  # privileged
-    objects_in_bin: list  # object indices segmented inside the grasping bin
+    objects_in_bin: list  # segment labels of the objects seen in the grasping tray (observation only)
     timings: dict
     detector_reasons: dict = field(default_factory=dict)
 
@@ -196,10 +195,14 @@ class PickLoop:
         t = time.perf_counter()
         frame = self.camera.render(self.data, rng=self.rng)
         timings["render"] = time.perf_counter() - t
-        seg = frame.segmentation
-        ids, counts = np.unique(seg[seg >= 0], return_counts=True)
-        inside = set(self.remaining())
-        visible = [int(i) for i, c in zip(ids, counts) if c >= MIN_OBJECT_PIXELS and int(i) in inside]
+        from grare_sim.perception.bin_contents import observed_objects
+
+        # "objects in the bin" from the observation alone (segments above the tray's floor and walls
+        # beyond the depth noise), never the simulator's segmentation or object list
+        t = time.perf_counter()
+        visible = observed_objects(frame, min_pixels=MIN_OBJECT_PIXELS)
+        timings["bin_check"] = time.perf_counter() - t
+        inside = set(self.remaining())  # ground truth: only for the privileged labels below
         from grare_sim.detectors.base import detect_checked
 
         cands, reasons, seconds = detect_checked(self.detector, frame)
