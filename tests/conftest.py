@@ -52,3 +52,14 @@ def ik_solver():
     from grare_sim.planning.ik import IKSolver
 
     return IKSolver()
+
+
+@pytest.fixture
+def one_torch_thread():
+    """One torch thread: on a shared 2-core machine a second thread spins and runs many times slower."""
+    import torch
+
+    prev = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(prev)

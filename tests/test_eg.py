@@ -16,13 +16,7 @@ FIXTURES = Path(__file__).parent / "fixtures" / "eg"
 NARROW = dict(seed_feat_dim=32, init_dim=8, planes=(8, 16, 32, 64, 24, 24, 24, 24), m_point=64)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: on a shared 2-core machine a second thread spins and runs many times slower."""
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _official(state: dict, head: str = "view") -> dict:
@@ -111,7 +105,7 @@ def test_missing_weights_name_the_file_the_page_and_the_folder(tmp_path, monkeyp
     where = _eg_weights_dir() / "economicgrasp_realsense.tar"
     assert str(tmp_path / "cache") in str(where) and str(where) in msg and "checkpoint=PATH" in msg
     with pytest.raises(DetectorError, match="economicgrasp_kinect.tar"):
-        make_detector("eg", variant="kinect")
+        make_detector("eg", camera="kinect")
     with pytest.raises(DetectorError, match="does not exist"):
         make_detector("eg", checkpoint=str(tmp_path / "nope.tar"))
 

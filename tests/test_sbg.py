@@ -21,12 +21,7 @@ META = json.loads((FIX / "meta.json").read_text())
 ATOL = 1e-5
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    prev = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(prev)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _parity_state() -> dict:

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError
 from . import upstream as U
 
 WEIGHTS = U.PublishedWeights(
@@ -40,45 +39,25 @@ def load_checkpoint(model, path) -> None:
     U.load_into(model, U.load_published(path), rename=official_rename, what=f"EconomicGrasp checkpoint {path}")
 
 
-class EGDetector(U.UpstreamDetector):
-    """EconomicGrasp with published (or user-trained) weights.
-
-    Args:
-        checkpoint: the weights file; default ``<cache>/weights/<variant file>``.
-        variant: ``realsense`` or ``kinect`` (which published file is looked up).
-        threads: torch CPU threads for the forward pass (None: torch's default).
-        seed, max_candidates, nms, min_range, max_range: see ``UpstreamDetector``.
-    """
+class EGDetector(U.PublishedNetDetector):
+    """EconomicGrasp with published (or user-trained) weights (see :class:`PublishedNetDetector`)."""
 
     name = "eg"
     num_points = 20000  # upstream utils/arguments.py --num_point
+    weights = WEIGHTS
 
-    def __init__(self, checkpoint=None, variant: str = "realsense", threads: int | None = None, **kwargs):
-        super().__init__(**kwargs)
-        import torch
-
+    def build(self):
         from ..nets.economicgrasp import EconomicGrasp
 
-        if threads is not None and (not isinstance(threads, int) or threads < 1):
-            raise ConfigError(f"threads must be a positive integer, got {threads!r}")
-        self.threads = threads
-        self.checkpoint = U.resolve_checkpoint(WEIGHTS, checkpoint, variant)
-        self.model = EconomicGrasp().eval()
-        load_checkpoint(self.model, self.checkpoint)
-        self._torch = torch
+        return EconomicGrasp()
 
-    def predict(self, points: np.ndarray) -> np.ndarray:
+    def load(self, net, path) -> None:
+        load_checkpoint(net, path)
+
+    def run(self, net, points):
         from ..nets.economicgrasp import decode
 
-        torch = self._torch
-        prev = torch.get_num_threads()
-        if self.threads is not None:
-            torch.set_num_threads(self.threads)
-        try:
-            with torch.no_grad():
-                end = self.model(torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32)))
-        finally:
-            torch.set_num_threads(prev)
+        end = net(points)
         if end is None:  # no graspable point: no grasps
             return np.zeros((0, 17), dtype=np.float32)
         return decode(end)

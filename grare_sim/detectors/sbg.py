@@ -18,66 +18,29 @@ the conversion is the identity, checked strictly.
 
 from __future__ import annotations
 
-import os
-
-import numpy as np
-
-from .upstream import PublishedWeights, UpstreamDetector, load_into, load_published, resolve_checkpoint
+from .upstream import PublishedNetDetector, PublishedWeights
 
 WEIGHTS = PublishedWeights(
     "sbg", {"realsense": "checkpoint-rs.tar", "kinect": "checkpoint-kn.tar"},
     "https://github.com/mahaoxiang822/Scale-Balanced-Grasp (README: Test, Google Drive folder)")
 
-_MODELS: dict = {}
 
-
-def load_sbg(path):
-    """SBG with the published weights at ``path`` in eval mode (cached per file and mtime)."""
-    from ..nets.sbg import SBG
-
-    key = (os.path.realpath(path), os.path.getmtime(path))
-    if key not in _MODELS:
-        net = SBG()
-        load_into(net, load_published(path), what=f"Scale-Balanced-Grasp checkpoint {path}")
-        _MODELS.clear()
-        _MODELS[key] = net.eval()
-    return _MODELS[key]
-
-
-class SBGDetector(UpstreamDetector):
-    """Scale-Balanced-Grasp on the observed cloud (see the module docstring).
-
-    Args:
-        seed, max_candidates, nms, min_range, max_range: see :class:`UpstreamDetector`.
-        checkpoint: published checkpoint file (default: the weights folder).
-        camera: which published file, ``realsense`` or ``kinect``.
-        threads: torch CPU threads while predicting (None: torch's default).
-    """
+class SBGDetector(PublishedNetDetector):
+    """Scale-Balanced-Grasp on the observed cloud (see the module docstring and :class:`PublishedNetDetector`)."""
 
     name = "sbg"
     num_points = 20000  # test.py --num_point
+    weights = WEIGHTS
 
-    def __init__(self, seed: int = 0, max_candidates: int = 300, *, checkpoint: str | None = None,
-                 camera: str = "realsense", threads: int | None = None, **kwargs):
-        super().__init__(seed, max_candidates, **kwargs)
-        self.checkpoint = str(resolve_checkpoint(WEIGHTS, checkpoint, camera))
-        self.threads = threads
-        self.net = load_sbg(self.checkpoint)
+    def build(self):
+        from ..nets.sbg import SBG
 
-    def predict(self, points: np.ndarray) -> np.ndarray:
-        import torch
+        return SBG()
 
+    def run(self, net, points):
         from ..nets.sbg import pred_decode
 
-        prev = torch.get_num_threads()
-        if self.threads:
-            torch.set_num_threads(int(self.threads))
-        try:
-            with torch.no_grad():
-                out = pred_decode(self.net(torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32))[None]))
-        finally:
-            torch.set_num_threads(prev)
-        return out[0].double().numpy()
+        return pred_decode(net(points[None]))[0].double().numpy()
 
 
 def make_sbg(**kwargs) -> SBGDetector:

@@ -412,3 +412,64 @@ class UpstreamDetector:
         if self.collision_thresh > 0 and len(arr):
             arr = arr[~collision_mask(crop, arr, collision_thresh=self.collision_thresh)]
         return candidates_from_grasp_array(arr, self.max_candidates, nms=self.nms)
+
+
+_NETS: dict = {}
+
+
+class PublishedNetDetector(UpstreamDetector):
+    """A ported network on its published weights: checkpoint lookup, one cached model, torch threads.
+
+    Subclasses set ``name``, ``num_points`` and ``weights`` (:class:`PublishedWeights`) and
+    implement :meth:`build` (the untrained network), :meth:`load` (fill it, strictly) and
+    :meth:`run` (network + upstream decode -> the (K, 17) grasp array).
+
+    Args:
+        seed, max_candidates, nms, collision_thresh, min_range, max_range: see :class:`UpstreamDetector`.
+        checkpoint: the weights file (default: the weights folder, :func:`weights_dir`).
+        camera: which published file, ``realsense`` or ``kinect``.
+        threads: torch CPU threads while predicting (None: torch's default; 1 on a busy machine,
+            where a second thread that cannot get a core spins).
+    """
+
+    weights: PublishedWeights
+
+    def __init__(self, seed: int = 0, max_candidates: int = 300, *, checkpoint: str | os.PathLike | None = None,
+                 camera: str = "realsense", threads: int | None = None, **kwargs):
+        super().__init__(seed, max_candidates, **kwargs)
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
+            raise ConfigError(f"threads must be a positive integer, got {threads!r}")
+        self.threads = threads
+        self.checkpoint = str(resolve_checkpoint(self.weights, checkpoint, camera))
+        key = (type(self).__name__, os.path.realpath(self.checkpoint), os.path.getmtime(self.checkpoint))
+        if key not in _NETS:
+            net = self.build()
+            self.load(net, self.checkpoint)
+            for k in [k for k in _NETS if k[0] == key[0]]:  # one model per detector: memory stays flat
+                del _NETS[k]
+            _NETS[key] = net.eval()
+        self.net = _NETS[key]
+
+    def build(self):
+        raise NotImplementedError
+
+    def load(self, net, path) -> None:
+        """Fill ``net`` from the published file at ``path`` (every tensor consumed, every parameter filled)."""
+        load_into(net, load_published(path), what=f"{self.name} checkpoint {path}")
+
+    def run(self, net, points):
+        """(K, 17) grasp array for a (num_points, 3) float32 tensor."""
+        raise NotImplementedError
+
+    def predict(self, points: np.ndarray) -> np.ndarray:
+        import torch
+
+        prev = torch.get_num_threads()
+        if self.threads:
+            torch.set_num_threads(int(self.threads))
+        try:
+            with torch.no_grad():
+                out = self.run(self.net, torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32)))
+        finally:
+            torch.set_num_threads(prev)
+        return np.asarray(out, dtype=np.float64)
