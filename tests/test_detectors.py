@@ -102,8 +102,15 @@ def test_factory_must_return_a_detector(registry):
 
 def test_factory_errors_become_detector_errors(registry):
     register("picky", lambda: _Fixed())
-    with pytest.raises(DetectorError, match="picky"):
-        make_detector("picky", unexpected=1)
+    with pytest.raises(ConfigError, match="detector 'picky' has no option 'unexpected'"):
+        make_detector("picky", unexpected=1)  # a wrong option is the user's: one line naming it
+
+    def broken():
+        raise RuntimeError("no weights")
+
+    register("broken", broken)
+    with pytest.raises(DetectorError, match="broken.*no weights"):
+        make_detector("broken")
 
 
 def test_entry_point_detector_discovered(monkeypatch, registry, frame):
