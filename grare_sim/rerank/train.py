@@ -22,6 +22,13 @@ Recipes (:data:`RECIPES`):
   ``policies/grare-<detector>.md`` for the measured run). Same optimiser and
   batch, fewer frames / epochs and a shorter early-stop patience.
 
+Resumable: after every epoch the whole training state (weights, optimiser,
+scheduler, early-stopping counters, history, every random generator) goes
+atomically to ``<out>.resume.pt``; a killed run started again with the same
+command continues from its last finished epoch and ends with the same weights
+as an uninterrupted run; the file is removed when training ends. A resume
+file of other settings (data, config, recipe, seed) is refused in one line.
+
 Random-labels ablation (``cfg.permute_targets``): the training set's mu are
 permuted once (:func:`~grare_sim.rerank.model.permute_targets` with the
 seed); the auxiliary labels and the validation set stay as they are.
@@ -30,8 +37,10 @@ seed); the auxiliary labels and the validation set stay as they are.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import asdict, dataclass, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -263,9 +272,30 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
     best, best_epoch, best_total, bad = math.inf, 0, math.inf, 0
     stopped_early = False
     t0 = time.perf_counter()
-    epoch_bar = tqdm(range(1, rec.max_epochs + 1), desc="train", unit="epoch", disable=not progress,
-                     dynamic_ncols=True)
+    resume_path = resume_file(out_path)
+    identity = {"recipe": asdict(rec), "seed": seed, "config": asdict(cfg), "dataset": ds.summary(),
+                "device": dev.type}
+    done_seconds, start = 0.0, 1
+    state = _read_resume(resume_path, identity)
+    if state is not None:
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        if scaler is not None and state.get("scaler"):
+            scaler.load_state_dict(state["scaler"])
+        history = state["history"]
+        best, best_epoch, best_total, bad = state["best"], state["best_epoch"], state["best_total"], state["bad"]
+        rng.bit_generator.state = state["rng"]
+        np.random.set_state(state["np_global"])
+        torch.set_rng_state(state["torch_rng"])
+        done_seconds, start = float(state["seconds"]), int(state["epoch"]) + 1
+        if progress:
+            print(f"resuming {out_path} after epoch {state['epoch']} (best {best_epoch}) from {resume_path}")
+    epoch_bar = tqdm(range(start, rec.max_epochs + 1), desc="train", unit="epoch", disable=not progress,
+                     dynamic_ncols=True, initial=start - 1, total=rec.max_epochs)
     for epoch in epoch_bar:
+        if start > 1 and epoch == start and bad >= rec.patience and epoch - 1 >= rec.min_epochs:
+            break  # killed between the last epoch's resume file and the end of training
         te = time.perf_counter()
         model.train()
         order = rng.permutation(ds.train_idx)
@@ -320,11 +350,20 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
             tqdm.write(f"epoch {epoch}/{rec.max_epochs}: train {row['train_loss']:.4f} (quality "
                        f"{row['train_quality']:.4f}), val quality {vq:.4f} total {val['total']:.4f}, lr {lr:.1e}, "
                        f"{row['seconds']:.1f} s{'  *best' if improved else ''}")
+        _write_resume(resume_path, {
+            "identity": identity, "epoch": epoch, "model": model.state_dict(), "optimizer": opt.state_dict(),
+            "scheduler": sched.state_dict(), "scaler": scaler.state_dict() if scaler is not None else None,
+            "history": history, "best": best, "best_epoch": best_epoch, "best_total": best_total, "bad": bad,
+            "rng": rng.bit_generator.state, "np_global": np.random.get_state(), "torch_rng": torch.get_rng_state(),
+            "seconds": done_seconds + time.perf_counter() - t0})
+        if _AFTER_EPOCH is not None:
+            _AFTER_EPOCH(epoch)
         if bad >= rec.patience and epoch >= rec.min_epochs:
             stopped_early = epoch < rec.max_epochs
             break
     epoch_bar.close()
-    seconds = time.perf_counter() - t0
+    seconds = done_seconds + time.perf_counter() - t0
+    stopped_early = stopped_early or (len(history) < rec.max_epochs and bad >= rec.patience)
     if best_epoch == 0:
         raise ConfigError(f"training on {data_dir}: the validation loss was never finite; no checkpoint written")
     # Final meta (full history) into the best checkpoint, weights unchanged.
@@ -339,7 +378,49 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
     save_checkpoint(out_path, best_model, {**meta_base, "epoch": best_epoch, "best_val_loss": best,
                                            "best_val_total": best_total, "history": history,
                                            "epochs_run": len(history), "train_seconds": seconds})
+    resume_path.unlink(missing_ok=True)
     return summary
+
+
+#: Test seam: called with the epoch number after each epoch's resume file is written.
+_AFTER_EPOCH = None
+
+
+def resume_file(out_path) -> Path:
+    """Where a training run toward ``out_path`` keeps its state between epochs."""
+    out_path = Path(out_path)
+    return out_path.with_name(out_path.stem + ".resume.pt")
+
+
+def _write_resume(path: Path, state: dict) -> None:
+    import torch
+
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        torch.save(state, tmp)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _read_resume(path: Path, identity: dict):
+    """The saved state when ``path`` holds a run of these settings; None when there is none."""
+    import torch
+
+    if not path.is_file():
+        return None
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:
+        raise ConfigError(f"training resume file {path} is unreadable ({type(exc).__name__}); delete it to "
+                          f"start over") from None
+    if not isinstance(state, dict) or state.get("identity") != identity:
+        old = state.get("identity", {}) if isinstance(state, dict) else {}
+        diff = sorted(k for k in identity if old.get(k) != identity[k]) or ["format"]
+        raise ConfigError(f"{path} holds a training run with other {', '.join(diff)}; delete it to start over, "
+                          f"or train with the same data and options")
+    return state
 
 
 def _as_float(out: dict) -> dict:
