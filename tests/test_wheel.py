@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -46,26 +47,33 @@ def test_wheel_lists_data_and_entry_point(wheel):
     assert "grare-sim = grare_sim.cli:main" in zipfile.ZipFile(wheel).read(ep).decode()
 
 
-def test_installed_wheel_finds_its_data(wheel, tmp_path):
-    site = tmp_path / "site"
-    zipfile.ZipFile(wheel).extractall(site)
-    # -S: no site hooks, so the editable install of the checkout cannot shadow the wheel
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), sysconfig.get_paths()["purelib"]]))
-    code = ("import grare_sim.paths as p, mujoco\n"
-            "from grare_sim.sim.suites import load_suite\n"
-            "from grare_sim.sim.cell import CELL_XML\n"
-            "from grare_sim.rerank.checkpoint import default_checkpoint\n"
-            "assert p.ROOT == p.PACKAGE_DIR / '_data', p.ROOT\n"
-            "print(p.PACKAGE_DIR)\n"
-            "print(load_suite('paper10').num_scenes)\n"
-            "print(mujoco.MjModel.from_xml_path(str(CELL_XML)).nbody > 0)\n"
-            "print(default_checkpoint('antipodal').is_file())\n")
-    res = subprocess.run([sys.executable, "-S", "-c", code], cwd=tmp_path, env=env,
-                         capture_output=True, text=True)
-    assert res.returncode == 0, res.stderr[-2000:]
-    lines = res.stdout.split()
-    assert Path(lines[0]).is_relative_to(site)
-    assert lines[1:] == ["10", "True", "True"]
+def test_wheel_installed_in_a_fresh_venv_runs_an_episode(wheel, tmp_path):
+    """pip-installed into a fresh venv (dependencies seen through a path file, not the checkout's
+    editable install), run from outside the source tree: one smoke episode end to end."""
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    py = venv / "bin" / "python"
+    site = Path(subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               capture_output=True, text=True, check=True).stdout.strip())
+    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-index", "--target", str(site),
+                    str(wheel)], check=True, capture_output=True)
+    # the dependencies from this interpreter's site-packages: a path line, so that its .pth files
+    # (the checkout's editable install among them) are not run
+    deps = {sysconfig.get_paths()["purelib"], sysconfig.get_paths()["platlib"]}
+    (site / "zz_dependencies.pth").write_text("\n".join(sorted(deps)) + "\n")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    where = subprocess.run([str(py), "-c", "import grare_sim.paths as p; print(p.PACKAGE_DIR); print(p.ROOT)"],
+                           cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert where.returncode == 0, where.stderr[-2000:]
+    pkg, root = where.stdout.split()
+    assert Path(pkg).is_relative_to(site) and root == str(Path(pkg) / "_data")
+    run = tmp_path / "run"
+    res = subprocess.run([str(py), "-m", "grare_sim.cli", "bench", "--suite", "smoke", "--scenes", "1",
+                          "--orders", "detector", "--max-cycles", "1", "--workers", "1", "--out", str(run),
+                          "--quiet"], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert res.returncode == 0, (res.stdout + res.stderr)[-3000:]
+    episodes = [json.loads(line) for line in (run / "episodes.jsonl").read_text().splitlines()]
+    assert len(episodes) == 1 and episodes[0]["cycles"] == 1 and episodes[0]["detector"] == "antipodal"
 
 
 def test_data_root_prefers_a_checkout(tmp_path):
