@@ -25,7 +25,7 @@ def test_malformed_options_fail_in_one_line(text, words):
 
 
 def test_unknown_option_names_the_option():
-    with pytest.raises(ConfigError, match="has no option 'chekpoint'"):
+    with pytest.raises(ConfigError, match="has no option 'chekpoint'; valid options: .*max_candidates.*seed"):
         make_detector("antipodal", chekpoint="x")
 
 

@@ -117,8 +117,9 @@ def make_detector(name: str, **kwargs) -> Detector:
             raise DetectorError(f"cannot build detector {name!r} with arguments {sorted(kwargs)}: "
                                 f"{_one_line(exc)}") from exc
         bad = str(exc).rsplit("argument", 1)[-1].strip(" '\"")
-        raise ConfigError(f"detector {name!r} has no option {bad!r} (given: {', '.join(sorted(kwargs))}); "
-                          f"its options are the keyword arguments of its class, see README 'Detectors'") from exc
+        options = _options(factory)
+        valid = f"valid options: {', '.join(options)}" if options else "see the detector's documentation"
+        raise ConfigError(f"detector {name!r} has no option {bad!r}; {valid}") from exc
     except Exception as exc:
         raise DetectorError(
             f"cannot build detector {name!r} with arguments {sorted(kwargs)}: {_one_line(exc)}"
@@ -151,6 +152,30 @@ def parse_detector_kwargs(text: str | None) -> dict:
             raise ConfigError(f"--detector-kwargs gives {key!r} twice")
         out[key] = _scalar(value)
     return out
+
+
+def _options(factory) -> list[str]:
+    """Keyword options a detector factory takes: its own signature, or its class's (``detector_class``)
+    through the class hierarchy's ``__init__`` signatures."""
+    import inspect
+
+    target = getattr(factory, "detector_class", None)
+    if isinstance(target, str):
+        module, _, attr = target.partition(":")
+        try:
+            target = getattr(importlib.import_module(module), attr)
+        except Exception:
+            return []
+    funcs = [c.__init__ for c in inspect.getmro(target) if "__init__" in vars(c)] if inspect.isclass(target) \
+        else [factory]
+    names = []
+    for f in funcs:
+        try:
+            params = inspect.signature(f).parameters.values()
+        except (TypeError, ValueError):
+            continue
+        names += [p.name for p in params if p.name != "self" and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]
+    return sorted(set(names))
 
 
 def _scalar(text: str):
@@ -278,6 +303,13 @@ def _make_sbg(**kwargs) -> Detector:
 
     return make_sbg(**kwargs)
 
+
+# the class behind each lazy factory, for the options an unknown-option error lists
+_make_antipodal.detector_class = "grare_sim.detectors.antipodal:AntipodalDetector"
+_make_cgn.detector_class = "grare_sim.detectors.cgn:CGNDetector"
+_make_gn.detector_class = "grare_sim.detectors.gn:GNDetector"
+_make_sbg.detector_class = "grare_sim.detectors.sbg:SBGDetector"
+_make_eg.detector_class = "grare_sim.detectors.eg:EGDetector"
 
 register("antipodal", _make_antipodal)
 register("cgn", _make_cgn)
