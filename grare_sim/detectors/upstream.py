@@ -46,6 +46,7 @@ network lives here, shared:
 from __future__ import annotations
 
 import os
+from abc import ABCMeta, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Mapping
@@ -399,8 +400,11 @@ class UpstreamDetector:
         return f"{type(self).__name__}(seed={self.seed}, max_candidates={self.max_candidates})"
 
     def predict(self, points: np.ndarray) -> np.ndarray:
-        """Upstream's (K, 17) grasp array for a (num_points, 3) float32 camera-frame cloud."""
-        raise NotImplementedError
+        """Upstream's (K, 17) grasp array for a (num_points, 3) float32 camera-frame cloud.
+
+        The one hook a port fills (gn, sbg, eg do, through :class:`PublishedNetDetector`).
+        """
+        raise TypeError(f"{type(self).__name__} defines no predict(): a port implements it")
 
     def detect(self, frame: RGBDFrame) -> GraspCandidates:
         """Candidates in the camera frame, in NMS / score order (detector rank 0 first)."""
@@ -417,7 +421,7 @@ class UpstreamDetector:
 _NETS: dict = {}
 
 
-class PublishedNetDetector(UpstreamDetector):
+class PublishedNetDetector(UpstreamDetector, metaclass=ABCMeta):
     """A ported network on its published weights: checkpoint lookup, one cached model, torch threads.
 
     Subclasses set ``name``, ``num_points`` and ``weights`` (:class:`PublishedWeights`) and
@@ -450,16 +454,17 @@ class PublishedNetDetector(UpstreamDetector):
             _NETS[key] = net.eval()
         self.net = _NETS[key]
 
+    @abstractmethod
     def build(self):
-        raise NotImplementedError
+        """The untrained network (an ``nn.Module`` with the published state-dict names)."""
 
     def load(self, net, path) -> None:
         """Fill ``net`` from the published file at ``path`` (every tensor consumed, every parameter filled)."""
         load_into(net, load_published(path), what=f"{self.name} checkpoint {path}")
 
+    @abstractmethod
     def run(self, net, points):
         """(K, 17) grasp array for a (num_points, 3) float32 tensor."""
-        raise NotImplementedError
 
     def predict(self, points: np.ndarray) -> np.ndarray:
         import torch

@@ -45,21 +45,27 @@ def _json_safe(meta: dict) -> dict:
 
 def save_checkpoint(path, model, meta: dict | None = None) -> Path:
     """Write ``model`` (+ ``meta``) to ``path`` atomically (temporary file, then ``os.replace``)."""
-    import torch
-
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
     ckpt = model.checkpoint_dict(format_version=FORMAT_VERSION, meta=_json_safe(meta or {}))
     ckpt["state_dict"] = state
+    atomic_torch_save(ckpt, path)
+    return path
+
+
+def atomic_torch_save(obj, path) -> None:
+    """``torch.save`` to a temporary name beside ``path``, then ``os.replace``: a kill leaves the old file."""
+    import torch
+
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        torch.save(ckpt, tmp)
+        torch.save(obj, tmp)
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
-    return path
 
 
 def _read(path) -> dict:

@@ -37,7 +37,6 @@ seed); the auxiliary labels and the validation set stay as they are.
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -393,15 +392,9 @@ def resume_file(out_path) -> Path:
 
 
 def _write_resume(path: Path, state: dict) -> None:
-    import torch
+    from grare_sim.rerank.checkpoint import atomic_torch_save
 
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        torch.save(state, tmp)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    atomic_torch_save(state, path)
 
 
 def _read_resume(path: Path, identity: dict):
