@@ -25,6 +25,9 @@ class DetectorOrder:
     name = "detector"
     privileged = False
 
+    def reset(self, seed) -> None:
+        pass
+
     def score(self, frame: RGBDFrame, cands: GraspCandidates, labels: GraspLabels | None = None) -> np.ndarray:
         # Descending detector rank reproduces the detector's order exactly, ties included.
         return -cands.detector_rank.astype(np.float64)
@@ -35,6 +38,10 @@ class RandomOrder:
     privileged = False
 
     def __init__(self, seed: int = 0):
+        self.reset(seed)
+
+    def reset(self, seed) -> None:
+        """Restart the random order from ``seed`` (an int or a sequence of ints, as ``default_rng`` takes)."""
         self.rng = np.random.default_rng(seed)
 
     def score(self, frame, cands, labels=None) -> np.ndarray:
@@ -44,6 +51,9 @@ class RandomOrder:
 class OracleOrder:
     name = "oracle"
     privileged = True
+
+    def reset(self, seed) -> None:
+        pass
 
     def score(self, frame, cands, labels=None) -> np.ndarray:
         if len(cands) == 0:
@@ -103,6 +113,9 @@ class GraReOrder:
         self.privileged = masks == "truth"
         self.mask_provider = make_mask_provider(masks, self.cfg)
         self.timings: dict = {}
+
+    def reset(self, seed) -> None:
+        pass  # deterministic: nothing random to restart
 
     def score(self, frame, cands, labels=None) -> np.ndarray:
         from grare_sim.rerank.predict import predict_quality
