@@ -182,29 +182,33 @@ def _fmt(v, digits: int = 4) -> str:
     return str(v)
 
 
-def _ap_table(ap: dict) -> list[str]:
-    """Markdown rows: one per split, AP [%] per order, GraRe's share of the detector-to-oracle gap."""
+def _ap_table(ap: dict, gap: dict | None = None) -> list[str]:
+    """Markdown rows: one per split, AP [%] per order; with ``gap`` (``baseline``, ``order``,
+    ``upper_bound``: order names) the share of the baseline-to-upper-bound gap that ``order`` closes.
+    Names with ``@`` (an order at another setting, e.g. ``grare@0.5``) get a table of their own."""
     seen = list(dict.fromkeys(o for v in ap.values() for o in v))
-    orders = [o for o in seen if not o.startswith("grare@")]
-    sweep = [o for o in seen if o.startswith("grare@")]
-    rows = _split_rows(ap, orders)
+    orders = [o for o in seen if "@" not in o]
+    sweep = [o for o in seen if "@" in o]
+    rows = _split_rows(ap, orders, gap)
     if sweep:
         rows += ["", "GraRe at other fusion weights (lambda; 0 is the detector's order):", ""]
         rows += _split_rows(ap, sweep)
     return rows
 
 
-def _split_rows(ap: dict, orders: list) -> list[str]:
+def _split_rows(ap: dict, orders: list, gap: dict | None = None) -> list[str]:
     head = ["split", *orders]
-    gap = all(o in orders for o in ("detector", "grare", "oracle"))
-    if gap:
+    roles = (gap or {}).get("baseline"), (gap or {}).get("order"), (gap or {}).get("upper_bound")
+    show_gap = all(r in orders for r in roles)
+    if show_gap:
         head.append("gap closed")
     rows = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    base, order, upper = roles
     for split, v in ap.items():
         cells = [split] + [_fmt(v.get(o), 2) for o in orders]
-        if gap:
-            span = v["oracle"] - v["detector"]
-            cells.append(f"{100.0 * (v['grare'] - v['detector']) / span:.1f} %" if span > 0 else "n/a")
+        if show_gap:
+            span = v[upper] - v[base]
+            cells.append(f"{100.0 * (v[order] - v[base]) / span:.1f} %" if span > 0 else "n/a")
         rows.append("| " + " | ".join(cells) + " |")
     return rows
 
@@ -228,10 +232,12 @@ def _notes(path: Path) -> list[str]:
     return out
 
 
-def record_test_ap(checkpoint, test_ap: dict, command: str) -> Path:
-    """Rewrite the model card beside ``checkpoint`` with measured test AP (split -> order -> AP %)."""
+def record_test_ap(checkpoint, test_ap: dict, command: str, gap: dict | None = None) -> Path:
+    """Rewrite the model card beside ``checkpoint`` with measured test AP (split -> order -> AP %);
+    ``gap`` names the orders of the gap-closed column (see :func:`_ap_table`)."""
     path = Path(checkpoint)
-    return write_model_card(path.with_suffix(".md"), card_info(path, test_ap=test_ap, test_ap_command=command))
+    return write_model_card(path.with_suffix(".md"), card_info(path, test_ap=test_ap, test_ap_command=command,
+                                                               test_ap_gap=gap))
 
 
 def write_model_card(path, info: dict) -> Path:
@@ -241,8 +247,8 @@ def write_model_card(path, info: dict) -> Path:
     seed, data_dir, suites, frames, scenes, train_frames, val_frames, train_scenes, val_scenes,
     train_candidates, val_candidates, epochs_run, best_epoch, best_val_loss (validation
     L_quality), best_val_total, train_seconds, parameters, device, test_ap (dict suite -> AP,
-    dict suite -> order -> AP, or a number), test_ap_command, command, deviations (list of
-    str), config (GraReConfig dict). A ``## Notes`` section already in the card is kept.
+    dict suite -> order -> AP, or a number), test_ap_gap (see :func:`_ap_table`), test_ap_command,
+    command, deviations (list of str), config (GraReConfig dict). A ``## Notes`` section already in the card is kept.
     """
     path = Path(path)
     g = info.get
@@ -284,7 +290,7 @@ def write_model_card(path, info: dict) -> Path:
              "| Field | Value |", "| --- | --- |"]
     lines += [f"| {k} | {_fmt(v) if not isinstance(v, str) else v} |" for k, v in rows]
     if per_order:
-        lines += ["", "## Test AP", ""] + _ap_table(ap)
+        lines += ["", "## Test AP", ""] + _ap_table(ap, g("test_ap_gap"))
         if g("test_ap_command"):
             lines += ["", f"From `{g('test_ap_command')}`."]
     notes = _notes(path)
