@@ -18,7 +18,7 @@ each entry point loads a factory ``(**kwargs) -> Detector``::
 
 from __future__ import annotations
 
-import importlib.metadata
+import importlib.metadata  # noqa: F401  (tests patch importlib.metadata.entry_points through it)
 import time
 from typing import Callable, Protocol, runtime_checkable
 
@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import ConfigError, DetectorError, unknown
 from ..gripper import MAX_WIDTH
+from ..registry import Registry, one_line
 from ..types import GraspCandidates, RGBDFrame
 
 #: Entry point group scanned for third-party detector factories.
@@ -55,36 +56,24 @@ Factory = Callable[..., Detector]
 _REGISTRY: dict[str, Factory] = {}
 
 
+def _registry() -> Registry:
+    # a view over the module's _REGISTRY as it is now (tests swap in an isolated copy)
+    return Registry("detector", ENTRY_POINT_GROUP, _REGISTRY, error=DetectorError,
+                    passthrough=(DetectorError, ConfigError))
+
+
 def register(name: str, factory: Factory, *, overwrite: bool = False) -> None:
-    """Register ``factory`` (``(**kwargs) -> Detector``) under ``name``.
+    """Register ``factory`` (``(**kwargs) -> Detector``, or a lazy ``"module:attr"``) under ``name``.
 
     Raises:
         ConfigError: ``name`` is taken and ``overwrite`` is False.
     """
-    if not isinstance(name, str) or not name:
-        raise ConfigError(f"detector name must be a non-empty string, got {name!r}")
-    if not callable(factory):
-        raise ConfigError(f"detector factory for {name!r} is not callable: {factory!r}")
-    if name in _REGISTRY and not overwrite:
-        raise ConfigError(f"detector {name!r} is already registered; pass overwrite=True to replace it")
-    _REGISTRY[name] = factory
-
-
-def _entry_points() -> dict[str, importlib.metadata.EntryPoint]:
-    """Entry points of :data:`ENTRY_POINT_GROUP`, by name (first one wins)."""
-    try:
-        eps = importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)
-    except Exception:  # a broken distribution must not break the built-ins
-        return {}
-    found: dict[str, importlib.metadata.EntryPoint] = {}
-    for ep in eps:
-        found.setdefault(ep.name, ep)
-    return found
+    _registry().register(name, factory, overwrite=overwrite)
 
 
 def available_detectors() -> list[str]:
     """Sorted names of registered and entry-point detectors."""
-    return sorted(set(_REGISTRY) | set(_entry_points()))
+    return _registry().names()
 
 
 def make_detector(name: str, **kwargs) -> Detector:
@@ -93,37 +82,12 @@ def make_detector(name: str, **kwargs) -> Detector:
     Explicit registrations take precedence over entry points of the same name.
 
     Raises:
-        ConfigError: unknown ``name`` (the message lists the known ones).
+        ConfigError: unknown ``name`` (the message lists the known ones), or an option the
+            detector does not take (the message lists the ones it does).
         DetectorError: the factory cannot run (e.g. a missing optional extra),
             or it returned something that is not a :class:`Detector`.
     """
-    factory = _REGISTRY.get(name)
-    if factory is None:
-        ep = _entry_points().get(name)
-        if ep is None:
-            raise unknown("detector", name, available_detectors())
-        try:
-            factory = ep.load()
-        except Exception as exc:
-            raise DetectorError(
-                f"cannot load detector entry point {name!r} ({ep.value}): {_one_line(exc)}"
-            ) from exc
-    try:
-        det = factory(**kwargs)
-    except (DetectorError, ConfigError):
-        raise
-    except TypeError as exc:
-        if "unexpected keyword argument" not in str(exc):
-            raise DetectorError(f"cannot build detector {name!r} with arguments {sorted(kwargs)}: "
-                                f"{_one_line(exc)}") from exc
-        bad = str(exc).rsplit("argument", 1)[-1].strip(" '\"")
-        options = _options(factory)
-        valid = f"valid options: {', '.join(options)}" if options else "see the detector's documentation"
-        raise ConfigError(f"detector {name!r} has no option {bad!r}; {valid}") from exc
-    except Exception as exc:
-        raise DetectorError(
-            f"cannot build detector {name!r} with arguments {sorted(kwargs)}: {_one_line(exc)}"
-        ) from exc
+    det = _registry().make(name, **kwargs)
     if not isinstance(det, Detector):
         raise DetectorError(f"factory of detector {name!r} returned {type(det).__name__}, which has no name/detect()")
     return det
@@ -154,30 +118,6 @@ def parse_detector_kwargs(text: str | None) -> dict:
     return out
 
 
-def _options(factory) -> list[str]:
-    """Keyword options a detector factory takes: its own signature, or its class's (``detector_class``)
-    through the class hierarchy's ``__init__`` signatures."""
-    import inspect
-
-    target = getattr(factory, "detector_class", None)
-    if isinstance(target, str):
-        module, _, attr = target.partition(":")
-        try:
-            target = getattr(importlib.import_module(module), attr)
-        except Exception:
-            return []
-    funcs = [c.__init__ for c in inspect.getmro(target) if "__init__" in vars(c)] if inspect.isclass(target) \
-        else [factory]
-    names = []
-    for f in funcs:
-        try:
-            params = inspect.signature(f).parameters.values()
-        except (TypeError, ValueError):
-            continue
-        names += [p.name for p in params if p.name != "self" and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]
-    return sorted(set(names))
-
-
 def _scalar(text: str):
     low = text.lower()
     if low in ("true", "false"):
@@ -190,11 +130,6 @@ def _scalar(text: str):
         except ValueError:
             pass
     return text
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
 def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[str, int]]:
@@ -263,7 +198,7 @@ def detect_checked(detector: Detector, frame: RGBDFrame) -> tuple[GraspCandidate
     except DetectorError:
         raise
     except Exception as exc:
-        raise DetectorError(f"detector {name!r} failed on a frame: {_one_line(exc)}") from exc
+        raise DetectorError(f"detector {name!r} failed on a frame: {one_line(exc)}") from exc
     seconds = time.perf_counter() - t0
     if not isinstance(out, GraspCandidates):
         raise DetectorError(f"detector {name!r} returned {type(out).__name__}, expected GraspCandidates")
