@@ -105,27 +105,25 @@ def _check_eval_args(args) -> None:
 
 def cmd_eval(args) -> int:
     from grare_sim.evaluate import average_over_splits, evaluate_suite, format_table, write_json
-    from grare_sim.ordering import make_order, parse_orders
+    from grare_sim.orders.base import make_order, parse_orders
 
     _check_eval_args(args)
     names = parse_orders(args.orders)
-    if args.card and "grare" not in names:
-        from grare_sim.errors import ConfigError
-
-        raise ConfigError("--card records GraRe's test AP: add grare to --orders (e.g. detector,grare,oracle)")
+    if args.card:
+        _card_order(names)
     det = _detector(args)
-    orders = {n: make_order(n, seed=args.seed, detector=args.detector, checkpoint=args.checkpoint, lam=args.lam,
-                            masks=args.masks)
-              for n in names}
+    context = dict(seed=args.seed, detector=args.detector, checkpoint=args.checkpoint, lam=args.lam, masks=args.masks)
+    orders = {n: make_order(n, **context) for n in names}
     if args.lams:
         import copy
 
-        base = orders.get("grare") or make_order("grare", detector=args.detector, checkpoint=args.checkpoint,
-                                                 masks=args.masks)
-        for lam in _float_list(args.lams, "--lams"):
-            variant = copy.copy(base)  # shares the model; only the fusion weight differs
-            variant.lam = lam
-            orders[f"grare@{lam:g}"] = variant
+        swept = [n for n, p in orders.items() if hasattr(p, "lam")] or _fusion_orders()[:1]
+        for name in swept:
+            base = orders.get(name) or make_order(name, **context)
+            for lam in _float_list(args.lams, "--lams"):
+                variant = copy.copy(base)  # shares the model; only the fusion weight differs
+                variant.lam = lam
+                orders[f"{name}@{lam:g}"] = variant
     results = []
     for suite in [s.strip() for s in args.suite.split(",") if s.strip()]:
         res = evaluate_suite(suite, det, orders, args.frames, args.seed, progress=not args.quiet, labels=args.labels)
@@ -149,13 +147,35 @@ def cmd_eval(args) -> int:
 
         print("wrote " + ", ".join(str(f) for f in eval_figures(payload, args.plots)))
     if args.card:
-        _record_card(args, orders["grare"], results, payload.get("average"))
+        _record_card(args, orders, _card_order(names), results, payload.get("average"))
     return 0
 
 
-def _record_card(args, grare_order, results, average) -> None:
+def _fusion_orders() -> list:
+    """Registered orders with a fusion weight ``lam`` (what ``--lams`` sweeps)."""
+    from grare_sim.orders.base import available_orders, order_factory
+    from grare_sim.registry import options
+
+    return [n for n in available_orders() if "lam" in options(order_factory(n))]
+
+
+def _card_order(names: list) -> str:
+    """The first order of ``names`` with a model card (``--card`` records its test AP)."""
+    from grare_sim.errors import ConfigError
+    from grare_sim.orders.base import BASELINE, available_orders, order_factory
+
+    carded = [n for n in names if getattr(order_factory(n), "model_card", False)]
+    if carded:
+        return carded[0]
+    known = [n for n in available_orders() if getattr(order_factory(n), "model_card", False)]
+    example = f" (e.g. {','.join(dict.fromkeys([BASELINE, *names, known[0]]))})" if known else ""
+    raise ConfigError(f"--card records the test AP of an order with a model card: add "
+                      f"{' or '.join(known) or 'one'} to --orders{example}")
+
+
+def _record_card(args, orders, subject, results, average) -> None:
     """Write the measured AP into the model card beside the evaluated checkpoint."""
-    from grare_sim.evaluate import ap_by_split
+    from grare_sim.evaluate import ap_by_split, gap_roles
     from grare_sim.rerank.checkpoint import record_test_ap
 
     ap = ap_by_split(results, average)
@@ -172,7 +192,7 @@ def _record_card(args, grare_order, results, average) -> None:
     if args.labels != "graspnet":
         cmd += f" --labels {args.labels}"
     cmd += f" --masks {args.masks}"  # always: the AP depends on which masks GraRe saw
-    card = record_test_ap(grare_order.path, ap, cmd)
+    card = record_test_ap(orders[subject].path, ap, cmd, gap=gap_roles(orders, subject))
     print(f"wrote the test AP into {card}")
 
 
@@ -204,7 +224,7 @@ def cmd_bench(args) -> int:
     from grare_sim.bench import BenchConfig, load_records, repair_run, run_bench
     from grare_sim.detectors.base import parse_detector_kwargs
     from grare_sim.errors import ConfigError
-    from grare_sim.ordering import parse_orders
+    from grare_sim.orders.base import parse_orders
     from grare_sim.report import format_tables, summarize_run, write_plots
     from grare_sim.rundir import dumps
 
@@ -304,6 +324,9 @@ def build_parser() -> argparse.ArgumentParser:
     from grare_sim.rerank import commands as rerank_commands
     from grare_sim import probe
 
+    from grare_sim.orders.base import available_orders
+
+    order_names = ",".join(available_orders())  # built-ins and entry points
     rerank_commands.add_parsers(sub)
     probe.add_parser(sub)
 
@@ -321,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(e, suite="test-seen")
     e.add_argument("--frames", type=int, default=30, help="frames to evaluate per suite")
     e.add_argument("--orders", default="detector,oracle,random",
-                   help="comma list of detector,grare,oracle,random (default: detector,oracle,random)")
+                   help=f"comma list of {order_names} (default: detector,oracle,random)")
     e.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     e.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
     e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
@@ -333,7 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_detector_kwargs(e)
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
     e.add_argument("--card", action="store_true",
-                   help="write the measured AP into the checkpoint's model card (needs grare in --orders)")
+                   help="write the measured AP into the model card beside the checkpoint of the evaluated "
+                   "order that has one")
     e.add_argument("--plots", default=None, help="write the figures (ranking curves, AP@mu, per-scene AP gain, "
                    "lambda sweep) into this folder")
     e.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -342,7 +366,7 @@ def build_parser() -> argparse.ArgumentParser:
     b = sub.add_parser("bench", help="the paper's closed-loop protocol: paired episodes, GSR / CR / MCF / LAT")
     _add_common(b)
     b.add_argument("--orders", default="detector,grare",
-                   help="comma list of detector,grare,oracle,random (default: detector,grare)")
+                   help=f"comma list of {order_names} (default: detector,grare)")
     b.add_argument("--episodes-per-scene", type=int, default=1, help="episodes per scene and order (default 1)")
     b.add_argument("--scenes", default=None, help="comma list of 1-based scene indices (default: all)")
     b.add_argument("--workers", type=int, default=2, help="local worker processes, or the CPUs of a local Ray "

@@ -7,6 +7,7 @@ import time
 import numpy as np
 
 from grare_sim.labels import metrics as M
+from grare_sim.orders.base import BASELINE
 
 DS_KS = (1, 5, 10, 50)
 TOPK = (1, 50)
@@ -19,9 +20,16 @@ DEFAULT_LABELS = "graspnet"
 
 
 def order_scores(name: str, policy, lf, labels=None) -> np.ndarray:
-    if name == "oracle":
-        return M.oracle_scores(lf.labels if labels is None else labels, lf.candidates.scores)
+    """``policy``'s scores of a labelled frame's candidates; a privileged policy gets ``labels``
+    (the frame's own when None)."""
+    if getattr(policy, "privileged", False):
+        return policy.score(lf.frame, lf.candidates, lf.labels if labels is None else labels)
     return policy.score(lf.frame, lf.candidates, None)
+
+
+def upper_bound(orders) -> str | None:
+    """The first order (of a name -> policy dict) that declares itself the upper bound of the gap."""
+    return next((n for n, p in orders.items() if getattr(p, "upper_bound", False)), None)
 
 
 def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, progress: bool = True,
@@ -109,17 +117,18 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
         row["Top1_frames"] = [float(bool(f[0])) if len(f) else 0.0 for f in fr]
         out["orders"][name] = row
         out["orders"][name]["_top1"] = np.array([bool(f[0]) if len(f) else False for f in fr])
-    base = out["orders"].get("detector")
+    base = out["orders"].get(BASELINE)
     for name, row in out["orders"].items():
-        if base is not None and name != "detector":
+        if base is not None and name != BASELINE:
             row["top1_vs_detector"] = M.top1_transitions(base["_top1"], row["_top1"])
     for row in out["orders"].values():
         row.pop("_top1")
-    if "detector" in orders and "oracle" in orders:
+    upper = upper_bound(orders)
+    if BASELINE in orders and upper is not None:
         for name, row in out["orders"].items():
-            if name not in ("detector", "oracle"):
-                row["gap_closed"] = M.gap_closed(row["AP"], out["orders"]["detector"]["AP"],
-                                                 out["orders"]["oracle"]["AP"])
+            if name not in (BASELINE, upper):
+                row["gap_closed"] = M.gap_closed(row["AP"], out["orders"][BASELINE]["AP"],
+                                                 out["orders"][upper]["AP"])
     out["paired"] = paired_offline([out], seed=seed)
     return out
 
@@ -135,17 +144,17 @@ def paired_offline(results: list, seed: int = 0) -> dict:
     from grare_sim.stats import paired_bootstrap
 
     first = results[0]["orders"]
-    if "detector" not in first:
+    if BASELINE not in first:
         return {}
     out: dict = {"units": 0}
     for name in first:
-        if name == "detector":
+        if name == BASELINE:
             continue
         out[name] = {}
         for metric, key, scale in PAIRED_METRICS:
             diffs = []
             for r in results:
-                det, row = r["orders"]["detector"].get(key), r["orders"][name].get(key)
+                det, row = r["orders"][BASELINE].get(key), r["orders"][name].get(key)
                 if det is None or row is None:
                     continue
                 by: dict = {}
@@ -202,14 +211,24 @@ def average_over_splits(results: list) -> dict:
 
 
 def ap_by_split(results: list, average: dict | None = None) -> dict:
-    """split -> order -> AP [%]: detector, grare, oracle, random, then ``grare@lambda`` variants."""
+    """split -> order -> AP [%]: the baseline, the other orders as asked, then the swept variants
+    (``name@setting``, e.g. ``grare@0.5``) as asked."""
     first = results[0]["orders"]
-    names = [n for n in ("detector", "grare", "oracle", "random") if n in first]
-    names += [n for n in first if n.startswith("grare@")]  # the lambda sweep, in the order asked
+    plain = [n for n in first if "@" not in n]
+    names = sorted(plain, key=lambda n: n != BASELINE) + [n for n in first if "@" in n]
     out = {r["suite"]: {n: float(r["orders"][n]["AP"]) for n in names} for r in results}
     if average:
         out["Average"] = {n: float(average[n]["AP"]) for n in names}
     return out
+
+
+def gap_roles(orders: dict, subject: str) -> dict | None:
+    """The orders of a model card's gap-closed column: how much of the baseline-to-upper-bound AP gap
+    ``subject`` closes (None when ``orders``, name -> policy, lacks the baseline or an upper bound)."""
+    upper = upper_bound(orders)
+    if BASELINE not in orders or upper is None:
+        return None
+    return {"baseline": BASELINE, "order": subject, "upper_bound": upper}
 
 
 def write_json(path: str, payload: dict) -> None:

@@ -2,8 +2,8 @@
 
 For sampled candidates of offline frames (the frames ``grare-sim eval`` scores), the frame's
 physics state is restored, the grasp is executed with the closed loop's own IK and controller
-(:class:`grare_sim.episode.PickLoop`: pre-grasp IK, pre-shaped jaws, guarded straight approach,
-close, lift ``LIFT_HEIGHT``) and held ``HOLD_SECONDS``; success = the jaws still hold an object.
+(:class:`grare_sim.loop.PickLoop`'s IK and :func:`grare_sim.loop.grasp_and_lift`: pre-grasp IK,
+pre-shaped jaws, guarded straight approach, close, lift ``LIFT_HEIGHT``) and held ``HOLD_SECONDS``; success = the jaws still hold an object.
 No transfer or release. The robot starts at the pre-grasp pose (placed there, as the frames place
 the arm at the observation pose): the planned transit to it is not part of a grasp's outcome.
 
@@ -57,7 +57,7 @@ class GraspProbe:
     def __init__(self, scene):
         import mujoco
 
-        from grare_sim.episode import PickLoop
+        from grare_sim.loop import PickLoop
         from grare_sim.planning.motion import CollisionChecker
 
         self._mj = mujoco
@@ -108,9 +108,9 @@ class GraspProbe:
             dict with ``outcome`` (one of OUTCOMES), ``success``, ``object`` held (-1: none),
             ``gap`` after closing [m] (None if not closed) and ``sim_s`` simulated seconds.
         """
-        from grare_sim import gripper as gspec
-        from grare_sim.episode import (APPROACH_CLEARANCE, APPROACH_FORCE_LIMIT, EMPTY_GAP, GUARD_FORCE,
-                                       GUARD_SLACK, PRESHAPE_MARGIN, approach_axis_ok)
+        from grare_sim.loop.execution import grasp_and_lift
+        from grare_sim.loop.grasp_motion import APPROACH_CLEARANCE
+        from grare_sim.loop.records import approach_axis_ok
         from grare_sim.planning.executor import PhysicsError
 
         loop, ex = self.loop, self.loop.executor
@@ -119,7 +119,7 @@ class GraspProbe:
         out = {"outcome": "unreachable", "object": -1, "gap": None}
         if not approach_axis_ok(R):
             return dict(out, reason="approach from below", success=False, sim_s=0.0)
-        poses = loop._grasp_poses(R, tcp)
+        poses = loop.grasp_poses(R, tcp)
         if poses is None:
             return dict(out, reason="ik", success=False, sim_s=0.0)
         q_pre, line, lift = poses
@@ -133,27 +133,20 @@ class GraspProbe:
         if self._penetrates():
             return dict(out, outcome="collision_pregrasp", success=False, sim_s=0.0)
         try:
-            # from here on the steps of PickLoop._execute, up to the lift, then a hold
-            ex.open_gripper(min(gspec.MAX_WIDTH, width + PRESHAPE_MARGIN))
-            res = ex.move_polyline(line, stop_force=GUARD_FORCE)
-            short = float(np.linalg.norm(self.data.site_xpos[loop.tcp_site] - tcp)) if res.stopped else 0.0
-            out["short"] = short
-            if short > GUARD_SLACK or (not res.stopped and res.watched_force > APPROACH_FORCE_LIMIT):
-                out["outcome"] = "collision_approach"
+            # the closed loop's grasp, up to the lift, then a hold
+            g = grasp_and_lift(ex, loop.hand, loop.scene.geom_to_object, line, lift, width, tcp)
+            out["short"] = g.short
+            if g.outcome != "collision_approach":
+                out["gap"] = float(g.gap)
+            if g.outcome == "slip":
+                out["outcome"] = "slip_lift"
+            elif g.outcome != "lifted":
+                out["outcome"] = g.outcome
             else:
-                out["gap"] = float(ex.close_gripper())
-                obj = loop._held_object()
-                if out["gap"] < EMPTY_GAP or obj < 0:
-                    out["outcome"] = "empty_grasp"
-                else:
-                    ex.move_polyline(lift)
-                    if loop._held_object() != obj:
-                        out["outcome"] = "slip_lift"
-                    else:
-                        ex.hold(HOLD_SECONDS)
-                        held = loop._held_object() == obj
-                        out["outcome"] = "success" if held else "slip_hold"
-                        out["object"] = obj if held else -1
+                ex.hold(HOLD_SECONDS)
+                held = loop.held_object() == g.object
+                out["outcome"] = "success" if held else "slip_hold"
+                out["object"] = g.object if held else -1
         except PhysicsError:
             out["outcome"] = "physics"
         out["success"] = out["outcome"] == "success"
@@ -324,8 +317,7 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
     """Probe ``frames`` frames of each suite, appending to ``out``; returns all records."""
     from grare_sim.detectors.base import make_detector
     from grare_sim.frames import FrameSource, frame_slots
-    from grare_sim.labels.metrics import oracle_scores
-    from grare_sim.ordering import make_order
+    from grare_sim.orders.base import make_order
 
     import sys
 
@@ -345,8 +337,8 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
     done = {(r["suite"], r["frame"], r["candidate"]) for r in records if r.get("kind") == "grasp"}
     framed = {(r["suite"], r["frame"]) for r in records if r.get("kind") == "frame"}
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
-    orders = {"detector": make_order("detector"), "grare": make_order("grare", detector=detector,
-                                                                      checkpoint=checkpoint)}
+    orders = {n: make_order(n, detector=detector, checkpoint=checkpoint) for n in ("detector", "grare", "random",
+                                                                                   "oracle")}
     sources: dict = {}
     plan = []  # round robin over the suites, each alternating its easy-to-hard spread: a stopped run covers all
     for suite in suites:
@@ -371,11 +363,12 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                 gn, pad = lf.label_modes["graspnet"], lf.label_modes["pad"]
                 cands = lf.candidates
                 n = len(cands)
+                orders["random"].reset([seed, index, view, 29])  # each frame its own draw, resumable
                 scores = {"detector": orders["detector"].score(lf.frame, cands),
                           "grare": orders["grare"].score(lf.frame, cands) if n else np.zeros(0),
-                          "random": np.random.default_rng([seed, index, view, 29]).random(n),
-                          "oracle[graspnet]": oracle_scores(gn, cands.scores),
-                          "oracle[pad]": oracle_scores(pad, cands.scores)}
+                          "random": orders["random"].score(lf.frame, cands),
+                          "oracle[graspnet]": orders["oracle"].score(lf.frame, cands, gn),
+                          "oracle[pad]": orders["oracle"].score(lf.frame, cands, pad)}
                 ranked = {o: _ranked(cands, s, gn, top_k) for o, s in scores.items()}
                 strata = [(label_class(float(gn.mu[r]), bool(gn.collision[r]), bool(gn.empty[r])),
                            label_class(float(pad.mu[r]), bool(pad.collision[r]), bool(pad.empty[r])))
