@@ -333,7 +333,7 @@ def test_cgn_real_call(frame):
 
 
 def test_workspace_planes_keep_wall_points_out():
-    from grare_sim.detectors.antipodal import workspace_mask
+    from grare_sim.geometry.pointcloud import workspace_mask
     from grare_sim.sim import cell
 
     ws = cell.grasp_workspace()

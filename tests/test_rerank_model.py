@@ -12,7 +12,10 @@ from grare_sim.rerank import (
     collate_features, count_parameters, features_from_inputs, fuse_scores, grare_loss, prepare_frame,
     quality_targets, rerank_order, zscore,
 )
+from grare_sim.geometry import pointcloud as P
+from grare_sim.rerank import batching as B
 from grare_sim.rerank import features as F
+from grare_sim.rerank import inputs as I
 from grare_sim.rerank.model import PAPER_PARAMETERS, concat_hidden_width, permute_targets, targets_from_labels
 from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame, rank_of
 
@@ -179,7 +182,7 @@ def test_shell_fps_over_budget():
 
 def test_voxel_and_candidate_vector():
     pts = np.array([[0.001, 0.001, 0.001], [0.002, 0.003, 0.004], [0.02, 0.0, 0.0]])
-    cent, first, inv = F.voxel_downsample(pts, 0.008)
+    cent, first, inv = P.voxel_grid(pts, 0.008)
     assert len(cent) == 2 and inv[0] == inv[1] != inv[2]
     np.testing.assert_allclose(cent[inv[0]], pts[:2].mean(0))
     rng = np.random.default_rng(0)
@@ -205,7 +208,7 @@ def test_mask_provider_area_limits_and_vote():
     assert index[0] == -1 and index[2] == -1 and index[3] == -1  # tiny, huge, background only
     assert index[1] >= 0 and np.array_equal(masks[index[1]], seg == 1)
     # single-prompt call back-projects the prompt pixel
-    uv, _ = F.project_points(centers[1:2], frame.intrinsics, frame.depth.shape)
+    uv, _ = P.project_points(centers[1:2], frame.intrinsics, frame.depth.shape)
     m = prov(frame, uv[0])
     assert m is not None and np.array_equal(m, seg == 1)
     assert prov(frame, (0.0, 0.0)) is None
@@ -237,7 +240,7 @@ def test_build_features_shapes(frame_and_feats):
         assert torch.equal(feats[key], again[key])
     # compact inputs round-trip
     inputs = prepare_frame(frame, cands, cfg)
-    rebuilt = features_from_inputs(F.FrameInputs.from_arrays(inputs.to_arrays()), cands, cfg)
+    rebuilt = features_from_inputs(I.FrameInputs.from_arrays(inputs.to_arrays()), cands, cfg)
     assert torch.equal(rebuilt["local_points"], feats["local_points"])
     # collate shifts object rows
     batch = collate_features([feats, feats])
@@ -247,12 +250,12 @@ def test_build_features_shapes(frame_and_feats):
     # subsets keep the referenced objects only, and the full-set confidence z-scores
     rows = torch.nonzero(batch["object_index"] == m).flatten()  # the second frame's object
     rows = torch.cat([rows, torch.nonzero(batch["object_index"] < 0).flatten()[:2]])
-    sub = F.subset_features(batch, rows)
+    sub = B.subset_features(batch, rows)
     assert len(sub["object_patches"]) == 1 and sub["object_index"].tolist()[-2:] == [-1, -1]
     assert bool((sub["object_index"][:-2] == 0).all())
     assert torch.equal(sub["candidate"], batch["candidate"][rows])
     assert torch.equal(sub["object_patches"][0], batch["object_patches"][m])
-    none = F.subset_features(feats, torch.nonzero(idx < 0).flatten())
+    none = B.subset_features(feats, torch.nonzero(idx < 0).flatten())
     assert len(none["object_patches"]) == 0 and bool((none["object_index"] == -1).all())
 
 
@@ -272,7 +275,7 @@ def test_object_patches_small_set():
     cfg = GraReConfig()
     rng = np.random.default_rng(0)
     raw = rng.normal(size=(20, 3)) * 0.01 + [0.0, 0.0, 0.4]
-    sample, n = F.sample_object_points(raw, cfg)
+    sample, n = I.sample_object_points(raw, cfg)
     assert sample.shape == (512, 3) and n == 20
     patches, centers = F.object_patches(sample[None], cfg, np.array([n]))
     assert patches.shape == (1, 32, 32, 3) and np.isfinite(patches).all()
@@ -460,7 +463,7 @@ def test_tiny_training_loop_decreases_loss():
         pts = np.c_[grid, np.full(len(grid), offsets[i])]
         c = GraspCandidates(np.eye(3)[None], np.zeros((1, 3)), [0.05], [0.02], [0.02], [0.5])
         feats_list.append(features_from_inputs(
-            F.FrameInputs(pts.astype(np.float32), np.zeros((0, 512, 3), np.float32), np.zeros(0, np.int64),
+            I.FrameInputs(pts.astype(np.float32), np.zeros((0, 512, 3), np.float32), np.zeros(0, np.int64),
                           np.full(1, -1)), c, cfg))
     feats = collate_features(feats_list)
     mu = np.where(np.abs(offsets) < 0.012, 0.2 + 20 * np.abs(offsets), np.inf)

@@ -23,7 +23,9 @@ from grare_sim.rerank.checkpoint import (
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.features import build_features, features_from_inputs
 from grare_sim.rerank.predict import predict_quality
-from grare_sim.rerank.train import RECIPES, TrainRecipe, make_batches, train
+from grare_sim.rerank.batching import make_batches
+from grare_sim.rerank.recipes import RECIPES, TrainRecipe
+from grare_sim.rerank.train import train
 from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame
 
 torch.set_num_threads(1)
@@ -297,7 +299,7 @@ def test_training_decreases_loss_and_saves_best(trained):
 
 
 def test_checkpoint_is_best_epoch(trained, data_dir):
-    from grare_sim.rerank.features import collate_features
+    from grare_sim.rerank.batching import collate_features
     from grare_sim.rerank.model import grare_loss
 
     out, cfg, s = trained
@@ -419,9 +421,7 @@ def _parser():
 
 
 def test_cli_train_and_bad_input(data_dir, tmp_path, capsys, monkeypatch):
-    from grare_sim.rerank import train as T
-
-    monkeypatch.setitem(T.RECIPES, "fast", TrainRecipe("fast", max_epochs=1, patience=1, frames=8,
+    monkeypatch.setitem(RECIPES, "fast", TrainRecipe("fast", max_epochs=1, patience=1, frames=8,
                                                        batch_candidates=512))
     p = _parser()
     out = tmp_path / "grare-fake.pt"

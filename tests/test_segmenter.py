@@ -9,8 +9,9 @@ from grare_sim.errors import ConfigError
 from grare_sim.perception import MASK_PROVIDERS, make_mask_provider
 from grare_sim.perception.segmenter import GeometricMaskProvider, GeometricSegmenter, SegmenterParams
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.features import (FrameInputs, MaskProvider, SegmentationMaskProvider, mask_area_ok,
-                                       prepare_frame, project_points, voxel_downsample)
+from grare_sim.geometry.pointcloud import project_points, voxel_grid
+from grare_sim.rerank.inputs import FrameInputs, prepare_frame
+from grare_sim.rerank.masks import MaskProvider, SegmentationMaskProvider, mask_area_ok
 
 # Smoke scene 1 (three objects apart on the floor): measured mean prompt IoU 0.97, lowest
 # object 0.95 (seed 0, depth noise on); the thresholds leave a margin for other renderers.
@@ -31,7 +32,7 @@ def smoke():
     cfg = GraReConfig()
     frame, cands = lf.frame, lf.candidates
     points, rc = frame.point_cloud(stride=cfg.cloud_stride, max_depth=cfg.max_depth)
-    scene, first, _ = voxel_downsample(points, cfg.voxel_size)
+    scene, first, _ = voxel_grid(points, cfg.voxel_size)
     uv, ok = project_points(cands.translations, frame.intrinsics, frame.depth.shape)
     assert ok.sum() > 50
     return {"frame": frame, "cands": cands, "cfg": cfg, "uv": uv[ok], "centers": cands.translations[ok],

@@ -8,8 +8,9 @@ from grare_sim.errors import ConfigError
 from grare_sim.rerank import train as T
 from grare_sim.rerank.checkpoint import load_checkpoint
 from grare_sim.rerank.config import GraReConfig
+from grare_sim.rerank.recipes import TrainRecipe
 
-RECIPE = T.TrainRecipe("t", max_epochs=3, patience=3, frames=1, batch_candidates=64, lr=3e-3)
+RECIPE = TrainRecipe("t", max_epochs=3, patience=3, frames=1, batch_candidates=64, lr=3e-3)
 
 
 class Killed(Exception):

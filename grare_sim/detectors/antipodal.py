@@ -51,19 +51,16 @@ depth bytes)``: the same frame always gives the same candidates.
 
 from __future__ import annotations
 
-import hashlib
 import math
 
 import numpy as np
 
 from .. import gripper as G
 from ..errors import ConfigError
+from ..geometry.pointcloud import pca_normals, ransac_plane, voxel_centroids, workspace_mask
 from ..types import GraspCandidates, RGBDFrame
-
-#: GraspNet candidate height (graspnetAPI GraspGroup default) [m].
-GRASP_HEIGHT = 0.02
-#: GraspNet-1Billion depth range, grid {0.01, 0.02, 0.03, 0.04} m (Fang et al. 2020).
-DEPTH_MIN, DEPTH_MAX = 0.01, 0.04
+# depth_hash and workspace_mask stay importable from here for detectors/upstream.py
+from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, depth_hash, frame_rng  # noqa: F401
 #: Shallowest depth [m] where the support, not the cloud, stops the fingers (a thin object lying
 #: on the floor: the fingertips close 1 mm above the floor, on its sides).
 THIN_DEPTH_MIN = 0.004
@@ -96,118 +93,6 @@ _HALF_OPEN = _bins(G.MAX_WIDTH / 2)  # 17
 _FINGER_T = _bins(G.FINGER_THICKNESS)  # 4
 _PALM_HALF = _bins(G.PALM_HALF_Y)  # 20
 _OFFSETS = np.arange(-14, 15, 2)  # lateral hand offsets tried, in bins (+-35 mm, 5 mm steps)
-
-
-def depth_hash(depth: np.ndarray) -> int:
-    """64-bit hash of a depth image's bytes (seeds the per-frame Generator)."""
-    buf = np.ascontiguousarray(depth).tobytes()
-    return int.from_bytes(hashlib.blake2b(buf, digest_size=8).digest(), "little")
-
-
-def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Centroid of the points in each occupied ``voxel``-sized cell, in cell order."""
-    if len(points) == 0:
-        return points.reshape(0, 3)
-    keys = np.floor(points / voxel).astype(np.int64)
-    keys -= keys.min(axis=0)
-    ext = keys.max(axis=0) + 1
-    flat = (keys[:, 0] * ext[1] + keys[:, 1]) * ext[2] + keys[:, 2]
-    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
-    out = np.empty((len(counts), 3))
-    for j in range(3):
-        out[:, j] = np.bincount(inv, weights=points[:, j], minlength=len(counts)) / counts
-    return out
-
-
-def ransac_plane(points: np.ndarray, rng: np.random.Generator, iters: int, thresh: float,
-                 normal_ok=None, sample: int = 2000, tight: float | None = None):
-    """Largest plane by RANSAC, refined by iterated least squares.
-
-    Hypotheses are scored by inlier count (``|distance| < thresh``) on a
-    subsample; the winner is refitted three times on its inliers with a
-    shrinking band (thresh, 0.75 thresh, 0.6 thresh), which removes the tilt a
-    noisy 3-point sample leaves. With ``tight`` [m] hypotheses are scored with
-    that band (MSAC's truncated quadratic), and the winner is moved onto the densest 1 mm slice of its
-    inliers and refitted with bands shrinking to ``tight``: two parallel
-    surfaces closer than ``thresh`` (a tray floor 10 mm above the table)
-    otherwise give one tilted plane between them, whose inflated noise hid
-    thin objects in the support clearance.
-
-    Returns ``(normal, offset, inlier_mask, noise)`` with ``normal . p + offset
-    = 0`` on the plane, ``offset >= 0`` (the camera origin on the positive
-    side) and ``noise`` a robust (MAD) standard deviation of the inlier
-    distances [m]; or None when no admissible plane exists.
-    """
-    n = len(points)
-    if n < 3:
-        return None
-    tri = rng.integers(0, n, size=(iters, 3))
-    a, b, c = points[tri[:, 0]], points[tri[:, 1]], points[tri[:, 2]]
-    nrm = np.cross(b - a, c - a)
-    length = np.linalg.norm(nrm, axis=1)
-    good = length > 1e-12
-    nrm = nrm / np.where(good, length, 1.0)[:, None]
-    if normal_ok is not None:
-        good &= normal_ok(nrm)
-    if not good.any():
-        return None
-    off = -(nrm * a).sum(axis=1)
-    sub = points if n <= sample else points[rng.choice(n, sample, replace=False)]
-    if tight is None:
-        counts = (np.abs(sub @ nrm.T + off) < thresh).sum(axis=0)
-    else:  # MSAC: a truncated quadratic prefers the flattest of the samples on one surface
-        counts = np.clip(1.0 - ((sub @ nrm.T + off) / tight) ** 2, 0.0, None).sum(axis=0)
-    counts[~good] = -1
-    j = int(np.argmax(counts))
-    normal, offset = nrm[j], float(off[j])
-    if tight is None:
-        bands = (thresh, 0.75 * thresh, 0.6 * thresh)
-    else:
-        bands = (tight, 0.75 * tight, 0.5 * tight)
-        # onto the densest 1 mm slice (3-bin smoothed) within thresh
-        d = points @ normal + offset
-        d = d[np.abs(d) < thresh]
-        hist, edges = np.histogram(d, bins=max(3, int(round(2 * thresh / 0.001))), range=(-thresh, thresh))
-        j = int(np.argmax(np.convolve(hist, np.ones(3), mode="same")))
-        offset -= 0.5 * (edges[j] + edges[j + 1])
-    for band in bands:
-        inl = np.abs(points @ normal + offset) < band
-        if inl.sum() < 3:
-            break
-        centre = points[inl].mean(axis=0)
-        cand = np.linalg.svd(points[inl] - centre, full_matrices=False)[2][2]
-        if normal_ok is not None and not normal_ok(cand[None])[0]:
-            break
-        normal, offset = cand, -float(cand @ centre)
-    if offset < 0:
-        normal, offset = -normal, -offset
-    dist = points @ normal + offset
-    inl = np.abs(dist) < thresh
-    if inl.sum() < 3:
-        return None
-    core = np.abs(dist) < (thresh if tight is None else min(tight, thresh))
-    noise = 1.4826 * float(np.median(np.abs(dist[core if core.sum() >= 3 else inl])))
-    return normal, offset, inl, noise
-
-
-def pca_normals(points: np.ndarray, tree, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit normals (smallest PCA axis of the k nearest points), facing the camera.
-
-    Returns the (N, 3) normals and the (N, k) sorted neighbour distances.
-    """
-    if len(points) == 0:
-        return points.reshape(0, 3), np.zeros((0, k))
-    k = min(k, len(points))
-    dist, nb = tree.query(points, k=k)
-    nb = nb.reshape(len(points), k)
-    dist = dist.reshape(len(points), k)
-    q = points[nb]
-    q = q - q.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", q, q)
-    normals = np.linalg.eigh(cov)[1][:, :, 0]
-    flip = (normals * points).sum(axis=1) > 0  # camera at the origin
-    normals[flip] *= -1.0
-    return normals, dist
 
 
 #: Confidence weights over the observed-geometry features (sum 1).
@@ -261,28 +146,6 @@ def window_min(a: np.ndarray, widths) -> list[np.ndarray]:
     return out
 
 
-def workspace_mask(frame: RGBDFrame, points_cam: np.ndarray) -> np.ndarray:
-    """(N,) bool: points inside the frame's workspace, if it names one.
-
-    ``frame.meta["workspace"]`` = (lo (3,), hi (3,)[, planes (P, 4)]) in the world
-    frame: the known bin interior that every bin-picking cell crops to (cell
-    geometry, not ground truth about the objects), a box and optionally
-    half-spaces ``n . p + d >= 0`` (a tray's sloped walls). All points count
-    when it is absent.
-    """
-    box = frame.meta.get("workspace") if frame.meta else None
-    if box is None or len(points_cam) == 0:
-        return np.ones(len(points_cam), dtype=bool)
-    lo, hi = (np.asarray(b, dtype=np.float64) for b in box[:2])
-    T = frame.T_world_cam
-    p = points_cam @ T[:3, :3].T + T[:3, 3]
-    inside = np.all((p >= lo) & (p <= hi), axis=1)
-    if len(box) > 2 and box[2] is not None:
-        planes = np.asarray(box[2], dtype=np.float64).reshape(-1, 4)
-        inside &= np.all(p @ planes[:, :3].T + planes[:, 3] >= 0.0, axis=1)
-    return inside
-
-
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
@@ -334,11 +197,11 @@ class AntipodalDetector:
         """Grasp candidates in the camera frame, sorted by descending confidence."""
         from scipy.spatial import cKDTree
 
-        rng = np.random.default_rng([self.seed & 0xFFFFFFFF, depth_hash(frame.depth)])
+        rng = frame_rng(self.seed, frame.depth)
         pts, _ = frame.point_cloud(stride=self.stride, max_depth=self.max_depth)
         if len(pts) < 50:
             return GraspCandidates.empty()
-        cloud = voxel_downsample(pts, self.voxel_size)
+        cloud = voxel_centroids(pts, self.voxel_size)
         scene = self._split_scene(cloud, rng)
         obj = cloud[scene["object"]]
         if len(obj) < 20:

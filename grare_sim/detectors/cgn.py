@@ -35,8 +35,9 @@ import numpy as np
 
 from .. import gripper as G
 from ..errors import ConfigError, DetectorError
+from ..geometry.pointcloud import voxel_centroids, workspace_mask
 from ..types import GraspCandidates, RGBDFrame
-from .antipodal import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, depth_hash, voxel_downsample, workspace_mask
+from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, frame_rng
 
 #: The install command that works with torch 2.13 (no dependency resolution:
 #: the package pins torch-cluster / torch-geometric / old numpy).
@@ -213,7 +214,7 @@ class CGNDetector:
         """The ``max_candidates`` most confident grasps, camera frame, sorted by confidence."""
         from scipy.spatial import cKDTree
 
-        rng = np.random.default_rng([self.seed & 0xFFFFFFFF, depth_hash(frame.depth)])
+        rng = frame_rng(self.seed, frame.depth)
         pts_cam, _ = frame.point_cloud(stride=1, max_depth=self.max_range)
         pts_cam = pts_cam[pts_cam[:, 2] >= self.min_range]
         if len(pts_cam) < 256:
@@ -233,7 +234,7 @@ class CGNDetector:
         closing, height_ax, approach = T_c[:, :3, 0], T_c[:, :3, 1], T_c[:, :3, 2]
         tcp = T_c[:, :3, 3] + PANDA_TIP_DEPTH * approach
         width = np.clip(w[keep] + self.width_margin, 0.0, G.MAX_WIDTH)
-        cloud = voxel_downsample(pts_cam, 0.004)
+        cloud = voxel_centroids(pts_cam, 0.004)
         depth = surface_depth(cloud, cKDTree(cloud), approach, closing, tcp, width)
         R = np.stack([approach, closing, height_ax], axis=2)
         return GraspCandidates(

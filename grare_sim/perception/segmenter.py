@@ -48,8 +48,9 @@ import cv2
 import numpy as np
 
 from grare_sim.errors import ConfigError
+from grare_sim.geometry.pointcloud import vote_object_ids
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.features import prompt_one, vote_object_ids
+from grare_sim.rerank.masks import prompt_one
 from grare_sim.sim.camera import DepthNoise
 from grare_sim.types import RGBDFrame
 
@@ -385,7 +386,7 @@ class GeometricSegmenter:
 class GeometricMaskProvider:
     """Mask provider on :class:`GeometricSegmenter` (never reads ``frame.segmentation``).
 
-    Same interface as :class:`grare_sim.rerank.features.SegmentationMaskProvider`:
+    Same interface as :class:`grare_sim.rerank.masks.SegmentationMaskProvider`:
     ``__call__(frame, uv)`` for one prompt and the batched
     ``assign(frame, uv, centers_cam, cloud=None) -> (masks, index)``.
     The frame's segmentation is computed once and reused while the same

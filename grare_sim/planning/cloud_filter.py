@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from grare_sim import gripper as g
-from grare_sim.rerank.features import voxel_downsample
+from grare_sim.geometry.pointcloud import voxel_grid
 from grare_sim.types import GraspCandidates
 
 VOXEL = 0.004  # m
@@ -30,7 +30,7 @@ def gripper_collides(points_cam: np.ndarray, cands: GraspCandidates, tol: float 
     if k == 0 or len(points_cam) == 0:
         return out
     # one point (the first) per occupied 4 mm voxel
-    _, first, _ = voxel_downsample(points_cam, VOXEL)
+    _, first, _ = voxel_grid(points_cam, VOXEL)
     pts = points_cam[np.sort(first)]
     half_w = cands.widths / 2
     for s in range(0, k, chunk):

@@ -14,6 +14,13 @@ Training (see the module docstrings): store :class:`FrameInputs` per frame
 join frames with :func:`collate_features`, targets from
 :func:`targets_from_labels`, objective :func:`grare_loss`.
 
+Modules by concern: ``config`` (GraReConfig), ``masks`` (the mask-provider
+interface), ``inputs`` (the stored per-frame inputs), ``features`` (the feature
+maths), ``batching``, ``model``, ``fusion``, ``recipes`` (training schedules),
+``train``, ``checkpoint`` (files and model cards), ``predict``, ``dataset``,
+``commands`` (the CLI's dataset / train commands). Point-cloud operations live
+in :mod:`grare_sim.geometry`.
+
 torch is imported by the model and feature-tensor functions only;
 ``grare_sim.rerank.fusion`` and ``grare_sim.rerank.config`` are numpy-only.
 """
@@ -22,13 +29,14 @@ from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.fusion import fuse_scores, rerank_order, rerank_ranks, zscore
 
 _LAZY = {
-    # features (numpy + scipy; tensors built lazily)
-    "FrameInputs": "features", "MaskProvider": "features", "SegmentationMaskProvider": "features",
-    "build_features": "features", "build_features_from_points": "features", "prepare_frame": "features",
-    "prepare_from_points": "features", "features_from_inputs": "features", "collate_features": "features", "subset_features": "features",
+    # stored inputs, masks, features, batching (numpy + scipy; tensors built lazily)
+    "FrameInputs": "inputs", "prepare_frame": "inputs", "prepare_from_points": "inputs",
+    "MaskProvider": "masks", "SegmentationMaskProvider": "masks",
+    "build_features": "features", "build_features_from_points": "features", "features_from_inputs": "features",
     "candidate_vectors": "features", "local_shells": "features", "object_patches": "features",
-    "FEATURE_KEYS": "features",
-    # model (torch)
+    "collate_features": "batching", "subset_features": "batching", "FEATURE_KEYS": "batching",
+    # recipes, model (torch)
+    "TrainRecipe": "recipes", "RECIPES": "recipes",
     "GraReModel": "model", "count_parameters": "model", "parameter_report": "model", "grare_loss": "model",
     "loss": "model", "quality_targets": "model", "targets_from_labels": "model", "permute_targets": "model",
     "PAPER_PARAMETERS": "model",

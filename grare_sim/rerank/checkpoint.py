@@ -129,7 +129,7 @@ def checkpoint_meta(path) -> dict:
 
 def train_command(detector: str) -> str:
     """The commands that (re)build the shipped checkpoint of ``detector`` (fast recipe)."""
-    from grare_sim.rerank.train import RECIPES
+    from grare_sim.rerank.recipes import RECIPES
 
     r = RECIPES["fast"]
     data = f"data/{detector}-train"

@@ -148,7 +148,8 @@ def cmd_train(args) -> int:
     from grare_sim.rerank.checkpoint import card_info, write_model_card
     from grare_sim.rerank.config import GraReConfig
     from grare_sim.rerank.dataset import ShardDataset
-    from grare_sim.rerank.train import get_recipe, train
+    from grare_sim.rerank.recipes import get_recipe
+    from grare_sim.rerank.train import train
 
     cfg = GraReConfig.variant(args.variant)  # unknown variant -> ConfigError with the choices
     rec = get_recipe(args.recipe)

@@ -7,9 +7,9 @@ candidates analytically and stores per frame one shard::
     <out_dir>/<suite>-s<seed>-i<index>-v<view>.npz
 
 holding (see :data:`SHARD_KEYS`) the compact
-:class:`~grare_sim.rerank.features.FrameInputs` arrays (scene cloud, object
+:class:`~grare_sim.rerank.inputs.FrameInputs` arrays (scene cloud, object
 point sets, object row per candidate; built by
-:func:`~grare_sim.rerank.features.prepare_frame` with the default
+:func:`~grare_sim.rerank.inputs.prepare_frame` with the default
 :class:`GraReConfig`'s feature-construction settings), the candidates
 (GraspNet ``(K, 17)`` array plus the detector rank), the labels (``mu``,
 ``collision``, ``empty``, ``object_id``), the object-library class of each
@@ -130,7 +130,7 @@ def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels:
     (``label_modes``), else its ``labels``.
     """
     from grare_sim.perception import make_mask_provider
-    from grare_sim.rerank.features import prepare_frame
+    from grare_sim.rerank.inputs import prepare_frame
 
     cfg = cfg or GraReConfig()
     label_mode = labels
@@ -546,7 +546,7 @@ class ShardDataset:
                  split_seed: int = SPLIT_SEED, progress: bool = False):
         from tqdm import tqdm
 
-        from grare_sim.rerank.features import FrameInputs
+        from grare_sim.rerank.inputs import FrameInputs
         from grare_sim.types import GraspCandidates
 
         self.data_dir = Path(data_dir)

@@ -20,24 +20,19 @@ Three feature groups per candidate c_i = (R_i, t_i, w_i, b_i):
   :func:`object_patches`. Object features are computed once per distinct
   mask and indexed per candidate (``object_index``, -1 = no object context).
 
-The scene cloud S is the depth image back-projected at ``cfg.cloud_stride``
-and voxelised at 8 mm (voxel centroids), paper Table feature_hparams.
-
-Storage for training (the choice this module is designed around): a dataset
-stores per frame the compact :class:`FrameInputs` — the voxelised scene cloud
-(a few thousand points), the 512 sampled points of each distinct object mask
-and one object row per candidate — about 50-150 KB per frame instead of
-6 KB per candidate for padded shells. :func:`features_from_inputs` rebuilds
-the shells, patches and candidate vectors deterministically and fast
-(milliseconds per frame), so the training loop can rebuild on the fly.
+The scene cloud S and the object point sets come from the stored inputs
+(:mod:`grare_sim.rerank.inputs`, :class:`FrameInputs`); masks from a mask
+provider (:mod:`grare_sim.rerank.masks`); batches are joined by
+:mod:`grare_sim.rerank.batching`. The names of those modules stay importable
+from here.
 
 Pipeline::
 
-    inputs = prepare_frame(frame, cands, cfg)            # or prepare_from_points(...)
-    feats = features_from_inputs(inputs, cands, cfg)     # dict of torch tensors
+    inputs = prepare_frame(frame, cands, cfg)            # or prepare_from_points(...)   (inputs)
+    feats = features_from_inputs(inputs, cands, cfg)     # dict of torch tensors          (here)
     # or in one step: feats = build_features(frame, cands, cfg)
-    batch = collate_features([feats_a, feats_b])         # training batches
-    sample = subset_features(batch, rows)                # candidate subsets
+    batch = collate_features([feats_a, feats_b])         # training batches               (batching)
+    sample = subset_features(batch, rows)                # candidate subsets              (batching)
 
 Determinism: no randomness anywhere. FPS starts from the point nearest the
 shell's (or set's) centre; ties resolve by position in a sorted order.
@@ -45,30 +40,23 @@ shell's (or set's) centre; ties resolve by position in a sorted order.
 
 from __future__ import annotations
 
-import hashlib
-from dataclasses import dataclass
-from typing import Callable, Protocol, runtime_checkable
+from typing import Callable
 
 import numpy as np
 from scipy.spatial import cKDTree
 
+from grare_sim.geometry.pointcloud import fps_batched, project_points, vote_object_ids  # noqa: F401
+from grare_sim.geometry.pointcloud import voxel_grid as voxel_downsample  # noqa: F401
+from grare_sim.rerank.batching import FEATURE_KEYS, collate_features, subset_features  # noqa: F401
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.fusion import zscore
+from grare_sim.rerank.inputs import (FrameInputs, prepare_frame, prepare_from_points,  # noqa: F401
+                                     sample_object_points, sample_object_sets)
+from grare_sim.rerank.masks import MaskProvider, SegmentationMaskProvider, mask_area_ok, prompt_one  # noqa: F401
 from grare_sim.types import GraspCandidates, RGBDFrame
 
-__all__ = [
-    "FrameInputs", "MaskProvider", "SegmentationMaskProvider", "candidate_vectors", "voxel_downsample",
-    "fps_batched", "local_shells", "sample_object_sets", "sample_object_points", "object_patches", "mask_area_ok",
-    "project_points", "prepare_frame", "prepare_from_points", "features_from_inputs", "build_features",
-    "build_features_from_points", "collate_features", "subset_features", "vote_object_ids", "FEATURE_KEYS",
-]
-
-#: Keys of the feature dict consumed by :class:`grare_sim.rerank.model.GraReModel`.
-#: Per-candidate (first dim K): candidate, local_points, local_valid, local_shell,
-#: object_index. Per-object (first dim M): object_patches, object_centers.
-FEATURE_KEYS = ("candidate", "local_points", "local_valid", "local_shell", "object_index",
-                "object_patches", "object_centers")
-_PER_OBJECT_KEYS = ("object_patches", "object_centers")
+__all__ = ["candidate_vectors", "local_shells", "object_patches", "features_from_inputs", "build_features",
+           "build_features_from_points"]
 
 
 # ---------------------------------------------------------------------------
@@ -90,106 +78,6 @@ def candidate_vectors(cands: GraspCandidates, cfg: GraReConfig) -> np.ndarray:
     out[:, 12] = cands.widths / cfg.width_scale
     out[:, 13] = zscore(cands.scores) if cfg.confidence_norm == "zscore" else cands.scores
     return out
-
-
-# ---------------------------------------------------------------------------
-# Geometry helpers
-# ---------------------------------------------------------------------------
-def voxel_downsample(points: np.ndarray, voxel: float):
-    """Voxel-grid downsampling by centroids.
-
-    Args:
-        points: (N, 3) [m].
-        voxel: voxel edge [m].
-
-    Returns:
-        centroids (V, 3) float64 in ascending voxel-key order, ``first`` (V,)
-        the index of the first input point of each voxel, ``inverse`` (N,)
-        the voxel of each input point.
-    """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(points) == 0:
-        e = np.zeros(0, dtype=np.int64)
-        return np.zeros((0, 3)), e, e
-    cols = np.ascontiguousarray(points.T)  # (3, N): fast per-axis reductions
-    ijk = np.floor(cols * (1.0 / voxel)).astype(np.int64)
-    ijk -= ijk.min(axis=1, keepdims=True)
-    dims = ijk.max(axis=1) + 1
-    key = (ijk[0] * dims[1] + ijk[1]) * dims[2] + ijk[2]
-    n_cells = int(dims[0] * dims[1] * dims[2])
-    if n_cells <= 8 * len(points) + 1_000_000:
-        # Dense grid: counting instead of sorting (a bin-sized scene at 8 mm
-        # has ~10^5 cells).
-        counts = np.bincount(key, minlength=n_cells)
-        cells = np.flatnonzero(counts)
-        lut = np.full(n_cells, -1, dtype=np.int64)
-        lut[cells] = np.arange(len(cells))
-        inverse = lut[key]
-        n_vox = len(cells)
-        sums = np.empty((n_vox, 3))
-        for c in range(3):
-            sums[:, c] = np.bincount(inverse, weights=cols[c], minlength=n_vox)
-        first = np.full(n_vox, len(points), dtype=np.int64)
-        np.minimum.at(first, inverse, np.arange(len(points)))
-        return sums / counts[cells][:, None], first, inverse
-    order = np.argsort(key, kind="stable")
-    sk = key[order]
-    start = np.flatnonzero(np.r_[True, sk[1:] != sk[:-1]])
-    counts = np.diff(np.r_[start, len(sk)])
-    inverse = np.empty(len(points), dtype=np.int64)
-    inverse[order] = np.repeat(np.arange(len(start)), counts)
-    sums = np.add.reduceat(points[order], start, axis=0)
-    return sums / counts[:, None], order[start], inverse
-
-
-def fps_batched(points: np.ndarray, n_valid: np.ndarray, k: int) -> np.ndarray:
-    """Farthest point sampling, vectorised over groups, iterative over samples.
-
-    Args:
-        points: (G, M, 3) padded point groups; the first ``n_valid[g]`` rows
-            of group g are real.
-        n_valid: (G,) number of real points per group (>= 1).
-        k: samples per group.
-
-    Returns:
-        (G, k) int64 row indices. Sampling starts at row 0 of each group (the
-        callers sort rows so that row 0 is the point nearest the centre).
-        Groups with fewer than k real points repeat already chosen rows.
-    """
-    points = np.asarray(points, dtype=np.float32)
-    g, m, _ = points.shape
-    idx = np.zeros((g, k), dtype=np.int64)
-    if g == 0 or k == 0:
-        return idx
-    valid = np.arange(m)[None, :] < np.asarray(n_valid)[:, None]
-    dist = np.where(valid, np.float32(np.inf), np.float32(-1.0))
-    rows = np.arange(g)
-    cur = np.zeros(g, dtype=np.int64)
-    for s in range(k):
-        idx[:, s] = cur
-        p = points[rows, cur]
-        d = points - p[:, None, :]
-        d = np.einsum("gmc,gmc->gm", d, d)
-        np.minimum(dist, d, out=dist, where=valid)
-        cur = np.argmax(dist, axis=1)
-    return idx
-
-
-def project_points(points_cam: np.ndarray, intrinsics: np.ndarray, image_shape) -> tuple[np.ndarray, np.ndarray]:
-    """Pinhole projection (OpenCV).
-
-    Returns:
-        uv (K, 2) float pixel coordinates (u = column, v = row) and a (K,)
-        bool mask of points in front of the camera and inside the image.
-    """
-    p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-    z = p[:, 2]
-    safe = np.where(z > 1e-9, z, 1.0)
-    u = intrinsics[0, 0] * p[:, 0] / safe + intrinsics[0, 2]
-    v = intrinsics[1, 1] * p[:, 1] / safe + intrinsics[1, 2]
-    h, w = image_shape[:2]
-    ok = (z > 1e-9) & (u >= 0) & (u <= w - 1) & (v >= 0) & (v <= h - 1)
-    return np.stack([u, v], axis=1), ok
 
 
 # ---------------------------------------------------------------------------
@@ -285,188 +173,6 @@ def local_shells(scene_points: np.ndarray, rotations: np.ndarray, translations: 
     return {"points": points, "valid": valid, "shell": shell_of_slot, "counts": counts}
 
 
-# ---------------------------------------------------------------------------
-# Object context
-# ---------------------------------------------------------------------------
-def mask_area_ok(mask: np.ndarray, cfg: GraReConfig) -> bool:
-    """Paper's mask rejection rule: 200 px <= area <= 40 % of the image."""
-    area = int(np.count_nonzero(mask))
-    return cfg.mask_min_area_px <= area <= cfg.mask_max_area_frac * mask.size
-
-
-@runtime_checkable
-class MaskProvider(Protocol):
-    """The MobileSAM seam: a point prompt -> an object mask.
-
-    ``__call__(frame, uv)`` gets the frame and the (u, v) = (column, row)
-    pixel of the projected grasp centre and returns an (H, W) bool mask or
-    None. A provider may also define the batched method
-    ``assign(frame, uv, centers_cam, cloud=None) -> (masks, index)`` returning
-    a list of distinct masks and a (K,) int64 row into it per prompt (-1 for
-    none); :func:`prepare_frame` uses it when present and otherwise calls the
-    provider once per distinct (rounded) pixel and merges identical masks.
-    Masks outside the paper's area limits are rejected by the caller.
-    """
-
-    def __call__(self, frame: RGBDFrame, uv) -> np.ndarray | None: ...
-
-
-def prompt_one(provider, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
-    """One prompt through ``provider.assign``; without ``center_cam`` the prompt pixel is back-projected."""
-    if center_cam is None:
-        u, v = int(round(float(uv[0]))), int(round(float(uv[1])))
-        h, w = frame.depth.shape
-        if not (0 <= v < h and 0 <= u < w) or not frame.depth[v, u] > 0:
-            return None
-        z = float(frame.depth[v, u])
-        kk = frame.intrinsics
-        center_cam = np.array([(u - kk[0, 2]) * z / kk[0, 0], (v - kk[1, 2]) * z / kk[1, 1], z])
-    masks, index = provider.assign(frame, np.asarray(uv, float).reshape(1, 2),
-                                   np.asarray(center_cam, float).reshape(1, 3))
-    return None if index[0] < 0 else masks[index[0]]
-
-
-class SegmentationMaskProvider:
-    """Default provider: the simulator's segmentation stands in for MobileSAM.
-
-    For a grasp centre c it looks at the scene points within the prompt
-    cluster radius (30 mm) of c, takes the object ids of their pixels, and
-    picks the majority id (background pixels, id < 0, do not vote; ties go to
-    the smaller id). The mask is every pixel of that id; it is rejected
-    (None) when its area is below 200 px or above 40 % of the image.
-
-    Privileged information: the segmentation is ground truth, so this
-    provider gives cleaner masks than MobileSAM would.
-    """
-
-    def __init__(self, cfg: GraReConfig | None = None):
-        self.cfg = cfg or GraReConfig()
-
-    def __call__(self, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
-        """One prompt. Without ``center_cam`` the prompt pixel is back-projected."""
-        return prompt_one(self, frame, uv, center_cam)
-
-    def assign(self, frame: RGBDFrame, uv, centers_cam, cloud=None):
-        """Batched prompts: (masks, (K,) index) as the :class:`MaskProvider` protocol says.
-
-        Args:
-            cloud: optional ``(points (N, 3), pixel_rc (N, 2))`` to vote with
-                (e.g. the voxelised scene cloud); default: the frame's cloud
-                at ``cfg.cloud_stride``.
-        """
-        if frame.segmentation is None:
-            raise ValueError("SegmentationMaskProvider needs frame.segmentation")
-        seg = np.asarray(frame.segmentation)
-        centers_cam = np.asarray(centers_cam, dtype=np.float64).reshape(-1, 3)
-        if cloud is None:
-            cloud = frame.point_cloud(stride=self.cfg.cloud_stride, max_depth=self.cfg.max_depth)
-        points, rc = cloud
-        ids = seg[rc[:, 0], rc[:, 1]].astype(np.int64)
-        winner = vote_object_ids(points, ids, centers_cam, self.cfg.prompt_radius)
-        masks, index = [], np.full(len(centers_cam), -1, dtype=np.int64)
-        if not np.any(winner >= 0):
-            return masks, index
-        area = np.bincount((seg.ravel() + 1).astype(np.int64))  # area[id + 1]
-        for oid in np.unique(winner[winner >= 0]):
-            a = area[oid + 1] if oid + 1 < len(area) else 0
-            if not (self.cfg.mask_min_area_px <= a <= self.cfg.mask_max_area_frac * seg.size):
-                continue
-            index[winner == oid] = len(masks)
-            masks.append(seg == oid)
-        return masks, index
-
-
-def vote_object_ids(points: np.ndarray, point_ids: np.ndarray, centers: np.ndarray, radius: float) -> np.ndarray:
-    """(K,) majority object id (>= 0) among the points within ``radius`` of each centre, -1 if none."""
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    point_ids = np.asarray(point_ids, dtype=np.int64).reshape(-1)
-    centers = np.asarray(centers, dtype=np.float64).reshape(-1, 3)
-    out = np.full(len(centers), -1, dtype=np.int64)
-    fg = point_ids >= 0
-    if len(centers) == 0 or not np.any(fg):
-        return out
-    pts, pid = points[fg], point_ids[fg]
-    pairs = cKDTree(centers).sparse_distance_matrix(cKDTree(pts), radius, output_type="ndarray")
-    ci, pj = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-    if len(ci) == 0:
-        return out
-    uids, inv = np.unique(pid[pj], return_inverse=True)
-    votes = np.bincount(ci * len(uids) + inv.reshape(-1), minlength=len(centers) * len(uids))
-    votes = votes.reshape(len(centers), len(uids))
-    has = votes.max(axis=1) > 0
-    out[has] = uids[np.argmax(votes[has], axis=1)]  # argmax: ties -> smaller id
-    return out
-
-
-def _generic_assign(provider: Callable, frame: RGBDFrame, uv: np.ndarray, ok: np.ndarray, cfg: GraReConfig):
-    """Call a plain provider once per distinct rounded pixel; merge identical masks."""
-    masks, index = [], np.full(len(uv), -1, dtype=np.int64)
-    by_hash: dict[bytes, int] = {}
-    by_pixel: dict[tuple[int, int], int] = {}
-    for i in np.flatnonzero(ok):
-        key = (int(round(uv[i, 0])), int(round(uv[i, 1])))
-        if key not in by_pixel:
-            m = provider(frame, key)
-            row = -1
-            if m is not None:
-                m = np.asarray(m, dtype=bool)
-                if m.shape != frame.depth.shape:
-                    raise ValueError(f"mask provider returned shape {m.shape}, expected {frame.depth.shape}")
-                if mask_area_ok(m, cfg):
-                    h = hashlib.blake2b(np.packbits(m).tobytes(), digest_size=16).digest()
-                    if h not in by_hash:
-                        by_hash[h] = len(masks)
-                        masks.append(m)
-                    row = by_hash[h]
-            by_pixel[key] = row
-        index[i] = by_pixel[key]
-    return masks, index
-
-
-def sample_object_sets(point_sets: list, cfg: GraReConfig) -> list:
-    """Object point sets from the objects' points of the voxelised scene cloud S.
-
-    FPS picks ``cfg.object_points`` (512) points of each set (batched over
-    the sets), starting at the point nearest its centroid. A set with fewer
-    points keeps all of them, repeated cyclically up to 512 (duplicates change
-    neither the FPS patch centres, the kNN patches nor max pooling; the
-    normalisation uses the distinct points only).
-
-    Args:
-        point_sets: list of (n_i, 3) arrays [m], each n_i >= 1.
-
-    Returns:
-        list of ((512, 3) float32 points, number of distinct leading rows).
-    """
-    n_keep = cfg.object_points
-    out, big = [None] * len(point_sets), []
-    for i, pts in enumerate(point_sets):
-        pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
-        if len(pts) == 0:
-            raise ValueError("sample_object_sets needs non-empty point sets")
-        start = int(np.argmin(((pts - pts.mean(0)) ** 2).sum(1)))
-        pts = np.roll(pts, -start, axis=0).astype(np.float32)
-        if len(pts) > n_keep:
-            big.append((i, pts))
-        else:
-            out[i] = (np.resize(pts, (n_keep, 3)), len(pts))
-    if big:
-        m = max(len(p) for _, p in big)
-        padded = np.zeros((len(big), m, 3), np.float32)
-        for r, (_, p) in enumerate(big):
-            padded[r, :len(p)] = p
-        sel = fps_batched(padded, np.array([len(p) for _, p in big]), n_keep)
-        for r, (i, _) in enumerate(big):
-            out[i] = (padded[r, sel[r]], n_keep)
-    return out
-
-
-def sample_object_points(points: np.ndarray, cfg: GraReConfig) -> tuple[np.ndarray, int] | None:
-    """One set of :func:`sample_object_sets`; None for an empty set."""
-    pts = np.asarray(points).reshape(-1, 3)
-    return sample_object_sets([pts], cfg)[0] if len(pts) else None
-
-
 def object_patches(object_points: np.ndarray, cfg: GraReConfig,
                    counts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Normalise (unit sphere) and group object point sets into patches.
@@ -508,156 +214,6 @@ def object_patches(object_points: np.ndarray, cfg: GraReConfig,
     return patches.astype(np.float32), centers.astype(np.float32)
 
 
-# ---------------------------------------------------------------------------
-# Frame -> compact inputs -> feature tensors
-# ---------------------------------------------------------------------------
-@dataclass
-class FrameInputs:
-    """Compact per-frame inputs from which :func:`features_from_inputs` rebuilds everything.
-
-    Attributes:
-        scene_points: (N, 3) float32 voxelised scene cloud, camera frame [m].
-        object_points: (M, 512, 3) float32 sampled points of each distinct
-            object mask, camera frame [m].
-        object_counts: (M,) int64 distinct leading rows of each object set
-            (sets smaller than 512 are repeated cyclically).
-        object_index: (K,) int64 row of ``object_points`` per candidate, -1
-            where no mask was found / accepted.
-    """
-
-    scene_points: np.ndarray
-    object_points: np.ndarray
-    object_counts: np.ndarray
-    object_index: np.ndarray
-
-    def to_arrays(self) -> dict:
-        """Plain numpy arrays (for ``np.savez``)."""
-        return {"scene_points": self.scene_points, "object_points": self.object_points,
-                "object_counts": self.object_counts, "object_index": self.object_index}
-
-    @classmethod
-    def from_arrays(cls, d) -> "FrameInputs":
-        return cls(np.asarray(d["scene_points"], np.float32), np.asarray(d["object_points"], np.float32),
-                   np.asarray(d["object_counts"], np.int64), np.asarray(d["object_index"], np.int64))
-
-
-def _stack_sets(sets, cfg):
-    if not sets:
-        return np.zeros((0, cfg.object_points, 3), np.float32), np.zeros(0, np.int64)
-    return np.stack([p for p, _ in sets]), np.asarray([c for _, c in sets], dtype=np.int64)
-
-
-def _object_inputs(scene: np.ndarray, labels: np.ndarray, cand_label: np.ndarray, cfg):
-    """Object sets from labelled scene voxels; per-candidate rows into them.
-
-    Args:
-        scene: (N, 3) voxelised cloud; labels: (N,) int label per voxel (-1
-            none); cand_label: (K,) label per candidate (-1 none).
-
-    Returns:
-        object_points (M, 512, 3), object_counts (M,), object_index (K,):
-        one set per distinct candidate label in ascending label order; labels
-        without points give -1.
-    """
-    cand_label = np.asarray(cand_label, dtype=np.int64).reshape(-1)
-    index = np.full(len(cand_label), -1, dtype=np.int64)
-    groups = []
-    for lab in np.unique(cand_label[cand_label >= 0]):
-        pts = scene[labels == lab]
-        if len(pts):
-            index[cand_label == lab] = len(groups)
-            groups.append(pts)
-    obj, cnt = _stack_sets(sample_object_sets(groups, cfg), cfg)
-    return obj, cnt, index
-
-
-def prepare_frame(frame: RGBDFrame, cands: GraspCandidates, cfg: GraReConfig,
-                  mask_provider: Callable | None = None) -> FrameInputs:
-    """Frame + candidates -> :class:`FrameInputs` (all branches, whatever the switches).
-
-    The scene cloud S is the depth image back-projected at ``cfg.cloud_stride``
-    and voxelised at ``cfg.voxel_size``; a voxel belongs to a mask when the
-    pixel of its first point does ("the predicted mask selects 3D points
-    from S"). Prompts are the projections of the grasp points t; candidates
-    whose t projects outside the image get no object context.
-
-    Args:
-        mask_provider: the MobileSAM seam (see :class:`MaskProvider`); default
-            :class:`SegmentationMaskProvider` (needs ``frame.segmentation``).
-    """
-    points, rc = frame.point_cloud(stride=cfg.cloud_stride, max_depth=cfg.max_depth)
-    scene, first, _ = voxel_downsample(points, cfg.voxel_size)
-    scene_rc = rc[first]
-    provider = mask_provider if mask_provider is not None else SegmentationMaskProvider(cfg)
-    centers = cands.translations
-    uv, ok = project_points(centers, frame.intrinsics, frame.depth.shape)
-    if len(cands) == 0:
-        masks, index = [], np.zeros(0, dtype=np.int64)
-    elif hasattr(provider, "assign"):
-        masks, index = provider.assign(frame, uv, centers, cloud=(scene, scene_rc))
-        index = np.where(ok, np.asarray(index, dtype=np.int64).reshape(-1), -1)
-        if masks:
-            keep = np.array([mask_area_ok(np.asarray(m, bool), cfg) for m in masks], dtype=bool)
-            index = np.where((index >= 0) & keep[np.maximum(index, 0)], index, -1)
-        else:
-            index[:] = -1
-    else:
-        masks, index = _generic_assign(provider, frame, uv, ok, cfg)
-    labels = np.full(len(scene), -1, dtype=np.int64)
-    for i in np.unique(index[index >= 0]):  # masks may overlap: the first one used wins
-        hit = np.asarray(masks[i], bool)[scene_rc[:, 0], scene_rc[:, 1]] & (labels < 0)
-        labels[hit] = i
-    obj, cnt, index = _object_inputs(scene, labels, index, cfg)
-    return FrameInputs(scene.astype(np.float32), obj, cnt, index)
-
-
-def prepare_from_points(points_cam: np.ndarray, cands: GraspCandidates, cfg: GraReConfig, *,
-                        point_object_ids: np.ndarray | None = None,
-                        object_areas: dict | None = None, image_size: int | None = None,
-                        pixel_rc: np.ndarray | None = None, masks=None) -> FrameInputs:
-    """Frame-free variant of :func:`prepare_frame`.
-
-    Args:
-        points_cam: (N, 3) camera-frame cloud [m] (raw or already voxelised;
-            it is voxelised at ``cfg.voxel_size`` here).
-        point_object_ids: (N,) object id per point (-1 background): the
-            segmentation-provider rule (majority id within 30 mm) picks each
-            candidate's object. Area limits apply when ``object_areas``
-            (id -> pixel area) and ``image_size`` (H * W) are given.
-        pixel_rc, masks: alternatively (N, 2) pixel (row, col) per point and a
-            list of (H, W) bool masks: points are labelled by the first mask
-            holding their pixel, then the same vote runs; masks outside the
-            area limits are dropped.
-
-    Intrinsics are not needed: the vote is done in 3D.
-    """
-    points = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-    scene, first, _ = voxel_downsample(points, cfg.voxel_size)
-    if masks is not None:
-        if pixel_rc is None:
-            raise ValueError("masks need pixel_rc (row, col) per point")
-        rc = np.asarray(pixel_rc, dtype=np.int64).reshape(-1, 2)
-        labels = np.full(len(points), -1, dtype=np.int64)
-        for i, m in enumerate(masks):
-            if not mask_area_ok(np.asarray(m, bool), cfg):
-                continue
-            hit = np.asarray(m, bool)[rc[:, 0], rc[:, 1]] & (labels < 0)
-            labels[hit] = i
-    elif point_object_ids is not None:
-        labels = np.asarray(point_object_ids, dtype=np.int64).reshape(-1)
-        if object_areas is not None and image_size is not None:
-            bad = [oid for oid, a in object_areas.items()
-                   if not cfg.mask_min_area_px <= a <= cfg.mask_max_area_frac * image_size]
-            labels = np.where(np.isin(labels, np.asarray(bad, dtype=np.int64)), -1, labels)
-    else:
-        labels = np.full(len(points), -1, dtype=np.int64)
-    # Voxel labels: the label of each voxel's first point (as in prepare_frame).
-    vlabels = labels[first] if len(points) else np.zeros(0, np.int64)
-    winner = vote_object_ids(scene, vlabels, cands.translations, cfg.prompt_radius)
-    obj, cnt, index = _object_inputs(scene, vlabels, winner, cfg)
-    return FrameInputs(scene.astype(np.float32), obj, cnt, index)
-
-
 def features_from_inputs(inputs: FrameInputs, cands: GraspCandidates, cfg: GraReConfig) -> dict:
     """:class:`FrameInputs` + candidates -> the model's feature dict (torch tensors).
 
@@ -697,55 +253,3 @@ def build_features_from_points(points_cam: np.ndarray, cands: GraspCandidates, c
                                **kwargs) -> dict:
     """Frame-free :func:`build_features`; ``kwargs`` as in :func:`prepare_from_points`."""
     return features_from_inputs(prepare_from_points(points_cam, cands, cfg, **kwargs), cands, cfg)
-
-
-def subset_features(feats: dict, idx) -> dict:
-    """Rows ``idx`` of a feature dict (e.g. a training sample of candidates).
-
-    Per-candidate tensors are indexed; only the objects still referenced are
-    kept and ``object_index`` is re-packed. Build features on a frame's full
-    candidate set first and subset afterwards: the confidence z-score in
-    ``candidate`` is a property of the full set.
-    """
-    import torch
-
-    idx = torch.as_tensor(np.asarray(idx), dtype=torch.long).reshape(-1)
-    out = {key: v[idx] for key, v in feats.items() if key not in _PER_OBJECT_KEYS}
-    if "object_index" in feats:
-        oi = out["object_index"]
-        used = torch.unique(oi[oi >= 0])
-        remap = torch.full((len(feats["object_patches"]) + 1,), -1, dtype=torch.long)
-        remap[used] = torch.arange(len(used))
-        out["object_index"] = remap[oi]  # -1 -> remap[-1] = -1
-        for key in _PER_OBJECT_KEYS:
-            out[key] = feats[key][used]
-    return out
-
-
-def collate_features(feature_dicts: list[dict]) -> dict:
-    """Concatenate feature dicts of several frames into one batch.
-
-    Per-candidate tensors are concatenated along K; per-object tensors along
-    M, with ``object_index`` shifted so that it points into the joined
-    object tensors. Every dict must have the same keys.
-    """
-    import torch
-
-    if not feature_dicts:
-        raise ValueError("collate_features needs at least one feature dict")
-    keys = set(feature_dicts[0])
-    for d in feature_dicts[1:]:
-        if set(d) != keys:
-            raise ValueError(f"feature dicts have different keys: {sorted(keys)} vs {sorted(d)}")
-    out = {}
-    for key in keys:
-        if key == "object_index":
-            parts, offset = [], 0
-            for d in feature_dicts:
-                idx = d["object_index"]
-                parts.append(torch.where(idx >= 0, idx + offset, idx))
-                offset += len(d["object_patches"])
-            out[key] = torch.cat(parts)
-        else:
-            out[key] = torch.cat([d[key] for d in feature_dicts])
-    return out

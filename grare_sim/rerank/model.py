@@ -1,7 +1,7 @@
 """The GraRe network (paper Sec. "Method") and its training objective.
 
 Inputs are the feature dicts of :mod:`grare_sim.rerank.features` (one frame,
-or several joined by :func:`~grare_sim.rerank.features.collate_features`).
+or several joined by :func:`~grare_sim.rerank.batching.collate_features`).
 
 Architecture (feature width D = 128, dropout 0.1, Table model_hparams):
 

@@ -1,0 +1,131 @@
+"""Object masks for GraRe's object context: the mask-provider interface (the MobileSAM seam).
+
+A provider turns a prompt pixel (the projected grasp centre) into an (H, W)
+bool mask; :class:`SegmentationMaskProvider` reads the simulator's
+segmentation (privileged), :mod:`grare_sim.perception.segmenter` segments
+RGB-D. Masks outside the paper's area limits (200 px .. 40 % of the image)
+are rejected (:func:`mask_area_ok`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from typing import Callable, Protocol, runtime_checkable
+
+import numpy as np
+
+from grare_sim.geometry.pointcloud import back_project_pixel, vote_object_ids
+from grare_sim.rerank.config import GraReConfig
+from grare_sim.types import RGBDFrame
+
+__all__ = ["MaskProvider", "SegmentationMaskProvider", "mask_area_ok", "prompt_one", "generic_assign",
+           "vote_object_ids"]
+
+
+def mask_area_ok(mask: np.ndarray, cfg: GraReConfig) -> bool:
+    """Paper's mask rejection rule: 200 px <= area <= 40 % of the image."""
+    area = int(np.count_nonzero(mask))
+    return cfg.mask_min_area_px <= area <= cfg.mask_max_area_frac * mask.size
+
+
+@runtime_checkable
+class MaskProvider(Protocol):
+    """The MobileSAM seam: a point prompt -> an object mask.
+
+    ``__call__(frame, uv)`` gets the frame and the (u, v) = (column, row)
+    pixel of the projected grasp centre and returns an (H, W) bool mask or
+    None. A provider may also define the batched method
+    ``assign(frame, uv, centers_cam, cloud=None) -> (masks, index)`` returning
+    a list of distinct masks and a (K,) int64 row into it per prompt (-1 for
+    none); :func:`prepare_frame` uses it when present and otherwise calls the
+    provider once per distinct (rounded) pixel and merges identical masks.
+    Masks outside the paper's area limits are rejected by the caller.
+    """
+
+    def __call__(self, frame: RGBDFrame, uv) -> np.ndarray | None: ...
+
+
+def prompt_one(provider, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
+    """One prompt through ``provider.assign``; without ``center_cam`` the prompt pixel is back-projected."""
+    if center_cam is None:
+        center_cam = back_project_pixel(frame.depth, frame.intrinsics, uv)
+        if center_cam is None:
+            return None
+    masks, index = provider.assign(frame, np.asarray(uv, float).reshape(1, 2),
+                                   np.asarray(center_cam, float).reshape(1, 3))
+    return None if index[0] < 0 else masks[index[0]]
+
+
+class SegmentationMaskProvider:
+    """Default provider: the simulator's segmentation stands in for MobileSAM.
+
+    For a grasp centre c it looks at the scene points within the prompt
+    cluster radius (30 mm) of c, takes the object ids of their pixels, and
+    picks the majority id (background pixels, id < 0, do not vote; ties go to
+    the smaller id). The mask is every pixel of that id; it is rejected
+    (None) when its area is below 200 px or above 40 % of the image.
+
+    Privileged information: the segmentation is ground truth, so this
+    provider gives cleaner masks than MobileSAM would.
+    """
+
+    def __init__(self, cfg: GraReConfig | None = None):
+        self.cfg = cfg or GraReConfig()
+
+    def __call__(self, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
+        """One prompt. Without ``center_cam`` the prompt pixel is back-projected."""
+        return prompt_one(self, frame, uv, center_cam)
+
+    def assign(self, frame: RGBDFrame, uv, centers_cam, cloud=None):
+        """Batched prompts: (masks, (K,) index) as the :class:`MaskProvider` protocol says.
+
+        Args:
+            cloud: optional ``(points (N, 3), pixel_rc (N, 2))`` to vote with
+                (e.g. the voxelised scene cloud); default: the frame's cloud
+                at ``cfg.cloud_stride``.
+        """
+        if frame.segmentation is None:
+            raise ValueError("SegmentationMaskProvider needs frame.segmentation")
+        seg = np.asarray(frame.segmentation)
+        centers_cam = np.asarray(centers_cam, dtype=np.float64).reshape(-1, 3)
+        if cloud is None:
+            cloud = frame.point_cloud(stride=self.cfg.cloud_stride, max_depth=self.cfg.max_depth)
+        points, rc = cloud
+        ids = seg[rc[:, 0], rc[:, 1]].astype(np.int64)
+        winner = vote_object_ids(points, ids, centers_cam, self.cfg.prompt_radius)
+        masks, index = [], np.full(len(centers_cam), -1, dtype=np.int64)
+        if not np.any(winner >= 0):
+            return masks, index
+        area = np.bincount((seg.ravel() + 1).astype(np.int64))  # area[id + 1]
+        for oid in np.unique(winner[winner >= 0]):
+            a = area[oid + 1] if oid + 1 < len(area) else 0
+            if not (self.cfg.mask_min_area_px <= a <= self.cfg.mask_max_area_frac * seg.size):
+                continue
+            index[winner == oid] = len(masks)
+            masks.append(seg == oid)
+        return masks, index
+
+
+def generic_assign(provider: Callable, frame: RGBDFrame, uv: np.ndarray, ok: np.ndarray, cfg: GraReConfig):
+    """Call a plain provider once per distinct rounded pixel; merge identical masks."""
+    masks, index = [], np.full(len(uv), -1, dtype=np.int64)
+    by_hash: dict[bytes, int] = {}
+    by_pixel: dict[tuple[int, int], int] = {}
+    for i in np.flatnonzero(ok):
+        key = (int(round(uv[i, 0])), int(round(uv[i, 1])))
+        if key not in by_pixel:
+            m = provider(frame, key)
+            row = -1
+            if m is not None:
+                m = np.asarray(m, dtype=bool)
+                if m.shape != frame.depth.shape:
+                    raise ValueError(f"mask provider returned shape {m.shape}, expected {frame.depth.shape}")
+                if mask_area_ok(m, cfg):
+                    h = hashlib.blake2b(np.packbits(m).tobytes(), digest_size=16).digest()
+                    if h not in by_hash:
+                        by_hash[h] = len(masks)
+                        masks.append(m)
+                    row = by_hash[h]
+            by_pixel[key] = row
+        index[i] = by_pixel[key]
+    return masks, index
