@@ -8,6 +8,7 @@ import numpy as np
 
 import grare_sim
 from grare_sim.metrics import LATENCY_PARTS, cleared, executed, max_consecutive_failures, successes, summarize
+from grare_sim.orders.base import BASELINE
 
 DIFFICULTIES = ("easy", "medium", "hard")
 
@@ -65,7 +66,7 @@ def paired_stats(orders: list, episodes: list, errors: list, seed: int = 0) -> d
     """Each order against the detector order: paired bootstrap over scene-episodes of GSR, CR and MCF."""
     from grare_sim.stats import paired_bootstrap
 
-    if "detector" not in orders or len(orders) < 2:
+    if BASELINE not in orders or len(orders) < 2:
         return {}
     by = {o: {} for o in orders}
     for e in episodes:
@@ -77,11 +78,11 @@ def paired_stats(orders: list, episodes: list, errors: list, seed: int = 0) -> d
     common = sorted((u for u in units if all(u in by[o] for o in orders)), key=str)
     out = {"units": len(common), "excluded": len(units) - len(common)}
     for o in orders:
-        if o == "detector":
+        if o == BASELINE:
             continue
         out[o] = {}
         for m in ("GSR", "CR", "MCF"):
-            d = [by[o][u][m] - by["detector"][u][m] for u in common]
+            d = [by[o][u][m] - by[BASELINE][u][m] for u in common]
             out[o][m] = dict(paired_bootstrap(d, seed=seed), units_to_decide=units_to_decide(d))
     return out
 
@@ -273,7 +274,7 @@ def write_plots(summary: dict, episodes: list, out: Path) -> list:
     # executed-grasp rank under D vs under R
     fig, ax = plt.subplots(figsize=(4.5, 4.5))
     for o in orders:
-        if o == "detector":
+        if o == BASELINE:
             continue
         pts = np.array([(a["rank_detector"], a["rank_order"]) for e in episodes if e["order"] == o
                         for a in executed(e["attempts"])])
