@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from grare_sim.robots import get_robot
 from grare_sim.sim import cell as cellmod
-from grare_sim.sim import robot
 
 # Per-joint view jitter [rad]: a few cm / degrees of camera motion at the observe pose.
 VIEW_JITTER = np.array([0.06, 0.05, 0.05, 0.08, 0.08, 0.4])
@@ -51,12 +51,15 @@ class FrameSource:
         detector: detector object (``detect(frame)``).
         depth_noise: apply the D435 noise model.
         label_modes: label modes to compute (``grare_sim.labels.LABEL_MODES``); ``labels`` is the first.
+        spec: the robot (default: the registered UR3 + 2F-85).
     """
 
-    def __init__(self, suite: str, seed: int, detector, depth_noise: bool = True, label_modes=("pad",)):
+    def __init__(self, suite: str, seed: int, detector, depth_noise: bool = True, label_modes=("pad",),
+                 spec=None):
         from grare_sim.labels import check_label_mode
         from grare_sim.sim.suites import load_suite
 
+        self.spec = get_robot(spec)
         self.label_modes = tuple(check_label_mode(m) for m in label_modes)
         self.suite = load_suite(suite)
         self.seed = int(seed)
@@ -77,9 +80,9 @@ class FrameSource:
             self._camera.close()
         self._scene = build_scene(recipe(self.suite.name, index, self.seed))
         self._data = self._scene.make_data()
-        self._camera = WristCamera(self._scene.model, robot.CAMERA, self._scene.geom_to_object,
+        self._camera = WristCamera(self._scene.model, self.spec.camera, self._scene.geom_to_object,
                                    noise=DepthNoise() if self.depth_noise else None,
-                                   workspace=cellmod.grasp_workspace())
+                                   workspace=cellmod.grasp_workspace(spec=self.spec))
 
     def get(self, index: int, view: int) -> LabelledFrame:
         import mujoco
@@ -90,10 +93,10 @@ class FrameSource:
         self._load(index)
         scene, data = self._scene, self._data
         rng = np.random.default_rng([self.seed, index, view, 17])
-        q = robot.OBSERVE_Q + (rng.uniform(-1, 1, 6) * VIEW_JITTER if view > 0 else 0.0)
+        q = self.spec.observe_q + (rng.uniform(-1, 1, 6) * VIEW_JITTER if view > 0 else 0.0)
         model = scene.model
         data.qpos[:] = scene.qpos0
-        for j, qj in zip(robot.ARM_JOINTS, q):
+        for j, qj in zip(self.spec.arm_joints, q):
             data.qpos[model.joint(j).qposadr[0]] = qj
         mujoco.mj_forward(model, data)
         timings = {}

@@ -14,8 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grare_sim import gripper as gspec
-from grare_sim.sim import robot
+from grare_sim.robots import UR3_2F85, RobotSpec, get_robot
 
 SETTLE_TOL = 1e-3  # rad: a joint target counts as reached (at rest) within 1 mrad
 SETTLE_TIMEOUT = 1.0  # s
@@ -61,8 +60,8 @@ def trapezoid_profile(t: np.ndarray, T: float) -> np.ndarray:
     return s
 
 
-def segment_duration(dq: np.ndarray, vmax: np.ndarray = robot.VELOCITY_LIMITS,
-                     amax: np.ndarray = robot.ACCELERATION_LIMITS, scale: float = 1.0) -> float:
+def segment_duration(dq: np.ndarray, vmax: np.ndarray = np.array(UR3_2F85.velocity_limits),
+                     amax: np.ndarray = np.array(UR3_2F85.acceleration_limits), scale: float = 1.0) -> float:
     """Duration of a quarter-accel trapezoid that keeps every joint within vmax and amax.
 
     Peak speed is (4/3) |dq| / T and peak acceleration (16/3) |dq| / T^2.
@@ -81,26 +80,31 @@ class Executor:
         speed_scale: fraction of the UR3's velocity/acceleration limits used.
         on_step: optional callback(data) every ``callback_every`` steps
             (e.g. a Rerun logger).
+        spec: the robot (default: the registered UR3 + 2F-85).
     """
 
-    def __init__(self, model, data, speed_scale: float = 0.5, on_step=None, callback_every: int = 25):
+    def __init__(self, model, data, speed_scale: float = 0.5, on_step=None, callback_every: int = 25,
+                 spec: RobotSpec | str | None = None):
         import mujoco
 
         self._mj = mujoco
+        self.spec = spec = get_robot(spec)
+        self.max_width = spec.gripper.max_width
+        self._vmax, self._amax = np.array(spec.velocity_limits), np.array(spec.acceleration_limits)
         self.model, self.data = model, data
         self.speed_scale = speed_scale
         self.on_step, self.callback_every = on_step, callback_every
-        self.arm_qadr = np.array([model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
-        self.arm_dadr = np.array([model.joint(j).dofadr[0] for j in robot.ARM_JOINTS])
-        self.arm_act = np.array([model.actuator(a).id for a in robot.ARM_ACTUATORS])
-        self.grip_act = model.actuator(robot.GRIPPER_ACTUATOR).id
-        self.finger_qadr = np.array([model.joint(j).qposadr[0] for j in robot.FINGER_JOINTS])
-        self.finger_dadr = np.array([model.joint(j).dofadr[0] for j in robot.FINGER_JOINTS])
+        self.arm_qadr = np.array([model.joint(j).qposadr[0] for j in spec.arm_joints])
+        self.arm_dadr = np.array([model.joint(j).dofadr[0] for j in spec.arm_joints])
+        self.arm_act = np.array([model.actuator(a).id for a in spec.arm_actuators])
+        self.grip_act = model.actuator(spec.gripper_actuator).id
+        self.finger_qadr = np.array([model.joint(j).qposadr[0] for j in spec.finger_joints])
+        self.finger_dadr = np.array([model.joint(j).dofadr[0] for j in spec.finger_joints])
         # views into the state: no index copies per step
         self._q_arm = _view(data.qpos, self.arm_qadr)
         self._ctrl_arm = _view(data.ctrl, self.arm_act)
         self._v_fingers = _view(data.qvel, self.finger_dadr)
-        self.robot_geoms = robot.robot_geom_mask(model)
+        self.robot_geoms = spec.robot_geom_mask(model)
         self.watched = np.zeros(model.ngeom, dtype=bool)  # e.g. the cell: table and bins
         self._peak = 0.0
         self._wrench = np.zeros(6)
@@ -114,7 +118,7 @@ class Executor:
 
     def gap(self) -> float:
         """Current jaw opening between the pads [m]."""
-        return float(gspec.MAX_WIDTH - self.data.qpos[self.finger_qadr].sum())
+        return float(self.max_width - self.data.qpos[self.finger_qadr].sum())
 
     def step(self, n: int = 1) -> None:
         """``n`` physics steps with the current controls (one call into MuJoCo when nobody watches)."""
@@ -181,7 +185,7 @@ class Executor:
         q_prev = self.q
         for q_next in map(np.asarray, path):
             dq = q_next - q_prev
-            T = segment_duration(dq, scale=self.speed_scale)
+            T = segment_duration(dq, self._vmax, self._amax, scale=self.speed_scale)
             n = max(1, int(np.ceil(T / dt)))
             refs = q_prev + trapezoid_profile(np.arange(1, n + 1) * dt, n * dt)[:, None] * dq
             track = max(track, self._track(refs, CONTACT_CHECK_STEPS, contacts)[0])
@@ -226,7 +230,7 @@ class Executor:
         arc = np.concatenate([[0.0], np.cumsum(seg.max(axis=1))])
         if arc[-1] <= 0:
             return MoveResult(0.0, 0.0, 0.0, set())
-        T = segment_duration(seg.sum(axis=0), scale=self.speed_scale)
+        T = segment_duration(seg.sum(axis=0), self._vmax, self._amax, scale=self.speed_scale)
         n = max(1, int(np.ceil(T / dt)))
         s = trapezoid_profile(np.arange(1, n + 1) * dt, n * dt) * arc[-1]
         refs = np.stack([np.interp(s, arc, pts[:, j]) for j in range(6)], axis=1)
@@ -271,7 +275,7 @@ class Executor:
         still, t0, k = 0.0, self.sim_time, 0
         ctrl, v_fingers = self.data.ctrl, self._v_fingers
         while self.sim_time - t0 < timeout:
-            target = min(gspec.MAX_WIDTH, target + speed * dt)
+            target = min(self.max_width, target + speed * dt)
             ctrl[self.grip_act] = target
             self._step1(k)
             k += 1
@@ -281,14 +285,15 @@ class Executor:
                 break
         self.check_stable()
         # Command full closure: the bounded actuator force is the grip force.
-        self.data.ctrl[self.grip_act] = gspec.MAX_WIDTH
+        self.data.ctrl[self.grip_act] = self.max_width
         self.step(int(0.1 / dt))
         return self.gap()
 
-    def open_gripper(self, width: float = gspec.MAX_WIDTH, speed: float = 0.15, settle: float = 0.2) -> float:
-        """Open (or pre-shape) the jaws to ``width`` [m] at ``speed``; returns the gap."""
+    def open_gripper(self, width: float | None = None, speed: float = 0.15, settle: float = 0.2) -> float:
+        """Open (or pre-shape) the jaws to ``width`` [m] (default: fully) at ``speed``; returns the gap."""
         dt = self.model.opt.timestep
-        goal = gspec.MAX_WIDTH - float(np.clip(width, 0.0, gspec.MAX_WIDTH))  # ctrl = total finger travel
+        w = self.max_width
+        goal = w - float(np.clip(w if width is None else width, 0.0, w))  # ctrl = total finger travel
         target = float(self.data.ctrl[self.grip_act])
         step = speed * dt
         k = 0

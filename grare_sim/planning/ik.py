@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grare_sim.sim import robot
+from grare_sim.robots import RobotSpec, get_robot
 
 POS_TOL = 1e-3  # m, FK check (issue: reach to 1 mm)
 ROT_TOL = 0.01  # rad
@@ -36,23 +36,25 @@ class IKSolver:
     """Solve for arm joints that put a site at a world pose.
 
     Args:
-        site: the controlled site (default: the 2F-85 TCP).
+        site: the controlled site (default: the spec's TCP).
         dt: integration step of the differential IK [s].
         max_iters: iterations per seed.
+        spec: the robot (default: the registered UR3 + 2F-85).
     """
 
-    def __init__(self, site: str = robot.TCP_SITE, dt: float = 0.05, max_iters: int = 150):
+    def __init__(self, site: str | None = None, dt: float = 0.05, max_iters: int = 150,
+                 spec: RobotSpec | str | None = None):
         import mink
         import mujoco
 
-        from grare_sim.sim.cell import cell_spec
-
+        self.spec = get_robot(spec)
+        site = site or self.spec.tcp_site
         self._mink, self._mujoco = mink, mujoco
-        self.model = cell_spec().compile()
+        self.model = self.spec.cell_mjspec().compile()
         self.site = site
         self.site_id = self.model.site(site).id
         self.dt, self.max_iters = dt, max_iters
-        self.arm_qadr = np.array([self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
+        self.arm_qadr = np.array([self.model.joint(j).qposadr[0] for j in self.spec.arm_joints])
         self.config = mink.Configuration(self.model)
         self.task = mink.FrameTask(site, "site", position_cost=1.0, orientation_cost=1.0)
         self.posture = mink.PostureTask(self.model, cost=1e-3)

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from grare_sim.sim import robot
+from grare_sim.robots import RobotSpec, get_robot
 
 PLANNERS = ("rrtstar", "rrtconnect")
 SEEDS = (0, 1, 2, 3, 4, 5)  # the paper's planning trace shows seeds 0-5
@@ -40,14 +40,16 @@ class CollisionChecker:
         model: the scene model (copied; the original is not modified).
         data: the scene's MjData, whose object poses are used.
         margin: safety margin of every robot geom [m].
+        spec: the robot (default: the registered UR3 + 2F-85).
     """
 
-    def __init__(self, model, data, margin: float = 0.01):
+    def __init__(self, model, data, margin: float = 0.01, spec: RobotSpec | str | None = None):
         import mujoco
 
         self._mj = mujoco
+        self.spec = get_robot(spec)
         self.model = copy.copy(model)
-        self.robot_geoms = robot.robot_geom_mask(self.model)
+        self.robot_geoms = self.spec.robot_geom_mask(self.model)
         self.model.geom_margin[self.robot_geoms] = margin
         # Only robot-involved pairs matter here: objects and the cell stop colliding among
         # themselves in this copy (a settled pile is full of contacts that cost time).
@@ -59,10 +61,10 @@ class CollisionChecker:
         m.geom_contype[self._world_bits] = 2
         m.geom_conaffinity[self._world_bits] = 1
         self.data = mujoco.MjData(self.model)
-        self.arm_qadr = np.array([self.model.joint(j).qposadr[0] for j in robot.ARM_JOINTS])
+        self.arm_qadr = np.array([self.model.joint(j).qposadr[0] for j in self.spec.arm_joints])
         self.sync(data)
         self.attached = None  # (body id, qpos adr, T_tcp_obj)
-        self.tcp = self.model.site(robot.TCP_SITE).id
+        self.tcp = self.model.site(self.spec.tcp_site).id
         self.checks = 0
         self.allowed: set = set()  # (geom, geom) pairs ignored, e.g. contacts the start state already has
         # movable objects: colliding geoms on free bodies (not the robot, not the cell)
@@ -256,7 +258,7 @@ class MotionPlanner:
         ou.RNG.setSeed(int(seed) + 1)  # OMPL rejects seed 0
         space = ob.RealVectorStateSpace(6)
         bounds = ob.RealVectorBounds(6)
-        for j, (lo, hi) in enumerate(robot.JOINT_LIMITS):
+        for j, (lo, hi) in enumerate(get_robot(getattr(self.checker, "spec", None)).joint_limits):
             # plan within +-pi of the start: the UR3's +-2 pi range only adds wrap-around detours. The
             # goal stays inside: outside the bounds RRTConnect never reached it and spun until the
             # 120 s clock cap with no validity check (a transfer in paper10 scene 9, seed 0)

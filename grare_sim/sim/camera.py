@@ -67,18 +67,24 @@ class WristCamera:
 
     Args:
         model: the compiled MjModel.
-        camera: camera name.
+        camera: camera name (default: the robot spec's wrist camera).
         object_geoms: geom id -> object id for the segmentation map; all
             other geoms (robot, cell) map to -1.
         noise: depth noise model, or None for exact depth.
         workspace: world (lo, hi) box of the bin interior, passed on in
             ``frame.meta["workspace"]`` for detectors to crop to.
+        spec: the robot whose camera is meant when ``camera`` is not given (default: the UR3 + 2F-85).
     """
 
-    def __init__(self, model, camera: str, object_geoms: dict[int, int] | None = None,
+    def __init__(self, model, camera: str | None = None, object_geoms: dict[int, int] | None = None,
                  noise: DepthNoise | None = None, width: int = WIDTH, height: int = HEIGHT,
-                 workspace: tuple | None = None):
+                 workspace: tuple | None = None, spec=None):
         import mujoco
+
+        if camera is None:
+            from grare_sim.robots import get_robot
+
+            camera = get_robot(spec).camera
 
         self._mujoco = mujoco
         self.model = model

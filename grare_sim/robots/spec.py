@@ -1,0 +1,156 @@
+"""What the loop needs to know about a robot, its gripper and its cell, in one frozen value.
+
+A :class:`RobotSpec` names the model files, the joints, actuators, sites and geoms the loop
+drives or watches, the arm's limits and keyframes, the gripper's geometry and how to tell
+that the hand holds an object. Bin geometry is not copied here: it is read from named sites
+and geoms of the compiled cell (:func:`grare_sim.sim.cell.cell_geometry`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclass(frozen=True, kw_only=True)
+class GripperSpec:
+    """A parallel-jaw gripper's geometry [m], in the grasp frame of :mod:`grare_sim.types`
+    (x = approach, y = closing, z = height), measured from the TCP (the fingertip ends' centre)."""
+
+    max_width: float  # stroke
+    pregrasp_offset: float  # stand-off along -approach before the straight approach
+    flange_to_tcp: float
+    empty_gap: float  # jaws closer than this hold nothing
+    grip_force: float = float("nan")  # N
+
+
+@dataclass(frozen=True, kw_only=True)
+class RobotSpec:
+    """One robot + gripper + cell. Joint, actuator, site and geom names are those of the
+    assembled model (prefixes included); tuples hold one entry per arm joint."""
+
+    name: str
+    arm_xml: Path
+    gripper_xml: Path
+    cell_xml: Path
+    prefix: str  # the robot's names in the cell start with this
+    gripper_prefix: str  # the gripper's names in the robot start with this (after ``prefix``)
+    gripper_mount_site: str  # the arm's site the gripper is attached at (arm model's own name)
+    cell_mount_site: str  # the cell's site the robot is attached at
+    base_body: str  # the robot's root body: every geom below it belongs to the robot
+    arm_joints: tuple
+    arm_actuators: tuple
+    gripper_actuator: str
+    finger_joints: tuple
+    pad_geoms: tuple  # one per finger: holding means both fingers (any geom of their bodies) touch it
+    tcp_site: str
+    flange_site: str
+    camera: str  # the wrist camera (a site of the same name and pose)
+    gripper_body: str
+    joint_limits: tuple  # ((lo, hi), ...) rad
+    velocity_limits: tuple  # rad/s
+    acceleration_limits: tuple  # rad/s^2
+    keyframes: tuple  # ((name, (q...)), ...) arm joints [rad]; 'home' and 'observe' are required
+    gripper: GripperSpec
+    static_bodies: tuple  # the cell's collision bodies (labels, planning, the approach guard)
+    grasp_bin_site: str  # box site: the grasping tray's floor (centre at the floor top, half sizes)
+    grasp_bin_walls: tuple  # the tray's four flared wall geoms (+x, -x, +y, -y)
+    place_bin_site: str  # box site: the placement bin's interior over its floor
+    place_bin_walls: tuple  # the placement bin's wall geoms
+
+    def keyframe(self, name: str) -> np.ndarray:
+        """Arm joints [rad] of keyframe ``name`` (a fresh array)."""
+        for k, q in self.keyframes:
+            if k == name:
+                return np.array(q)
+        from grare_sim.errors import unknown
+
+        raise unknown("keyframe", name, [k for k, _ in self.keyframes])
+
+    @property
+    def home_q(self) -> np.ndarray:
+        return self.keyframe("home")
+
+    @property
+    def observe_q(self) -> np.ndarray:
+        return self.keyframe("observe")
+
+    def arm_mjspec(self):
+        """MjSpec of the arm with the gripper at its mount site and the keyframes."""
+        import mujoco
+
+        arm = mujoco.MjSpec.from_file(str(self.arm_xml))
+        gripper = mujoco.MjSpec.from_file(str(self.gripper_xml))
+        arm.attach(gripper, prefix=self.gripper_prefix, site=arm.site(self.gripper_mount_site))
+        n_fingers = len(self.finger_joints)
+        for name, q in self.keyframes:
+            key = arm.add_key()
+            key.name = name
+            key.qpos = list(np.array(q)) + [0.0] * n_fingers
+            key.ctrl = list(np.array(q)) + [0.0]
+        return arm
+
+    def cell_mjspec(self):
+        """MjSpec of the cell with this robot mounted."""
+        import mujoco
+
+        cell = mujoco.MjSpec.from_file(str(self.cell_xml))
+        cell.attach(self.arm_mjspec(), prefix=self.prefix, site=cell.site(self.cell_mount_site))
+        return cell
+
+    def robot_geom_mask(self, model) -> np.ndarray:
+        """(ngeom,) bool: geoms of the robot (arm, gripper, camera), found by walking up to the base."""
+        root = model.body(self.base_body).id
+        mask = np.zeros(model.ngeom, dtype=bool)
+        for g in range(model.ngeom):
+            b = model.geom_bodyid[g]
+            while b not in (0, root):
+                b = model.body_parentid[b]
+            mask[g] = b == root
+        return mask
+
+    def names(self) -> dict:
+        """Every model name the spec refers to, by MuJoCo object kind (for checks against a model)."""
+        return {
+            "joint": (*self.arm_joints, *self.finger_joints),
+            "actuator": (*self.arm_actuators, self.gripper_actuator),
+            "site": (self.tcp_site, self.flange_site, self.camera, self.grasp_bin_site, self.place_bin_site),
+            "camera": (self.camera,),
+            "geom": (*self.pad_geoms, *self.grasp_bin_walls, *self.place_bin_walls),
+            "body": (self.base_body, self.gripper_body, *self.static_bodies),
+        }
+
+
+_ROBOTS: dict = {}
+
+
+def register_robot(spec: RobotSpec, *, overwrite: bool = False) -> RobotSpec:
+    """Add ``spec`` to the registry under ``spec.name``."""
+    from grare_sim.errors import ConfigError
+
+    if not isinstance(spec, RobotSpec):
+        raise ConfigError(f"register_robot takes a RobotSpec, got {type(spec).__name__}")
+    if spec.name in _ROBOTS and not overwrite:
+        raise ConfigError(f"robot {spec.name!r} is already registered (pass overwrite=True to replace it)")
+    _ROBOTS[spec.name] = spec
+    return spec
+
+
+def robot_names() -> tuple:
+    return tuple(_ROBOTS)
+
+
+def get_robot(name: str | RobotSpec | None = None) -> RobotSpec:
+    """The registered spec ``name`` (a spec passes through; None: the default robot)."""
+    if isinstance(name, RobotSpec):
+        return name
+    from grare_sim.robots import DEFAULT_ROBOT
+
+    name = DEFAULT_ROBOT if name is None else name
+    if name not in _ROBOTS:
+        from grare_sim.errors import unknown
+
+        raise unknown("robot", name, tuple(_ROBOTS))
+    return _ROBOTS[name]
