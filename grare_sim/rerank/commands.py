@@ -145,7 +145,8 @@ def _dataset_commands(manifest: dict, data_dir) -> list[str]:
 
 def cmd_train(args) -> int:
     from grare_sim.paths import POLICIES
-    from grare_sim.rerank.checkpoint import card_info, write_model_card
+    from grare_sim.rerank.card import write_model_card
+    from grare_sim.rerank.checkpoint import card_info
     from grare_sim.rerank.config import GraReConfig
     from grare_sim.rerank.dataset import ShardDataset
     from grare_sim.rerank.recipes import get_recipe
