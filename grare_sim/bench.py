@@ -19,8 +19,6 @@ import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-
 import grare_sim
 from grare_sim.errors import ConfigError
 from grare_sim.protocol import MAX_CYCLES
@@ -114,9 +112,11 @@ def physics_fingerprint() -> str:
 
     h = hashlib.sha1(mujoco.__version__.encode())
     files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
-    # the loop and its planners decide outcomes as much as the executor does
-    files += [Path(__file__).parent / "episode.py", Path(__file__).parent / "protocol.py"]
-    files += sorted((Path(__file__).parent / "planning").glob("*.py"))
+    # the loop, the robot spec and the planners decide outcomes as much as the executor does
+    pkg = Path(__file__).parent
+    files += [pkg / "protocol.py", pkg / "sim" / "cell.py"]
+    for sub in ("loop", "robots", "planning"):
+        files += sorted((pkg / sub).glob("*.py"))
     for f in files:
         h.update(f.read_bytes())
     return h.hexdigest()[:12]
@@ -222,9 +222,8 @@ def _components(cfg: BenchConfig) -> None:
 
 def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
     """Run one episode in physics and return its record (attempts included)."""
-    from grare_sim.episode import PickLoop
+    from grare_sim.loop import PickLoop
     from grare_sim.ordering import make_order
-    from grare_sim.sim import cell as cellmod
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe
     from grare_sim.viz.recorder import make_recorder
@@ -233,8 +232,7 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
     _components(cfg)
     detector = _WORKER_CACHE[_detector_key(cfg)]
     policy = _WORKER_CACHE[("order", task.order, cfg.checkpoint, cfg.lam, cfg.masks)]
-    if hasattr(policy, "rng"):  # the random order restarts from the episode's seed
-        policy.rng = np.random.default_rng([cfg.seed, task.scene_index, task.episode])
+    policy.reset([cfg.seed, task.scene_index, task.episode])  # e.g. the random order restarts from the episode's seed
     sseed = scene_seed(cfg.seed, task.scene_index, task.episode)
     scene = build_scene(recipe(cfg.suite, task.scene_index, sseed))
     rec_path = None
@@ -245,14 +243,12 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
     loop = PickLoop(scene, detector, planner=cfg.planner, seed=sseed, depth_noise=cfg.depth_noise,
                     on_step=recorder.log_physics if rec_path else None, max_cycles=cfg.max_cycles)
     det_order = make_order("detector")
-    attempts = []
-    pushed = set()
     while not loop.done:
         obs = loop.observe()
         t = time.perf_counter()
         # the loop labels every observation (the records score the executed grasp by them); only a
         # privileged order (the oracle) is handed the labels
-        scores = policy.score(obs.frame, obs.candidates, obs.labels if getattr(policy, "privileged", False) else None)
+        scores = policy.score(obs.frame, obs.candidates, obs.labels if policy.privileged else None)
         order_s = time.perf_counter() - t
         if rec_path:
             recorder.log_observation(loop.cycle + 1, obs, {"detector": det_order.score(obs.frame, obs.candidates),
@@ -266,22 +262,15 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
         if rec_path:
             recorder.log_selected(rec.cycle, obs, rec.executed_slot, task.order)
             recorder.log_attempt(rec.cycle, rec)
-        pushed |= set(rec.pushed_out)
-        attempts.append(rec.to_dict())
     recorder.close()
-    # placed: every object a successful attempt delivered (a later release may knock it over the
-    # placement bin's wall; it still reached the bin) and any other object now in that bin
-    delivered = {a["object"] for a in attempts if a["outcome"] == "success"}
-    placed = sorted(delivered | set(loop.objects_in(cellmod.PLACE_BIN)))
-    left = loop.remaining()
+    summary = loop.summary()  # the episode's accounting: placed, left, pushed out, end reason, attempts
     loop.close()
+    attempts = summary.pop("attempts")
     return {
         "key": task.key, "detector": cfg.detector, "order": task.order, "scene": task.scene_index,
         "episode": task.episode, "scene_seed": sseed, "difficulty": scene.recipe.difficulty,
         "objects": list(scene.recipe.object_ids), "objects_total": scene.num_objects,
-        "objects_placed": len(placed), "objects_left": len(left),
-        "pushed_out": sorted(o for o in pushed if o not in placed and o not in left),
-        "end_reason": loop.end_reason, "cycles": loop.cycle, "wall_seconds": time.perf_counter() - t0,
+        **summary, "wall_seconds": time.perf_counter() - t0,
         "sim_seconds": loop.executor.sim_time, "attempts": attempts,
         "rerun": str(rec_path) if rec_path else None,
     }

@@ -145,7 +145,7 @@ class GraRePickEnv(gym.Env):
     # --- gym API ----------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        from grare_sim.episode import PickLoop
+        from grare_sim.loop import PickLoop
         from grare_sim.sim.scene import build_scene
         from grare_sim.sim.suites import recipe
 
@@ -183,21 +183,29 @@ class GraRePickEnv(gym.Env):
     def step(self, action):
         if self._stale:
             raise EnvStateError(f"{self._stale}; call reset() first")
-        if self.loop.done:
-            raise EnvStateError(f"step() called after the episode ended ({self.loop.end_reason}); call reset()")
+        episode = self.loop.episode  # the stopping rule and the records, as the bench's
+        if episode.done:
+            raise EnvStateError(f"step() called after the episode ended ({episode.end_reason}); call reset()")
         obs = self.obs_internal
         scores = self._check_action(action)[: len(obs.candidates)]
         try:
             rec = self.loop.attempt(obs, scores, order_seconds=self.order_seconds)
-            if not self.loop.done:
+            if not episode.done:
                 self.obs_internal = self._observe()
         except Exception as exc:  # e.g. a DetectorError: the loop moved on, its observation did not
             self._stale = f"step() called after a step() that failed ({type(exc).__name__})"
             raise
         reward = 1.0 if rec.outcome == "success" else 0.0
-        terminated = self.loop.done and self.loop.end_reason != "max cycles"
-        truncated = self.loop.done and self.loop.end_reason == "max cycles"
+        terminated = episode.done and episode.end_reason != "max cycles"
+        truncated = episode.done and episode.end_reason == "max cycles"
         return self._obs(), reward, terminated, truncated, self._info(rec)
+
+    def summary(self) -> dict:
+        """The current episode's outcome as ``grare-sim bench`` records it (objects placed and left,
+        pushed out, end reason, cycles, every attempt): ground truth, for scoring."""
+        if self.loop is None:
+            raise EnvStateError("summary() called before reset() or after close()")
+        return self.loop.summary()
 
     def render(self):
         if self.render_mode == "rgb_array" and self.obs_internal is not None:

@@ -1,0 +1,298 @@
+"""The closed loop of the paper's robot: observe, detect, order, filter, plan, grasp,
+transfer, release, repeat.
+
+``PickLoop`` owns one scene's physics. ``observe()`` renders the wrist camera
+at the observation pose and runs the detector; ``attempt(obs, scores)`` tries the
+candidates in descending score until one is executed (IK and planning failures
+are skipped with their reason) and returns an :class:`AttemptRecord`. Its
+:class:`~grare_sim.loop.episode.Episode` holds the stopping rule and the records.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from grare_sim.loop.episode import Episode
+from grare_sim.loop.execution import Hand, grasp_and_lift, retreat, return_home, transfer_planner
+from grare_sim.loop.grasp_motion import APPROACH_CLEARANCE, grasp_poses
+from grare_sim.loop.placement import object_corners, place_config, solve_place
+from grare_sim.loop.records import SCORE_QUANTILES, AttemptRecord, Observation, approach_axis_ok, check_scores
+from grare_sim.planning.executor import Executor, PhysicsError
+from grare_sim.protocol import MAX_CYCLES
+from grare_sim.robots import get_robot
+from grare_sim.sim import cell as cellmod
+from grare_sim.types import GraspLabels
+
+MIN_OBJECT_PIXELS = 50  # an object counts as seen in the bin from this many pixels
+MAX_IK_TRIES = 40  # candidates examined per cycle
+MAX_PLAN_TRIES = 6  # candidates sent to the planner per cycle
+
+
+def _episode_attr(name: str):
+    return property(lambda self: getattr(self.episode, name), lambda self, v: setattr(self.episode, name, v))
+
+
+class PickLoop:
+    """One scene's bin-picking loop in physics.
+
+    Args:
+        scene: a built :class:`grare_sim.sim.scene.Scene`.
+        detector: an object with ``detect(frame) -> GraspCandidates``.
+        planner: 'rrtstar' or 'rrtconnect'.
+        seed: seeds the depth noise and anything else random in the loop.
+        depth_noise: apply the D435-like noise model.
+        label: compute privileged ground-truth labels for each observation.
+        on_step: physics callback (e.g. Rerun logging of poses).
+        max_cycles: the episode's cycle limit (the paper's 30).
+        spec: the robot (default: the registered UR3 + 2F-85).
+    """
+
+    cycle = _episode_attr("cycle")
+    done = _episode_attr("done")
+    end_reason = _episode_attr("end_reason")
+    empty_streak = _episode_attr("empty_streak")
+    max_cycles = _episode_attr("max_cycles")
+
+    def __init__(self, scene, detector, *, planner: str = "rrtstar", seed: int = 0, depth_noise: bool = True,
+                 label: bool = True, plan_time: float = 0.25, speed_scale: float = 0.6, on_step=None,
+                 max_cycles: int = MAX_CYCLES, spec=None):
+        from grare_sim.planning.ik import IKSolver
+        from grare_sim.sim.camera import DepthNoise, WristCamera
+
+        self.spec = get_robot(spec)
+        self.bins = cellmod.cell_geometry(self.spec)
+        self.scene = scene
+        self.model = scene.model
+        self.data = scene.make_data()
+        self.detector = detector
+        self.rng = np.random.default_rng(seed)
+        self.camera = WristCamera(self.model, self.spec.camera, scene.geom_to_object,
+                                  noise=DepthNoise() if depth_noise else None,
+                                  workspace=cellmod.grasp_workspace(spec=self.spec))
+        self.ik = IKSolver(spec=self.spec)
+        self.executor = Executor(self.model, self.data, speed_scale=speed_scale, on_step=on_step, spec=self.spec)
+        self.planner_name = planner
+        self.plan_time = plan_time
+        self.label = label
+        self.episode = Episode(max_cycles)
+        self.hand = Hand(self.model, self.spec)
+        self.finger_bodies = self.hand.finger_bodies
+        self.finger_of = self.hand.finger_of
+        self.tcp_site = self.hand.tcp_site
+        bodies = {self.model.body(n).id for n in self.spec.static_bodies}
+        self.static_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in bodies}
+        self.executor.watch(self.static_geoms)
+        self.q_place = solve_place(self.ik, self.bins.place_bin, self.spec.observe_q, self.spec.home_q)
+
+    # --- state --------------------------------------------------------------
+    def object_positions(self) -> np.ndarray:
+        return self.data.xpos[self.scene.body_ids].copy()
+
+    def objects_in(self, region) -> list:
+        return [i for i, p in enumerate(self.object_positions()) if cellmod.in_region(p, region)]
+
+    def remaining(self) -> list:
+        """Objects still in the grasping bin (ground truth)."""
+        return self.objects_in(self.bins.grasp_bin_tray)
+
+    def held_object(self) -> int:
+        """Object touched by both fingers (-1 if none)."""
+        return self.hand.held_object(self.data, self.scene.geom_to_object)
+
+    _held_object = held_object
+
+    def grasp_poses(self, R: np.ndarray, tcp: np.ndarray):
+        """IK for pre-grasp, the straight approach and the lift; None if any fails."""
+        return grasp_poses(self.ik, R, tcp, self.spec.observe_q, self.spec.gripper.pregrasp_offset)
+
+    _grasp_poses = grasp_poses
+
+    def summary(self) -> dict:
+        """The episode's outcome so far (see :meth:`Episode.summary`)."""
+        return self.episode.summary(self.objects_in(self.bins.place_bin), self.remaining())
+
+    # --- observe ----------------------------------------------------------
+    def observe(self) -> Observation:
+        """Render at the observation pose, detect, and label (privileged)."""
+        timings = {}
+        t = time.perf_counter()
+        frame = self.camera.render(self.data, rng=self.rng)
+        timings["render"] = time.perf_counter() - t
+        from grare_sim.perception.bin_contents import observed_objects
+
+        # "objects in the bin" from the observation alone (segments above the tray's floor and walls
+        # beyond the depth noise), never the simulator's segmentation or object list
+        t = time.perf_counter()
+        visible = observed_objects(frame, min_pixels=MIN_OBJECT_PIXELS)
+        timings["bin_check"] = time.perf_counter() - t
+        inside = set(self.remaining())  # ground truth: only for the privileged labels below
+        from grare_sim.detectors.base import detect_checked
+
+        cands, reasons, seconds = detect_checked(self.detector, frame)
+        timings["detect"] = seconds
+        labels = None
+        if self.label and not len(cands):
+            labels = GraspLabels(np.zeros(0), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0, np.int64))
+        elif self.label:
+            from grare_sim.labels.labeler import label_grasps
+
+            t = time.perf_counter()
+            labels = label_grasps(cands, frame.T_world_cam, self.scene.geometry(self.data, objects=sorted(inside)))
+            timings["label"] = time.perf_counter() - t
+        return Observation(frame, cands, labels, visible, timings, reasons)
+
+    # --- one cycle --------------------------------------------------------
+    def attempt(self, obs: Observation, scores: np.ndarray, order_seconds: float = 0.0) -> AttemptRecord:
+        """Try candidates in descending ``scores`` until one is executed.
+
+        Raises:
+            OrderError: ``scores`` is not one finite number per candidate, or the episode has
+                ended (checked before any state changes).
+        """
+        from grare_sim.planning.cloud_filter import gripper_collides
+        from grare_sim.planning.motion import CollisionChecker, MotionPlanner
+
+        self.episode.check_open()
+        scores = check_scores(scores, len(obs.candidates))
+        cycle = self.episode.start_cycle(bool(obs.objects_in_bin))
+        cands = obs.candidates
+        rec = AttemptRecord(cycle=cycle, outcome="no_candidate", num_candidates=len(cands),
+                            rejected=dict(obs.detector_reasons))
+        rec.timings = dict(obs.timings, order=order_seconds)
+        before = set(self.remaining())
+        if len(cands) == 0 or not obs.objects_in_bin:
+            # nothing segmented in the bin: no grasp is tried (the paper stops after two such views)
+            rec.outcome = "no_candidate" if len(cands) == 0 else "bin_empty"
+            self._after_cycle(rec, before)
+            return rec
+        order = np.argsort(-scores, kind="stable")
+        rank_order = np.empty(len(cands), dtype=np.int64)
+        rank_order[order] = np.arange(len(cands))
+
+        t = time.perf_counter()
+        points, _ = obs.frame.point_cloud(stride=4)  # ~4 mm pixel spacing at 0.4 m: the filter voxelises at 4 mm anyway
+        colliding = gripper_collides(points, cands)
+        rec.num_filtered = int(colliding.sum())
+        rec.timings["filter"] = time.perf_counter() - t
+
+        checker = CollisionChecker(self.model, self.data, margin=0.01, spec=self.spec)
+        planner = MotionPlanner(checker, self.planner_name, time_limit=self.plan_time)
+        T_wc = obs.frame.T_world_cam
+        t_ik = t_plan = 0.0
+        ik_tries = plan_tries = 0
+        for slot in order:
+            if colliding[slot]:
+                continue
+            if ik_tries >= MAX_IK_TRIES or plan_tries >= MAX_PLAN_TRIES:
+                break
+            ik_tries += 1
+            R = T_wc[:3, :3] @ cands.rotations[slot]
+            tcp = T_wc[:3, :3] @ cands.tcp_positions()[slot] + T_wc[:3, 3]
+            if not approach_axis_ok(R):
+                rec.skipped.append((int(slot), "ik: approach from below"))
+                continue
+            t = time.perf_counter()
+            poses = self.grasp_poses(R, tcp)
+            t_ik += time.perf_counter() - t
+            if poses is None:
+                rec.skipped.append((int(slot), "ik"))
+                continue
+            q_pre, line, q_lift_line = poses
+            if checker.touches_cell([q_pre] + line + q_lift_line, self.static_geoms, self.finger_bodies,
+                                    margin=APPROACH_CLEARANCE):
+                rec.skipped.append((int(slot), "planning: approach or lift meets the cell"))
+                continue
+            plan_tries += 1
+            t = time.perf_counter()
+            # the approach may touch the target object but nothing static
+            plan = planner.plan(self.executor.q, q_pre)
+            t_plan += time.perf_counter() - t
+            rec.plans += 1
+            rec.retries += max(0, plan.attempts - 1)
+            if not plan.success:
+                rec.failed_plans += 1
+                rec.skipped.append((int(slot), f"planning: {plan.reason}"))
+                continue
+            rec.executed_slot = int(slot)
+            rec.rank_detector = int(cands.detector_rank[slot])
+            rec.rank_order = int(rank_order[slot])
+            if obs.labels is not None:
+                lab = obs.labels
+                rec.label = {"mu": float(lab.mu[slot]), "collision": bool(lab.collision[slot]),
+                             "empty": bool(lab.empty[slot]), "object": int(lab.object_id[slot])}
+            rec.timings["ik"] = t_ik
+            rec.timings["plan"] = t_plan
+            t = time.perf_counter()
+            sim0 = self.executor.sim_time
+            try:
+                rec.outcome = self._execute(plan.path, line, q_lift_line, checker, planner, rec,
+                                            float(cands.widths[slot]), tcp)
+            except PhysicsError:
+                rec.outcome = "physics"
+                self.episode.stop("physics instability")
+            rec.timings["execute_wall"] = time.perf_counter() - t
+            rec.timings["execute_sim"] = self.executor.sim_time - sim0
+            break
+        rec.timings.setdefault("ik", t_ik)
+        rec.timings.setdefault("plan", t_plan)
+        rec.scores = {"quantiles": np.quantile(scores, SCORE_QUANTILES).tolist(),
+                      "executed": float(scores[rec.executed_slot]) if rec.executed_slot >= 0 else None}
+        if rec.executed_slot < 0:
+            # every candidate was filtered or failed: the episode cannot go on
+            kinds = [r.split(":")[0] for _, r in rec.skipped]
+            rec.outcome = "planning" if "planning" in kinds else ("ik" if kinds else "no_candidate")
+        self._after_cycle(rec, before)
+        return rec
+
+    def _execute(self, path, line, lift, checker, planner, rec: AttemptRecord, width: float,
+                 tcp: np.ndarray) -> str:
+        """Grasp and lift, transfer, release; the attempt's outcome."""
+        ex = self.executor
+        q_observe = self.spec.observe_q
+        g = grasp_and_lift(ex, self.hand, self.scene.geom_to_object, line, lift, width, tcp, path=path)
+        if g.outcome == "collision_approach":
+            retreat(ex, line, q_observe)
+            return g.outcome
+        rec.gap = g.gap
+        if g.outcome == "empty_grasp":
+            retreat(ex, line, q_observe)
+            return g.outcome
+        obj = rec.object = g.object
+        if g.outcome == "slip":
+            rec.lost_at = "lift"
+            ex.open_gripper()
+            return_home(ex, checker, transfer_planner(planner), q_observe)
+            return "slip"
+        checker.sync(self.data)
+        checker.attach(int(self.scene.body_ids[obj]))
+        corners = object_corners(self.model, self.data, self.scene.body_ids[obj])
+        q_place = place_config(self.ik, checker, self.data, self.tcp_site, corners, self.bins.place_bin,
+                               self.q_place)
+        planner = transfer_planner(planner)
+        plan = planner.plan(ex.q, q_place)
+        rec.plans += 1
+        rec.retries += max(0, plan.attempts - 1)
+        checker.detach()
+        if not plan.success:
+            rec.failed_plans += 1
+            # fall back to a straight joint move high above the bins
+            ex.move_path([self.q_place])
+        else:
+            ex.move_path(plan.path[1:])
+        held = self.held_object() == obj
+        ex.open_gripper()
+        ex.hold(0.5)
+        return_home(ex, checker, planner, q_observe)
+        # lost on the way, or bounced out of the placement bin on release
+        if obj in self.objects_in(self.bins.place_bin):
+            return "success"
+        rec.lost_at = "release" if held else "transfer"
+        return "slip"
+
+    def _after_cycle(self, rec: AttemptRecord, before: set) -> None:
+        self.episode.end_cycle(rec, before, set(self.remaining()), set(self.objects_in(self.bins.place_bin)))
+
+    def close(self) -> None:
+        self.camera.close()

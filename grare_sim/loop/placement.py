@@ -1,0 +1,88 @@
+"""Placement: the release pose over the placement bin for the object in the hand."""
+
+from __future__ import annotations
+
+import numpy as np
+
+PLACE_HEIGHT = 0.22  # m, highest TCP height above the placement-bin floor when releasing
+MIN_PLACE_HEIGHT = 0.06  # m: lowest release height (the fingers stay clear of the bin floor)
+RELEASE_CLEARANCE = 0.02  # m between the held object's lowest point and the bin floor at release
+# release spots over the placement bin (offsets from its centre [m]), tried in turn
+PLACE_SPOTS = ((0.0, 0.0), (0.045, 0.045), (-0.045, 0.045), (0.045, -0.045), (-0.045, -0.045))
+# release grid over the placement bin, nearest its centre first, and the wrist turns tried there
+PLACE_GRID = tuple(sorted(((dx, dy) for dx in (-0.06, -0.03, 0.0, 0.03, 0.06) for dy in (-0.06, -0.03, 0.0, 0.03, 0.06)),
+                          key=lambda p: (round(p[0] ** 2 + p[1] ** 2, 6), p)))
+PLACE_YAWS = (0.0, np.pi / 2, -np.pi / 2)
+PLACE_WALL_MARGIN = 0.005  # m: a released object's footprint keeps this far inside the placement bin's walls
+_BOX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+
+
+def solve_place(ik, place_bin: tuple, q_observe: np.ndarray, q_home: np.ndarray) -> np.ndarray:
+    """Arm joints with the TCP PLACE_HEIGHT above the placement bin's centre, approach pointing down."""
+    x0, x1, y0, y1, floor = place_bin
+    T = np.eye(4)
+    T[:3, :3] = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]).T  # approach down
+    T[:3, 3] = [(x0 + x1) / 2, (y0 + y1) / 2, floor + PLACE_HEIGHT]
+    res = ik.solve(T, q_observe, symmetric=True, extra_seeds=(q_home,))
+    if not res.success:
+        raise RuntimeError("placement pose unreachable: check the cell layout")
+    return res.q
+
+
+def object_corners(model, data, body_id: int) -> np.ndarray:
+    """(8 G, 3) world corners of a body's geom bounding boxes [m]."""
+    m, d = model, data
+    geoms = np.flatnonzero(m.geom_bodyid == body_id)
+    pts = [(m.geom_aabb[g, :3] + _BOX_SIGNS * m.geom_aabb[g, 3:]) @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+           for g in geoms]
+    return np.concatenate(pts, axis=0)
+
+
+def place_config(ik, checker, data, tcp_site: int, corners: np.ndarray, place_bin: tuple,
+                 q_place: np.ndarray) -> np.ndarray:
+    """Release pose: the held object's lowest point RELEASE_CLEARANCE above the placement-bin floor
+    (a drop from the fixed PLACE_HEIGHT bounced objects out of the bin), at the first spot of a grid
+    over the bin (nearest the centre first, the wrist turned 0 or +-90 degrees) where the object's
+    footprint (``corners``, world) lies inside the bin's walls and the pose clears the objects
+    already placed (``checker``, the object attached). If none fits, the first clear spot of
+    PLACE_SPOTS, overhang or not; else ``q_place``."""
+    R_tcp = data.site_xmat[tcp_site].reshape(3, 3)
+    p_tcp = data.site_xpos[tcp_site]
+    in_tcp = (corners - p_tcp) @ R_tcp  # corners in the TCP frame (the object is held rigidly)
+    hang = float(p_tcp[2] - corners[:, 2].min())
+    base = ik.fk(q_place)
+    heights = [place_bin[4] + float(np.clip(hang + RELEASE_CLEARANCE + lift, MIN_PLACE_HEIGHT,
+                                            PLACE_HEIGHT)) for lift in (0.0, 0.05, 0.10)]
+
+    def clear(R, t):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        res = ik.solve(T, q_place)
+        return res.q if res.success and checker.valid(res.q) else None
+
+    for z in heights:
+        for yaw in PLACE_YAWS:
+            c, s_ = np.cos(yaw), np.sin(yaw)
+            R = np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]) @ base[:3, :3]
+            for dx, dy in PLACE_GRID:
+                t = base[:3, 3] + [dx, dy, 0.0]
+                t[2] = z
+                if inside_xy(in_tcp @ R.T + t, place_bin, PLACE_WALL_MARGIN):
+                    q = clear(R, t)
+                    if q is not None:
+                        return q
+    for z in heights:
+        for dx, dy in PLACE_SPOTS:
+            t = base[:3, 3] + [dx, dy, 0.0]
+            t[2] = z
+            q = clear(base[:3, :3], t)
+            if q is not None:
+                return q
+    return q_place
+
+
+def inside_xy(points: np.ndarray, region, margin: float) -> bool:
+    """Whether every point's (x, y) lies inside ``region`` shrunk by ``margin``."""
+    x0, x1, y0, y1 = region[:4]
+    x, y = points[:, 0], points[:, 1]
+    return bool(((x >= x0 + margin) & (x <= x1 - margin) & (y >= y0 + margin) & (y <= y1 - margin)).all())

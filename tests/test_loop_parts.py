@@ -1,0 +1,101 @@
+"""The loop in parts: the episode's stopping rule and summary, grasp motion, and one grasp shared by the
+loop and the probe."""
+
+import inspect
+
+import numpy as np
+import pytest
+
+from grare_sim.errors import OrderError
+from grare_sim.loop import AttemptRecord, Episode
+from grare_sim.protocol import EMPTY_OBSERVATIONS_TO_STOP, MAX_CYCLES
+
+
+def _cycle(ep, seen=True, executed=True, outcome="success", obj=-1, before=(), after=(), placed=()):
+    c = ep.start_cycle(seen)
+    rec = AttemptRecord(cycle=c, outcome=outcome, executed_slot=0 if executed else -1, object=obj)
+    ep.end_cycle(rec, set(before), set(after), set(placed))
+    return rec
+
+
+def test_the_episode_stops_after_its_cycle_limit():
+    assert Episode().max_cycles == MAX_CYCLES
+    ep = Episode(max_cycles=3)
+    for _ in range(3):
+        assert not ep.done
+        _cycle(ep)
+    assert (ep.done, ep.end_reason, ep.cycle) == (True, "max cycles", 3)
+    with pytest.raises(OrderError, match=r"the episode has ended \(max cycles\)"):
+        ep.start_cycle(True)
+    assert ep.cycle == 3
+
+
+def test_two_empty_views_in_a_row_end_the_episode_and_a_sighting_resets_the_count():
+    assert EMPTY_OBSERVATIONS_TO_STOP == 2
+    ep = Episode()
+    _cycle(ep, seen=False, executed=False, outcome="bin_empty")
+    _cycle(ep, seen=True)
+    _cycle(ep, seen=False, executed=False, outcome="bin_empty")
+    assert not ep.done and ep.empty_streak == 1
+    _cycle(ep, seen=False, executed=False, outcome="bin_empty")
+    assert (ep.done, ep.end_reason) == (True, "bin empty")
+
+
+def test_objects_seen_but_nothing_executed_ends_the_episode_and_stop_wins():
+    ep = Episode()
+    _cycle(ep, seen=True, executed=False, outcome="ik")
+    assert (ep.done, ep.end_reason) == (True, "no candidate remains")
+    ep = Episode()
+    ep.start_cycle(True)
+    ep.stop("physics instability")
+    ep.end_cycle(AttemptRecord(cycle=1, outcome="physics", executed_slot=0), set(), set(), set())
+    assert ep.end_reason == "physics instability"
+
+
+def test_the_summary_counts_delivered_objects_and_objects_pushed_out():
+    ep = Episode()
+    # cycle 1 delivers object 0 and pushes object 3 out of the tray; cycle 2 pushes 4 into the place bin
+    r1 = _cycle(ep, outcome="success", obj=0, before={0, 1, 2, 3, 4}, after={1, 2, 4}, placed={0})
+    r2 = _cycle(ep, outcome="slip", obj=1, before={1, 2, 4}, after={1, 2}, placed={4})
+    assert (r1.pushed_out, r2.pushed_out) == ([3], [])  # 4 ended in the placement bin: not pushed out
+    s = ep.summary(in_place_bin=[4], left=[1, 2])  # object 0 was later knocked out of the place bin
+    assert s["objects_placed"] == 2 and s["objects_left"] == 2 and s["pushed_out"] == [3]
+    assert s["cycles"] == 2 and [a["outcome"] for a in s["attempts"]] == ["success", "slip"]
+
+
+def test_one_cycle_limit_for_loop_bench_and_env():
+    import gymnasium as gym
+
+    from grare_sim.bench import BenchConfig
+    from grare_sim.loop import PickLoop
+
+    assert BenchConfig().max_cycles == MAX_CYCLES
+    assert inspect.signature(PickLoop).parameters["max_cycles"].default == MAX_CYCLES
+    assert gym.spec("GraRePick-v0").max_episode_steps == MAX_CYCLES
+
+
+def test_grasp_motion_reaches_a_grasp_over_the_tray_and_refuses_one_out_of_reach():
+    from grare_sim.loop.grasp_motion import APPROACH_STEPS, LIFT_HEIGHT, LIFT_STEPS, grasp_poses
+    from grare_sim.planning.ik import IKSolver
+    from grare_sim.robots import UR3_2F85 as S
+    from grare_sim.sim.cell import cell_geometry
+
+    ik = IKSolver()
+    x0, x1, y0, y1, floor = cell_geometry().grasp_bin
+    R = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]).T  # approach straight down
+    tcp = np.array([(x0 + x1) / 2, (y0 + y1) / 2, floor + 0.03])
+    poses = grasp_poses(ik, R, tcp, S.observe_q, S.gripper.pregrasp_offset)
+    assert poses is not None
+    q_pre, line, lift = poses
+    assert len(line) == APPROACH_STEPS and len(lift) == LIFT_STEPS
+    assert np.linalg.norm(ik.fk(q_pre)[:3, 3] - (tcp - S.gripper.pregrasp_offset * R[:, 0])) < 1e-3
+    assert np.linalg.norm(ik.fk(line[-1])[:3, 3] - tcp) < 1e-3
+    assert ik.fk(lift[-1])[2, 3] == pytest.approx(tcp[2] + LIFT_HEIGHT, abs=1e-3)
+    assert grasp_poses(ik, R, tcp + [1.5, 0.0, 0.0], S.observe_q, S.gripper.pregrasp_offset) is None
+
+
+def test_the_probe_executes_the_loops_grasp_not_its_privates():
+    from grare_sim import probe
+
+    src = inspect.getsource(probe.GraspProbe)
+    assert "grasp_and_lift(" in src and "loop._" not in src
