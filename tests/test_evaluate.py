@@ -113,3 +113,27 @@ def test_offline_paired_statistics_average_frames_per_scene_then_bootstrap_scene
     res.update(candidates_per_frame=1.0, label_seconds_per_frame=0.0, detect_seconds_per_frame=0.0)
     text = format_table(res)
     assert "paired against the detector order over 2 scenes" in text and "+5.00 pts" in text
+
+
+def test_a_new_order_reaches_the_card_and_roles_come_from_the_policies(tmp_path):
+    """No order is dropped from the card for its name; the gap column names the orders it uses."""
+    from grare_sim.evaluate import ap_by_split, gap_roles, upper_bound
+    from grare_sim.orders import make_order
+    from grare_sim.rerank.checkpoint import write_model_card
+
+    res = [{"suite": s, "orders": {"theirs": {"AP": 30.0 + i}, "detector": {"AP": 20.0}, "oracle": {"AP": 60.0},
+                                   "theirs@0.5": {"AP": 25.0}}} for i, s in enumerate(("seen", "novel"))]
+    ap = ap_by_split(res, {"theirs": {"AP": 30.5}, "detector": {"AP": 20.0}, "oracle": {"AP": 60.0},
+                           "theirs@0.5": {"AP": 25.0}})
+    assert list(ap["seen"]) == ["detector", "theirs", "oracle", "theirs@0.5"]  # the baseline first, then as asked
+    assert ap["Average"]["theirs"] == 30.5
+    orders = {"detector": make_order("detector"), "oracle": make_order("oracle"), "theirs": make_order("random")}
+    assert upper_bound(orders) == "oracle"
+    roles = gap_roles(orders, "theirs")
+    assert roles == {"baseline": "detector", "order": "theirs", "upper_bound": "oracle"}
+    card = write_model_card(tmp_path / "c.md", {"test_ap": ap, "test_ap_gap": roles}).read_text()
+    assert "| split | detector | theirs | oracle | gap closed |" in card
+    assert "| seen | 20.00 | 30.00 | 60.00 | 25.0 % |" in card and "| split | theirs@0.5 |" in card
+    assert gap_roles({"detector": orders["detector"], "theirs": orders["theirs"]}, "theirs") is None
+    card = write_model_card(tmp_path / "d.md", {"test_ap": ap}).read_text()
+    assert "| split | detector | theirs | oracle |\n" in card  # no roles, no gap column

@@ -16,7 +16,7 @@ from grare_sim.detectors.base import (available_detectors, detect_checked, make_
                                       validate_candidates)
 from grare_sim.episode import check_scores
 from grare_sim.errors import DetectorError
-from grare_sim.ordering import ORDERS, make_order
+from grare_sim.orders import Order, available_orders, make_order
 from grare_sim.sim.suites import list_suites, load_suite, recipe
 
 FIX = Path(__file__).parent / "fixtures"
@@ -74,14 +74,15 @@ def labelled():
         src.close()
 
 
-@pytest.mark.parametrize("name", ORDERS)
+@pytest.mark.parametrize("name", available_orders())
 def test_every_order_scores_each_candidate_and_only_privileged_ones_read_labels(name, labelled):
     n = len(labelled.candidates)
     assert n > 0
 
     def scores():
         policy = make_order(name, seed=0, detector="antipodal")
-        labels = labelled.labels if getattr(policy, "privileged", False) else None
+        assert isinstance(policy, Order)
+        labels = labelled.labels if policy.privileged else None
         return check_scores(policy.score(labelled.frame, labelled.candidates, labels), n)
 
     a = scores()
