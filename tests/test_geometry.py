@@ -1,0 +1,115 @@
+"""grare_sim.geometry.pointcloud: voxel grids, FPS, projection, normals, plane fit, workspace mask, vote."""
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from grare_sim.geometry import pointcloud as P
+
+
+def _cloud(n=3000, seed=0):
+    return np.random.default_rng(seed).uniform([-0.2, -0.15, 0.3], [0.2, 0.15, 0.6], size=(n, 3))
+
+
+@pytest.mark.parametrize("spread", [1.0, 200.0])  # a dense box (counting) and a sparse one (sorting)
+def test_voxel_grid_centroids_first_and_inverse(spread):
+    pts = _cloud() * spread
+    voxel = 0.02 * spread
+    cent, first, inv = P.voxel_grid(pts, voxel)
+    assert len(cent) == len(first) and inv.shape == (len(pts),) and inv.max() == len(cent) - 1
+    for v in (0, len(cent) // 2, len(cent) - 1):
+        members = np.flatnonzero(inv == v)
+        assert first[v] == members.min()
+        np.testing.assert_allclose(cent[v], pts[members].mean(0), rtol=0, atol=1e-12 * spread)
+    # every member lies in one cell of edge `voxel`
+    cell = np.floor(pts / voxel)
+    assert all(len(np.unique(cell[inv == v], axis=0)) == 1 for v in range(0, len(cent), 7))
+
+
+def test_voxel_grid_sparse_and_dense_paths_agree_on_the_partition():
+    pts = _cloud(2000)
+    far = np.vstack([pts, [[50.0, 50.0, 50.0]]])  # one far point makes the box sparse
+    _, _, inv_dense = P.voxel_grid(pts, 0.01)
+    _, _, inv_sparse = P.voxel_grid(far, 0.01)
+    assert np.array_equal(inv_dense, inv_sparse[:-1])
+
+
+def test_voxel_centroids_is_the_same_grid_on_a_camera_cloud():
+    pts = _cloud()
+    a = P.voxel_centroids(pts, 0.01)
+    b, _, _ = P.voxel_grid(pts, 0.01)
+    assert a.shape == b.shape
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-15)
+    assert P.voxel_centroids(np.zeros((0, 3)), 0.01).shape == (0, 3)
+    assert [len(x) for x in P.voxel_grid(np.zeros((0, 3)), 0.01)] == [0, 0, 0]
+
+
+def test_the_two_cell_rules_differ_exactly_on_cell_boundaries():
+    # Why both grids exist: floor(x / v) and floor(x * (1 / v)) disagree for some x on a boundary.
+    v = 0.005
+    xs = np.arange(-300, 300) * v
+    x = float(xs[np.floor(xs / v) != np.floor(xs * (1 / v))][0])
+    pts = np.array([[0.0, 0, 0], [x, 0, 0], [x + 0.4 * v, 0, 0]])
+    assert len(P.voxel_centroids(pts, v)) != len(P.voxel_grid(pts, v)[0])
+
+
+def test_fps_starts_at_row_0_takes_the_farthest_and_ignores_padding():
+    pts = np.zeros((2, 6, 3), np.float32)
+    pts[0, :4] = [[0, 0, 0], [1, 0, 0], [3, 0, 0], [2, 0, 0]]
+    pts[0, 4:] = 100.0  # padding rows (n_valid = 4) are never picked
+    pts[1, :6] = np.arange(6)[:, None] * [0, 1, 0]
+    idx = P.fps_batched(pts, np.array([4, 6]), 3)
+    assert idx[0].tolist() == [0, 2, 1]
+    assert idx[1].tolist() == [0, 5, 2]  # 2 and 3 tie: the first row wins
+    assert P.fps_batched(pts[:0], np.zeros(0, int), 3).shape == (0, 3)
+
+
+def test_project_and_back_project_round_trip():
+    K = np.array([[400.0, 0, 160], [0, 400.0, 120], [0, 0, 1]])
+    depth = np.full((240, 320), 0.5)
+    p = np.array([[0.05, -0.02, 0.5], [0.0, 0.0, -0.1], [2.0, 0.0, 0.5]])
+    uv, ok = P.project_points(p, K, depth.shape)
+    assert ok.tolist() == [True, False, False]
+    q = P.back_project_pixel(depth, K, uv[0])
+    np.testing.assert_allclose(q, p[0], atol=0.5 * 0.5 / 400)  # within half a pixel
+    assert P.back_project_pixel(depth, K, (-3, 10)) is None
+    depth[120, 160] = 0.0
+    assert P.back_project_pixel(depth, K, (160.2, 119.8)) is None  # no depth at the nearest pixel
+
+
+def test_normals_face_the_camera_and_the_plane_fit_finds_a_tilted_floor():
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(-0.1, 0.1, size=(2000, 2))
+    n_true = np.array([0.1, -0.2, -1.0])
+    n_true /= np.linalg.norm(n_true)
+    z = 0.5 + (n_true[0] * xy[:, 0] + n_true[1] * xy[:, 1]) / -n_true[2]
+    pts = np.column_stack([xy, z + rng.normal(0, 0.0005, len(z))])
+    normals, dist = P.pca_normals(pts, cKDTree(pts), 10)
+    assert normals.shape == pts.shape and dist.shape == (len(pts), 10)
+    assert np.all((normals * pts).sum(1) <= 0)  # towards the origin
+    assert np.median(np.abs(normals @ n_true)) > 0.99
+    normal, offset, inliers, noise = P.ransac_plane(pts, np.random.default_rng(0), 64, 0.004)
+    assert abs(normal @ n_true) > 0.999 and offset >= 0 and inliers.mean() > 0.99
+    assert 0.0002 < noise < 0.001
+    assert P.ransac_plane(pts[:2], np.random.default_rng(0), 8, 0.004) is None
+
+
+def test_workspace_mask_box_and_half_spaces():
+    T = np.eye(4)
+    T[:3, 3] = [0, 0, 1]  # camera 1 m above the world origin, looking along world +z
+    frame = SimpleNamespace(meta={"workspace": ([-1, -1, 1.2], [1, 1, 2.0])}, T_world_cam=T)
+    pts = np.array([[0, 0, 0.5], [0, 0, 0.1], [0.5, 0, 0.5]])
+    assert P.workspace_mask(frame, pts).tolist() == [True, False, True]
+    frame.meta["workspace"] = ([-1, -1, 1.2], [1, 1, 2.0], [[-1.0, 0, 0, 0.2]])  # x <= 0.2
+    assert P.workspace_mask(frame, pts).tolist() == [True, False, False]
+    assert P.workspace_mask(SimpleNamespace(meta={}, T_world_cam=T), pts).all()
+
+
+def test_vote_object_ids_majority_ties_and_none():
+    pts = np.array([[0, 0, 0], [0.001, 0, 0], [0.002, 0, 0], [1, 1, 1], [1.001, 1, 1]], float)
+    ids = np.array([4, 4, 2, 7, 3])
+    centers = np.array([[0, 0, 0], [1, 1, 1], [5, 5, 5]], float)
+    assert P.vote_object_ids(pts, ids, centers, 0.01).tolist() == [4, 3, -1]  # tie 7 / 3 -> smaller id
+    assert P.vote_object_ids(pts, -np.ones(5, int), centers, 0.01).tolist() == [-1, -1, -1]

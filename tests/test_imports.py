@@ -1,0 +1,195 @@
+"""The dependency picture of grare_sim, read from the source (AST), nothing imported.
+
+Every ``import`` counts, module-level or inside a function (a lazy import is
+still a dependency). An import of ``a.b.c`` is an edge to the most specific
+grare_sim module it names; the implicit import of parent packages is not.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "grare_sim"
+
+#: Cycles in modules outside the geometry / rerank / perception / planner / built-in
+#: detector layers, as they stood when this test was written; remove an entry when
+#: its cycle is gone. A cycle not covered here fails the test.
+KNOWN_CYCLES = (
+    {"grare_sim.robots", "grare_sim.robots.spec", "grare_sim.robots.ur3_2f85"},
+    {"grare_sim.detectors.base", "grare_sim.detectors.eg", "grare_sim.detectors.gn", "grare_sim.detectors.sbg",
+     "grare_sim.detectors.upstream", "grare_sim.episode", "grare_sim.labels.graspnet", "grare_sim.labels.labeler",
+     "grare_sim.loop.pick_loop"},
+    {"grare_sim.bench", "grare_sim.ray_backend", "grare_sim.report", "grare_sim.viz.figures"},
+)
+
+#: Layers that must stay out of every cycle.
+LAYERS = ("grare_sim.geometry", "grare_sim.rerank", "grare_sim.perception", "grare_sim.planning",
+          "grare_sim.detectors.antipodal", "grare_sim.detectors.cgn", "grare_sim.detectors.common")
+
+#: "About 400 lines" (issue #15).
+MAX_LINES = 400
+
+
+def _modules() -> dict:
+    mods = {}
+    for p in PKG.rglob("*.py"):
+        parts = list(p.relative_to(PKG.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        mods[".".join(parts)] = p
+    return mods
+
+
+MODULES = _modules()
+
+
+def _resolve(name: str) -> str | None:
+    while name and name not in MODULES:
+        name = name.rpartition(".")[0]
+    return name or None
+
+
+def _imports(module: str, path: Path) -> set:
+    pkg = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {_resolve(a.name) for a in node.names if a.name.split(".")[0] == "grare_sim"}
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = ".".join(pkg.split(".")[: len(pkg.split(".")) - node.level + 1] + [node.module or ""]).rstrip(".")
+            else:
+                base = node.module or ""
+            if base.split(".")[0] != "grare_sim":
+                continue
+            for a in node.names:
+                full = f"{base}.{a.name}"
+                out.add(full if full in MODULES else _resolve(base))
+    out.discard(None)
+    out.discard(module)
+    return out
+
+
+GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
+
+
+def _reach(start: str) -> set:
+    seen, todo = set(), [start]
+    while todo:
+        for w in GRAPH[todo.pop()]:
+            if w not in seen:
+                seen.add(w)
+                todo.append(w)
+    return seen
+
+
+def _cycles(graph=None) -> list:
+    """Strongly connected components with more than one module (Tarjan, iterative)."""
+    graph = GRAPH if graph is None else graph
+    index, low, on, stack, out, counter = {}, {}, set(), [], [], [0]
+    for root in sorted(graph):
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = counter[0]
+        counter[0] += 1
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            for w in it:
+                if w not in index:
+                    index[w] = low[w] = counter[0]
+                    counter[0] += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(sorted(graph[w]))))
+                    break
+                if w in on:
+                    low[v] = min(low[v], index[w])
+            else:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = set()
+                    while True:
+                        w = stack.pop()
+                        on.discard(w)
+                        comp.add(w)
+                        if w == v:
+                            break
+                    if len(comp) > 1:
+                        out.append(comp)
+    return out
+
+
+def _in_layers(m: str) -> bool:
+    return any(m == p or m.startswith(p + ".") for p in LAYERS)
+
+
+def test_the_graph_is_read():
+    assert {"grare_sim.geometry.pointcloud", "grare_sim.rerank.masks"} <= GRAPH["grare_sim.rerank.inputs"]
+    assert "grare_sim.geometry.pointcloud" in GRAPH["grare_sim.detectors.antipodal"]  # relative import
+
+
+def test_cycles_are_found():
+    toy = {"a": {"b"}, "b": {"c"}, "c": {"a", "d"}, "d": set(), "e": {"e2"}, "e2": {"e"}}
+    assert sorted(map(sorted, _cycles(toy))) == [["a", "b", "c"], ["e", "e2"]]
+
+
+def test_the_planner_imports_nothing_from_rerank():
+    for m in (m for m in MODULES if m.startswith("grare_sim.planning")):
+        bad = sorted(x for x in _reach(m) if x.startswith("grare_sim.rerank"))
+        assert not bad, f"{m} reaches {bad}"
+
+
+def test_geometry_is_below_everything():
+    for m in (m for m in MODULES if m.startswith("grare_sim.geometry")):
+        assert all(x.startswith("grare_sim.geometry") for x in _reach(m)), f"{m} imports {sorted(_reach(m))}"
+
+
+def test_detectors_do_not_import_each_other():
+    for m in ("grare_sim.detectors.cgn", "grare_sim.detectors.antipodal"):
+        other = {"grare_sim.detectors.cgn": "grare_sim.detectors.antipodal"}.get(m, "grare_sim.detectors.cgn")
+        assert other not in GRAPH[m]
+
+
+def test_checkpoint_and_train_do_not_import_each_other():
+    assert "grare_sim.rerank.train" not in _reach("grare_sim.rerank.checkpoint")
+    assert "grare_sim.rerank.checkpoint" in GRAPH["grare_sim.rerank.train"]
+
+
+def test_no_cycle_touches_the_layers():
+    bad = [sorted(c) for c in _cycles() if any(_in_layers(m) for m in c)]
+    assert not bad, f"import cycles through geometry / rerank / perception / planning / detectors: {bad}"
+
+
+def test_no_new_import_cycles():
+    new = [sorted(c) for c in _cycles() if not any(c <= known for known in KNOWN_CYCLES)]
+    assert not new, f"import cycles among grare_sim modules: {new}"
+
+
+def test_old_feature_names_still_import():
+    # callers outside rerank/ (benchmarks/bench_segmenter.py) import these from rerank.features
+    from grare_sim.rerank import features
+
+    for name in ("SegmentationMaskProvider", "project_points", "vote_object_ids", "voxel_downsample",
+                 "FrameInputs", "prepare_frame", "collate_features", "subset_features", "FEATURE_KEYS"):
+        assert hasattr(features, name), name
+
+
+OWN_BIG = {  # modules of these layers still over MAX_LINES (issue #15); the list may only shrink
+    "grare_sim.detectors.antipodal", "grare_sim.perception.segmenter", "grare_sim.rerank.dataset",
+    "grare_sim.rerank.model",
+}
+
+
+@pytest.mark.parametrize("module", sorted(m for m in MODULES if _in_layers(m)))
+def test_layer_modules_stay_small(module):
+    n = len(MODULES[module].read_text().splitlines())
+    if module in OWN_BIG:
+        assert n > MAX_LINES, f"{module} has {n} lines now: take it off OWN_BIG"
+    else:
+        assert n <= MAX_LINES, f"{module} has {n} lines (> {MAX_LINES}): split it by concern"
