@@ -153,21 +153,21 @@ def cmd_eval(args) -> int:
 
 def _fusion_orders() -> list:
     """Registered orders with a fusion weight ``lam`` (what ``--lams`` sweeps)."""
-    from grare_sim.orders.base import available_orders, order_factory
+    from grare_sim.orders.base import orders_where
     from grare_sim.registry import options
 
-    return [n for n in available_orders() if "lam" in options(order_factory(n))]
+    return orders_where(lambda factory: "lam" in options(factory))
 
 
 def _card_order(names: list) -> str:
     """The first order of ``names`` with a model card (``--card`` records its test AP)."""
     from grare_sim.errors import ConfigError
-    from grare_sim.orders.base import BASELINE, available_orders, order_factory
+    from grare_sim.orders.base import BASELINE, order_factory, orders_where
 
     carded = [n for n in names if getattr(order_factory(n), "model_card", False)]
     if carded:
         return carded[0]
-    known = [n for n in available_orders() if getattr(order_factory(n), "model_card", False)]
+    known = orders_where(lambda factory: getattr(factory, "model_card", False))
     example = f" (e.g. {','.join(dict.fromkeys([BASELINE, *names, known[0]]))})" if known else ""
     raise ConfigError(f"--card records the test AP of an order with a model card: add "
                       f"{' or '.join(known) or 'one'} to --orders{example}")

@@ -10,9 +10,10 @@ from grare_sim.orders.base import (
     available_orders,
     make_order,
     order_factory,
+    orders_where,
     parse_orders,
     register,
 )
 
 __all__ = ["BASELINE", "ENTRY_POINT_GROUP", "BaseOrder", "Order", "available_orders", "make_order",
-           "order_factory", "parse_orders", "register"]
+           "order_factory", "orders_where", "parse_orders", "register"]

@@ -21,7 +21,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from grare_sim.errors import ConfigError, unknown
+from grare_sim.errors import ConfigError, GrareSimError, unknown
 from grare_sim.perception import DEFAULT_MASKS
 from grare_sim.registry import Registry, accepted
 from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame
@@ -91,6 +91,20 @@ def available_orders() -> list[str]:
 def order_factory(name: str):
     """The factory (for the built-ins, the class) behind an order name, to read its declared roles."""
     return _ORDERS.factory(name)
+
+
+def orders_where(test) -> list[str]:
+    """Registered orders whose factory passes ``test`` (e.g. declares ``model_card``); an order whose
+    factory cannot load is left out (it fails with its own message when asked for)."""
+    out = []
+    for name in available_orders():
+        try:
+            factory = _ORDERS.factory(name)
+        except GrareSimError:
+            continue
+        if test(factory):
+            out.append(name)
+    return out
 
 
 def make_order(name: str, *, seed=0, detector: str = "antipodal", checkpoint=None, lam: float = 1.0,
