@@ -164,6 +164,31 @@ def test_entry_point_order_is_built_with_its_own_keywords(monkeypatch, registry)
         make_order("ghost")
 
 
+#: The order example of README's "Extending grare-sim", verbatim: keep the two the same.
+README_ORDER_EXAMPLE = """
+from grare_sim.orders import BaseOrder, make_order, register
+
+class WidestFirst(BaseOrder):
+    \"\"\"Widest jaw opening first; ties in the detector's order.\"\"\"
+    name = "widest"
+
+    def score(self, frame, cands, labels=None):
+        return cands.widths - 1e-6 * cands.detector_rank
+
+register("widest", WidestFirst)
+policy = make_order("widest", seed=0)
+"""
+
+
+def test_readme_order_example_runs(registry, scene):
+    frame, cands, _ = scene
+    space: dict = {}
+    exec(README_ORDER_EXAMPLE, space)
+    s = space["policy"].score(frame, cands)
+    assert "widest" in available_orders() and s.shape == (len(cands),)
+    assert cands.widths[int(np.argmax(s))] == cands.widths.max()
+
+
 def _cli(args, tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(PLUGINS), os.environ.get("PYTHONPATH", "")]),
                MUJOCO_GL="egl", OMP_NUM_THREADS="1")
