@@ -16,7 +16,8 @@ from grare_sim.geometry import pointcloud as P
 from grare_sim.rerank import batching as B
 from grare_sim.rerank import features as F
 from grare_sim.rerank import inputs as I
-from grare_sim.rerank.model import PAPER_PARAMETERS, concat_hidden_width, permute_targets, targets_from_labels
+from grare_sim.rerank.loss import permute_targets, targets_from_labels
+from grare_sim.rerank.model import PAPER_PARAMETERS, concat_hidden_width
 from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame, rank_of
 
 torch.set_num_threads(1)

@@ -300,7 +300,7 @@ def test_training_decreases_loss_and_saves_best(trained):
 
 def test_checkpoint_is_best_epoch(trained, data_dir):
     from grare_sim.rerank.batching import collate_features
-    from grare_sim.rerank.model import grare_loss
+    from grare_sim.rerank.loss import grare_loss
 
     out, cfg, s = trained
     model, _ = load_checkpoint(out)

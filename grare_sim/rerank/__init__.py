@@ -16,7 +16,7 @@ join frames with :func:`collate_features`, targets from
 
 Modules by concern: ``config`` (GraReConfig), ``masks`` (the mask-provider
 interface), ``inputs`` (the stored per-frame inputs), ``features`` (the feature
-maths), ``batching``, ``model``, ``fusion``, ``recipes`` (training schedules),
+maths), ``batching``, ``model``, ``loss`` (the objective), ``fusion``, ``recipes`` (training schedules),
 ``train``, ``checkpoint`` (files and model cards), ``predict``, ``dataset``,
 ``commands`` (the CLI's dataset / train commands). Point-cloud operations live
 in :mod:`grare_sim.geometry`.
@@ -37,9 +37,9 @@ _LAZY = {
     "collate_features": "batching", "subset_features": "batching", "FEATURE_KEYS": "batching",
     # recipes, model (torch)
     "TrainRecipe": "recipes", "RECIPES": "recipes",
-    "GraReModel": "model", "count_parameters": "model", "parameter_report": "model", "grare_loss": "model",
-    "loss": "model", "quality_targets": "model", "targets_from_labels": "model", "permute_targets": "model",
-    "PAPER_PARAMETERS": "model",
+    "GraReModel": "model", "count_parameters": "model", "parameter_report": "model", "PAPER_PARAMETERS": "model",
+    "grare_loss": "loss", "loss": "loss", "quality_targets": "loss", "targets_from_labels": "loss",
+    "permute_targets": "loss",
 }
 
 __all__ = ["GraReConfig", "fuse_scores", "rerank_order", "rerank_ranks", "zscore", *_LAZY]

@@ -108,7 +108,7 @@ class GraReConfig:
             binary_tau, BCE).
         permute_targets: "Random Labels": the training pipeline permutes the
             quality targets once over the training set (see
-            :func:`grare_sim.rerank.model.permute_targets`); the model and the
+            :func:`grare_sim.rerank.loss.permute_targets`); the model and the
             loss themselves do not change.
     """
 

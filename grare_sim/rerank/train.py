@@ -30,7 +30,7 @@ as an uninterrupted run; the file is removed when training ends. A resume
 file of other settings (data, config, recipe, seed) is refused in one line.
 
 Random-labels ablation (``cfg.permute_targets``): the training set's mu are
-permuted once (:func:`~grare_sim.rerank.model.permute_targets` with the
+permuted once (:func:`~grare_sim.rerank.loss.permute_targets` with the
 seed); the auxiliary labels and the validation set stay as they are.
 """
 
@@ -118,7 +118,8 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
     from grare_sim.rerank.checkpoint import save_checkpoint
     from grare_sim.rerank.dataset import ShardDataset
     from grare_sim.rerank.batching import collate_features
-    from grare_sim.rerank.model import GraReModel, count_parameters, grare_loss, permute_targets
+    from grare_sim.rerank.loss import grare_loss, permute_targets
+    from grare_sim.rerank.model import GraReModel, count_parameters
 
     rec = get_recipe(recipe)
     if epochs is not None:
