@@ -17,7 +17,7 @@ from pathlib import Path
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.labels import LABEL_MODES
 from grare_sim.perception import MASK_PROVIDERS
-from grare_sim.rerank.dataset import DEFAULT_LABELS, DEFAULT_MASKS, LEGACY_LABELS, LEGACY_MASKS
+from grare_sim.rerank.shards import DEFAULT_LABELS, DEFAULT_MASKS, LEGACY_LABELS, LEGACY_MASKS
 
 __all__ = ["add_parsers", "cmd_dataset", "cmd_train", "DEVIATIONS"]
 
@@ -148,7 +148,7 @@ def cmd_train(args) -> int:
     from grare_sim.rerank.card import write_model_card
     from grare_sim.rerank.checkpoint import card_info
     from grare_sim.rerank.config import GraReConfig
-    from grare_sim.rerank.dataset import ShardDataset
+    from grare_sim.rerank.shards import ShardDataset
     from grare_sim.rerank.recipes import get_recipe
     from grare_sim.rerank.train import train
 

@@ -105,7 +105,7 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
         device: default ``cuda`` where available, else ``cpu``.
         meta: extra JSON-safe entries stored in the checkpoint's meta (e.g. variant, command).
         cache_mb: RAM budget for rebuilt feature dicts.
-        dataset: an already loaded :class:`~grare_sim.rerank.dataset.ShardDataset` (else loaded here).
+        dataset: an already loaded :class:`~grare_sim.rerank.shards.ShardDataset` (else loaded here).
 
     Returns:
         summary dict: epochs_run, best_epoch, best_val_loss (validation L_quality of the saved
@@ -116,7 +116,7 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
     from tqdm import tqdm
 
     from grare_sim.rerank.checkpoint import save_checkpoint
-    from grare_sim.rerank.dataset import ShardDataset
+    from grare_sim.rerank.shards import ShardDataset
     from grare_sim.rerank.batching import collate_features
     from grare_sim.rerank.loss import grare_loss, permute_targets
     from grare_sim.rerank.model import GraReModel, count_parameters
