@@ -22,6 +22,7 @@ from pathlib import Path
 import grare_sim
 from grare_sim.errors import ConfigError
 from grare_sim.protocol import MAX_CYCLES
+from grare_sim.robots import DEFAULT_ROBOT
 from grare_sim.rundir import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RunDir, config_hash, dumps, \
     write_atomic
 
@@ -46,6 +47,7 @@ class BenchConfig:
     masks: str = "own"  # GraRe's object masks: the RGB-D segmenter (own) or the simulator's (truth, an upper bound)
     rerun: bool = False
     max_cycles: int = MAX_CYCLES  # paper's stopping rule; smaller only for quick checks
+    robot: str = DEFAULT_ROBOT  # a registered robot spec (grare_sim.robots)
     version: str = field(default=grare_sim.__version__)
     physics: str = field(default_factory=lambda: physics_fingerprint())  # a run never mixes physics versions
 
@@ -54,6 +56,8 @@ class BenchConfig:
         d["orders"], d["scenes"] = list(self.orders), list(self.scenes)
         if not d["detector_kwargs"]:
             del d["detector_kwargs"]  # so runs recorded before the option keep their config hash
+        if d["robot"] == DEFAULT_ROBOT:
+            del d["robot"]  # likewise
         return d
 
     def validate(self) -> None:
@@ -72,6 +76,9 @@ class BenchConfig:
             raise ConfigError(f"--orders lists an order twice: {','.join(self.orders)}")
         if self.planner not in PLANNERS:
             raise unknown("planner", self.planner, PLANNERS)
+        from grare_sim.robots import get_robot
+
+        get_robot(self.robot)  # an unknown robot is one line naming the registered ones
         from grare_sim.perception import MASK_PROVIDERS
 
         if self.masks not in MASK_PROVIDERS:
@@ -234,7 +241,7 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
     policy = _WORKER_CACHE[("order", task.order, cfg.checkpoint, cfg.lam, cfg.masks)]
     policy.reset([cfg.seed, task.scene_index, task.episode])  # e.g. the random order restarts from the episode's seed
     sseed = scene_seed(cfg.seed, task.scene_index, task.episode)
-    scene = build_scene(recipe(cfg.suite, task.scene_index, sseed))
+    scene = build_scene(recipe(cfg.suite, task.scene_index, sseed), robot=cfg.robot)
     rec_path = None
     if cfg.rerun and out_dir:
         rec_path = Path(out_dir) / "rerun" / f"{cfg.detector}-{task.order}-s{task.scene_index}-e{task.episode}.rrd"

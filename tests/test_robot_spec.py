@@ -96,3 +96,40 @@ def test_ik_planning_and_execution_take_the_spec(flange_robot, model):
     assert CollisionChecker(model, data, spec=flange_robot).tcp == model.site(UR3_2F85.flange_site).id
     ex = Executor(model, data, spec=flange_robot)
     assert ex.gap() == pytest.approx(flange_robot.gripper.max_width)
+
+
+@pytest.fixture()
+def slow_robot():
+    """The README's example: the UR3 + 2F-85 at half its joint speeds, registered as a new robot."""
+    slow = register_robot(dataclasses.replace(
+        UR3_2F85, name="ur3_slow", velocity_limits=tuple(v / 2 for v in UR3_2F85.velocity_limits)))
+    yield slow
+    del spec_mod._ROBOTS[slow.name]
+
+
+def test_a_registered_robot_drives_the_env_scene_and_loop(slow_robot):
+    from grare_sim.envs.pick_env import GraRePickEnv
+    from grare_sim.sim.scene import _cache_key
+
+    env = GraRePickEnv(suite="smoke", scene_index=1, scene_seed=3, robot="ur3_slow", max_candidates=20)
+    try:
+        env.reset(seed=0)
+        loop = env.loop
+        assert loop.scene.robot is slow_robot and loop.spec is slow_robot
+        assert np.array_equal(loop.executor._vmax, np.array(UR3_2F85.velocity_limits) / 2)
+        # settled apart from the default robot's scenes (another robot may stand in a pile's way)
+        scene = loop.scene
+        assert _cache_key(scene.recipe, scene.assets, slow_robot) != _cache_key(scene.recipe, scene.assets)
+    finally:
+        env.close()
+    with pytest.raises(ConfigError, match="unknown robot 'ur5'"):
+        GraRePickEnv(suite="smoke", robot="ur5")
+
+
+def test_a_bench_config_names_its_robot_only_when_not_the_default():
+    from grare_sim.bench import BenchConfig
+
+    assert "robot" not in BenchConfig().to_dict()  # older runs keep their config hash
+    assert BenchConfig(robot="ur3_2f85").to_dict() == BenchConfig().to_dict()
+    with pytest.raises(ConfigError, match="unknown robot 'ur5'"):
+        BenchConfig(suite="smoke", robot="ur5").validate()

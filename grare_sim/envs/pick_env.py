@@ -81,6 +81,10 @@ class GraRePickEnv(gym.Env):
         observations (the paper's rule), when no candidate can be executed,
         or on a physics blow-up; truncated after max_episode_steps cycles (30, the paper's, by default).
 
+    Robot:
+        ``robot=`` names a registered :class:`~grare_sim.robots.RobotSpec` (default: the
+        paper's UR3 + 2F-85, ``ur3_2f85``); the scene is built in its cell.
+
     Vector envs:
         ``gym.make_vec("GraRePick-v0", num_envs=N, vectorization_mode="async")``
         works with the default fork context, also after envs rendered in the
@@ -100,7 +104,7 @@ class GraRePickEnv(gym.Env):
     def __init__(self, detector: str = "antipodal", suite: str = "paper10", scene_index: int | None = None,
                  scene_seed: int | None = None, planner: str = "rrtstar", max_candidates: int = 300,
                  depth_noise: bool = True, detector_kwargs: dict | None = None, render_mode: str | None = None,
-                 privileged_labels: bool = False):
+                 privileged_labels: bool = False, robot: str | None = None):
         from grare_sim.detectors.base import make_detector
         from grare_sim.planning.motion import PLANNERS
         from grare_sim.sim.suites import load_suite
@@ -113,6 +117,9 @@ class GraRePickEnv(gym.Env):
             raise ConfigError(f"unknown render_mode {render_mode!r}; valid choices: rgb_array, None")
         if not 1 <= int(max_candidates) <= 1024:
             raise ConfigError(f"max_candidates must be in 1-1024, got {max_candidates}")
+        from grare_sim.robots import get_robot
+
+        self.robot = get_robot(robot)  # an unknown robot is one line naming the registered ones
         self.suite = load_suite(suite)
         if scene_index is not None and not 1 <= scene_index <= self.suite.num_scenes:
             raise ConfigError(f"suite {suite!r} has no scene {scene_index}; valid: 1-{self.suite.num_scenes}")
@@ -160,7 +167,8 @@ class GraRePickEnv(gym.Env):
         loop_seed = int(self.np_random.integers(0, 2**31 - 1))
         key = (int(index), int(scene_seed))
         if key not in self._scene_cache:
-            self._scene_cache = {key: build_scene(recipe(self.suite.name, int(index), int(scene_seed)))}
+            self._scene_cache = {key: build_scene(recipe(self.suite.name, int(index), int(scene_seed)),
+                                                  robot=self.robot)}
         if self.loop is not None:
             self.loop.close()
         self.loop = PickLoop(self._scene_cache[key], self.detector, planner=self.planner, seed=loop_seed,

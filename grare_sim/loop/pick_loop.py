@@ -46,7 +46,7 @@ class PickLoop:
         label: compute privileged ground-truth labels for each observation.
         on_step: physics callback (e.g. Rerun logging of poses).
         max_cycles: the episode's cycle limit (the paper's 30).
-        spec: the robot (default: the registered UR3 + 2F-85).
+        spec: the robot (default: the scene's, see :func:`grare_sim.sim.scene.build_scene`).
     """
 
     cycle = _episode_attr("cycle")
@@ -61,7 +61,7 @@ class PickLoop:
         from grare_sim.planning.ik import IKSolver
         from grare_sim.sim.camera import DepthNoise, WristCamera
 
-        self.spec = get_robot(spec)
+        self.spec = get_robot(spec if spec is not None else getattr(scene, "robot", None))
         self.bins = cellmod.cell_geometry(self.spec)
         self.scene = scene
         self.model = scene.model

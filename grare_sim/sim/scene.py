@@ -18,8 +18,8 @@ import numpy as np
 
 from grare_sim.errors import ConfigError
 from grare_sim.paths import cache_dir
+from grare_sim.robots import UR3_2F85, RobotSpec, get_robot
 from grare_sim.sim import cell as cellmod
-from grare_sim.sim import robot
 from grare_sim.sim.suites import SceneRecipe, scene_rng
 from grare_sim.types import SceneGeometry
 
@@ -56,6 +56,7 @@ class Scene:
         body_ids: (n,) MuJoCo body id per object.
         geom_to_object: geom id -> object index, for every object geom.
         info: settling figures (time, max penetration, objects left outside).
+        robot: the robot and cell the scene is built in.
     """
 
     recipe: SceneRecipe
@@ -65,6 +66,7 @@ class Scene:
     body_ids: np.ndarray
     geom_to_object: dict
     info: dict = field(default_factory=dict)
+    robot: RobotSpec = UR3_2F85
 
     @property
     def num_objects(self) -> int:
@@ -76,7 +78,7 @@ class Scene:
 
         data = mujoco.MjData(self.model)
         data.qpos[:] = self.qpos0
-        set_arm_ctrl(self.model, data, robot.OBSERVE_Q, gripper=0.0)
+        set_arm_ctrl(self.model, data, self.robot.observe_q, gripper=0.0, robot=self.robot)
         mujoco.mj_forward(self.model, data)
         return data
 
@@ -95,7 +97,7 @@ class Scene:
             mesh = _collision_mesh(self.assets[i]).copy()
             mesh.apply_transform(poses[i])
             meshes[int(i)] = mesh
-        return SceneGeometry(object_meshes=meshes, boxes=static_boxes(self.model, data))
+        return SceneGeometry(object_meshes=meshes, boxes=static_boxes(self.model, data, self.robot))
 
 
 def _collision_mesh(asset):
@@ -104,12 +106,12 @@ def _collision_mesh(asset):
     return objects.collision_mesh(asset)  # bounded LRU, shared: copy before changing it
 
 
-def static_boxes(model, data) -> list:
+def static_boxes(model, data, robot: RobotSpec = UR3_2F85) -> list:
     """(T_world_box, half_extents) of every collision box of the cell bodies."""
     import mujoco
 
     out = []
-    bodies = {model.body(n).id for n in cellmod.STATIC_BODIES}
+    bodies = {model.body(n).id for n in robot.static_bodies}
     for g in range(model.ngeom):
         if model.geom_bodyid[g] in bodies and model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX and model.geom_contype[g]:
             T = np.eye(4)
@@ -119,19 +121,19 @@ def static_boxes(model, data) -> list:
     return out
 
 
-def set_arm_ctrl(model, data, q_arm, gripper: float | None = None) -> None:
+def set_arm_ctrl(model, data, q_arm, gripper: float | None = None, robot: RobotSpec = UR3_2F85) -> None:
     """Set the arm (and optionally the gripper) position targets."""
-    for name, q in zip(robot.ARM_ACTUATORS, q_arm):
+    for name, q in zip(robot.arm_actuators, q_arm):
         data.ctrl[model.actuator(name).id] = q
     if gripper is not None:
-        data.ctrl[model.actuator(robot.GRIPPER_ACTUATOR).id] = gripper
+        data.ctrl[model.actuator(robot.gripper_actuator).id] = gripper
 
 
-def scene_spec(assets):
-    """MjSpec of the cell with one free body per object (collision parts + visual mesh)."""
+def scene_spec(assets, robot: RobotSpec = UR3_2F85):
+    """MjSpec of the cell (with ``robot``) with one free body per object (collision parts + visual mesh)."""
     import mujoco
 
-    spec = cellmod.cell_spec()
+    spec = robot.cell_mjspec()
     for i, asset in enumerate(assets):
         parts = [_load_part(p) for p in asset.collision_paths]
         volume = sum(max(p.volume, 1e-9) for p in parts)
@@ -168,8 +170,10 @@ class _NoPackedLayout(ConfigError):
 LAYOUT_REDRAWS = 8
 
 
-def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool = False) -> Scene:
-    """Compile the scene of ``recipe`` and settle its objects in physics.
+def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool = False,
+                robot: RobotSpec | str | None = None) -> Scene:
+    """Compile the scene of ``recipe`` in ``robot``'s cell (default: the UR3 + 2F-85) and settle its
+    objects in physics.
 
     A packed draw that no layout can place is replaced by the recipe's next
     draw from the same seed stream (``recipe.draw`` counts them), so every
@@ -177,27 +181,28 @@ def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool =
     """
     from grare_sim.sim.suites import recipe as draw_recipe
 
+    robot = get_robot(robot)
     for _ in range(LAYOUT_REDRAWS):
         try:
-            return _build_scene(recipe, use_cache=use_cache, progress=progress)
+            return _build_scene(recipe, use_cache=use_cache, progress=progress, robot=robot)
         except _NoPackedLayout:
             recipe = draw_recipe(recipe.suite, recipe.index, recipe.seed, skip=recipe.draw + 1)
     raise ConfigError(f"scene {recipe.suite}/{recipe.index} seed {recipe.seed}: no side-by-side layout in "
                       f"{LAYOUT_REDRAWS} draws; use mode 'pile' or fewer objects")
 
 
-def _build_scene(recipe: SceneRecipe, *, use_cache: bool, progress: bool) -> Scene:
+def _build_scene(recipe: SceneRecipe, *, use_cache: bool, progress: bool, robot: RobotSpec) -> Scene:
     from grare_sim.sim import objects
 
     assets = [objects.get_object(o, progress=progress) for o in recipe.object_ids]
-    spec = scene_spec(assets)
+    spec = scene_spec(assets, robot)
     model = spec.compile()
     body_ids = np.array([model.body(object_body(i)).id for i in range(len(assets))], dtype=np.int64)
     geom_to_object = {g: int(np.flatnonzero(body_ids == model.geom_bodyid[g])[0])
                       for g in range(model.ngeom) if model.geom_bodyid[g] in set(body_ids.tolist())}
     scene = Scene(recipe=recipe, model=model, qpos0=model.qpos0.copy(), assets=assets,
-                  body_ids=body_ids, geom_to_object=geom_to_object)
-    path = cache_dir() / "scenes" / f"{_cache_key(recipe, assets)}.json"
+                  body_ids=body_ids, geom_to_object=geom_to_object, robot=robot)
+    path = cache_dir() / "scenes" / f"{_cache_key(recipe, assets, robot)}.json"
     if use_cache and path.is_file():
         cached = json.loads(path.read_text())
         scene.qpos0 = np.array(cached["qpos0"])
@@ -213,12 +218,15 @@ def _build_scene(recipe: SceneRecipe, *, use_cache: bool, progress: bool) -> Sce
     return scene
 
 
-def _cache_key(recipe: SceneRecipe, assets) -> str:
+def _cache_key(recipe: SceneRecipe, assets, robot: RobotSpec = UR3_2F85) -> str:
     import mujoco
 
-    cell = hashlib.sha1(cellmod.CELL_XML.read_bytes()).hexdigest()  # the bin's shape decides where objects rest
+    cell = hashlib.sha1(robot.cell_xml.read_bytes()).hexdigest()  # the bin's shape decides where objects rest
+    # another robot may stand in the way of a settling pile (the default's key predates the spec)
+    other = [] if robot == UR3_2F85 else [robot.name, hashlib.sha1(repr(robot).encode()).hexdigest()]
     blob = json.dumps([SETTLE_VERSION, mujoco.__version__, recipe.suite, recipe.index, recipe.seed, recipe.mode,
-                       list(recipe.object_ids), [a.mass for a in assets], cell] + ([recipe.draw] if recipe.draw else []))
+                       list(recipe.object_ids), [a.mass for a in assets], cell]
+                      + ([recipe.draw] if recipe.draw else []) + other)
     return f"{recipe.suite}-{recipe.index}-{recipe.seed}-" + hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
@@ -293,7 +301,7 @@ def _packed_layout(scene: Scene, rng: np.random.Generator, restarts: int = 30):
 def _packed_once(scene: Scene, rng: np.random.Generator):
     """Objects upright (or lying on a side when that is the only way in) at random yaw, footprint
     rectangles disjoint with a 5 mm gap and inside the bin; None if they cannot fit."""
-    x0, x1, y0, y1, floor = cellmod.GRASP_BIN
+    x0, x1, y0, y1, floor = cellmod.cell_geometry(scene.robot).grasp_bin
     lo, hi = np.array([x0 + 0.003, y0 + 0.003]), np.array([x1 - 0.003, y1 - 0.003])
     placed: list = []
     poses = []
@@ -359,11 +367,13 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     flags0 = model.opt.enableflags
     model.opt.enableflags = flags0 & ~int(mujoco.mjtEnableBit.mjENBL_SLEEP)
     data = mujoco.MjData(model)  # the flag counts at MjData creation (MuJoCo docs, "sleep")
-    arm_q = [model.joint(j).qposadr[0] for j in robot.ARM_JOINTS]
-    data.qpos[arm_q] = robot.HOME_Q
-    set_arm_ctrl(model, data, robot.HOME_Q, gripper=0.0)
+    robot = scene.robot
+    bins = cellmod.cell_geometry(robot)
+    arm_q = [model.joint(j).qposadr[0] for j in robot.arm_joints]
+    data.qpos[arm_q] = robot.home_q
+    set_arm_ctrl(model, data, robot.home_q, gripper=0.0, robot=robot)
     n = scene.num_objects
-    x0, x1, y0, y1, floor = cellmod.GRASP_BIN
+    x0, x1, y0, y1, floor = bins.grasp_bin
     gravcomp0 = model.body_gravcomp.copy()
     model.body_gravcomp[scene.body_ids] = 1.0
     steps_between = int(round(DROP_INTERVAL / model.opt.timestep))
@@ -411,7 +421,7 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
         model.body_gravcomp[:] = gravcomp0
         model.opt.enableflags = flags0
     lin, ang = _max_speeds(model, data, scene)
-    inside = [cellmod.in_region(data.xpos[b], cellmod.GRASP_BIN_TRAY) for b in scene.body_ids]
+    inside = [cellmod.in_region(data.xpos[b], bins.grasp_bin_tray) for b in scene.body_ids]
     # an object leaning on the robot (a big one spilled over the near wall) leaves no valid start
     # state for the planner: it counts as thrown out, and the pile is dropped again
     for i in _touching_robot(model, data, scene, arm_q):
@@ -424,8 +434,8 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
         "warnings": int(sum(w.number for w in data.warning)),
     }
     qpos = data.qpos.copy()
-    qpos[arm_q] = robot.OBSERVE_Q
-    for j in robot.FINGER_JOINTS:
+    qpos[arm_q] = robot.observe_q
+    for j in robot.finger_joints:
         qpos[model.joint(j).qposadr[0]] = 0.0
     return qpos, info
 
@@ -436,9 +446,9 @@ def _touching_robot(model, data, scene: Scene, arm_q) -> set:
 
     d = mujoco.MjData(model)
     d.qpos[:] = data.qpos
-    d.qpos[arm_q] = robot.OBSERVE_Q
+    d.qpos[arm_q] = scene.robot.observe_q
     mujoco.mj_forward(model, d)
-    mask = robot.robot_geom_mask(model)
+    mask = scene.robot.robot_geom_mask(model)
     out = set()
     for a, b in zip(d.contact.geom1[:d.ncon], d.contact.geom2[:d.ncon]):
         for r, o in ((a, b), (b, a)):
@@ -449,7 +459,7 @@ def _touching_robot(model, data, scene: Scene, arm_q) -> set:
 
 def _pile_top(model, data, scene: Scene, i: int, x: float, y: float) -> float:
     """Height of the highest released object near (x, y), or the bin floor."""
-    top = cellmod.GRASP_BIN[4]
+    top = cellmod.cell_geometry(scene.robot).grasp_bin[4]
     for j in range(i):
         b = scene.body_ids[j]
         p = data.xpos[b]
