@@ -181,7 +181,7 @@ def test_old_feature_names_still_import():
 
 
 OWN_BIG = {  # modules of these layers still over MAX_LINES (issue #15); the list may only shrink
-    "grare_sim.detectors.antipodal", "grare_sim.perception.segmenter",
+    "grare_sim.detectors.antipodal",
 }
 
 
