@@ -121,8 +121,16 @@ def test_step_before_reset_and_after_the_end_are_one_line_errors():
     with pytest.raises(EnvStateError, match=r"after the episode ended \(bin empty\); call reset\(\)$"):
         env.step(np.zeros(64, np.float32))
     env.reset(seed=0)  # a reset starts over
-    assert env.step(np.zeros(64, np.float32))[4]["cycle"] == 1
+    info = env.step(np.zeros(64, np.float32))[4]
+    assert info["cycle"] == 1
+    # the episode's accounting is the bench's (one Episode object): same record of the cycle
+    s = env.summary()
+    assert s["cycles"] == 1 and s["end_reason"] == info["end_reason"]
+    assert [a["outcome"] for a in s["attempts"]] == [info["attempt"]["outcome"]]
+    assert s["objects_placed"] == (info["attempt"]["outcome"] == "success")
     env.close()
+    with pytest.raises(EnvStateError, match=r"summary\(\) called before reset\(\) or after close\(\)"):
+        env.summary()
 
 
 def test_max_episode_steps_is_the_cycle_limit():

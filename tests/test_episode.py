@@ -4,7 +4,7 @@ import numpy as np
 
 import grare_sim  # noqa: F401
 from grare_sim.detectors.base import make_detector
-from grare_sim.episode import PickLoop
+from grare_sim.loop import PickLoop
 from grare_sim.ordering import make_order
 from grare_sim.sim import cell as cellmod
 from grare_sim.sim.scene import build_scene
@@ -31,11 +31,13 @@ def test_small_episode_clears_objects_end_to_end():
     # every object is accounted for: placed, still in the bin, or recorded as pushed out
     pushed = {o for r in records for o in r.pushed_out}
     assert set(placed) | set(loop.remaining()) | pushed == set(range(scene.num_objects))
+    assert loop.episode.records == records and loop.summary()["cycles"] == len(records)
     loop.close()
 
 
 def test_release_footprint_must_fit_inside_the_placement_bin():
-    from grare_sim.episode import PLACE_SPOTS, PLACE_WALL_MARGIN, _inside_xy
+    from grare_sim.loop.placement import PLACE_SPOTS, PLACE_WALL_MARGIN
+    from grare_sim.loop.placement import inside_xy as _inside_xy
 
     x0, x1, y0, y1, _ = cellmod.PLACE_BIN
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.1])

@@ -143,7 +143,7 @@ def test_plans_depend_on_the_seed_only(ik_solver):
 def test_transfer_planner_stops_at_its_first_solution(ik_solver):
     """Issue #14: the transfer is planned by RRTConnect (first solution, then shortcutting) on the
     grasp motion's checker, not by RRT* refining until its whole check budget is spent."""
-    from grare_sim.episode import TRANSFER_CHECK_BUDGET, TRANSFER_PLANNER, TRANSFER_SEEDS, transfer_planner
+    from grare_sim.loop.execution import TRANSFER_CHECK_BUDGET, TRANSFER_PLANNER, TRANSFER_SEEDS, transfer_planner
 
     model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
     goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True)
