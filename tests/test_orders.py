@@ -199,7 +199,8 @@ def _cli(args, tmp_path):
 def test_a_third_party_detector_and_order_run_in_bench_through_entry_points(tmp_path):
     run = tmp_path / "run"
     res = _cli(["bench", "--suite", "smoke", "--detector", "topdown", "--orders", "detector,reverse", "--scenes", "1",
-                "--max-cycles", "2", "--max-candidates", "60", "--workers", "1", "--quiet", "--out", str(run)], tmp_path)
+                "--max-cycles", "2", "--max-candidates", "60", "--workers", "1", "--quiet", "--out", str(run)],
+               tmp_path)
     assert res.returncode == 0, res.stderr[-2000:]
     episodes = [json.loads(x) for x in (run / "episodes.jsonl").read_text().splitlines()]
     assert sorted(e["order"] for e in episodes) == ["detector", "reverse"]
