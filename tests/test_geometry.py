@@ -113,3 +113,24 @@ def test_vote_object_ids_majority_ties_and_none():
     centers = np.array([[0, 0, 0], [1, 1, 1], [5, 5, 5]], float)
     assert P.vote_object_ids(pts, ids, centers, 0.01).tolist() == [4, 3, -1]  # tie 7 / 3 -> smaller id
     assert P.vote_object_ids(pts, -np.ones(5, int), centers, 0.01).tolist() == [-1, -1, -1]
+
+
+def test_split_support_finds_the_floor_objects_and_walls():
+    from grare_sim.geometry.support import split_support
+
+    g = np.arange(-0.2, 0.2, 0.004)
+    fx, fy = np.meshgrid(g, g)
+    floor = np.column_stack([fx.ravel(), fy.ravel(), np.full(fx.size, 0.5)])
+    b = np.arange(-0.03, 0.03, 0.004)
+    bx, by = np.meshgrid(b, b)
+    box = np.column_stack([bx.ravel(), by.ravel(), np.full(bx.size, 0.45)])  # a 5 cm high top
+    wy, wz = np.meshgrid(g, np.arange(0.35, 0.496, 0.004))
+    wall = np.column_stack([np.full(wy.size, 0.2), wy.ravel(), wz.ravel()])
+    cloud = np.vstack([floor, box, wall])
+    s = split_support(cloud, np.random.default_rng(0), 0.003, 10)
+    assert s["offset"] is not None and s["up"] @ [0, 0, -1] > 0.999  # towards the camera
+    nf, nb = len(floor), len(box)
+    assert not s["object"][:nf].any() and s["object"][nf:nf + nb].all()
+    inner = np.abs(wall[:, 1]) < 0.17  # the wall's ends lie outside its 5-95 % extent
+    assert s["object"][nf + nb:].all() and s["seedable"][nf:nf + nb].all() and not s["seedable"][nf + nb:][inner].any()
+    np.testing.assert_allclose(s["height"][nf:nf + nb], 0.05, atol=1e-6)

@@ -6,9 +6,10 @@ intrinsics of the frame are used (never segmentation or scene geometry).
 Pipeline, per frame:
 
 1. Back-project the depth image with a pixel stride and voxel-downsample it.
-2. Find the support: the dominant plane facing the camera (MSAC with a 4 mm
-   band, then the densest 1 mm slice, refitted), then a higher parallel plane
-   when one covers a large area (a bin floor above the table). Points up to
+2. Find the support (:func:`grare_sim.geometry.support.split_support`): the
+   dominant plane facing the camera (MSAC with a 4 mm band, then the densest
+   1 mm slice, refitted), then a higher parallel plane when one covers a
+   large area (a bin floor above the table). Points up to
    max(``plane_clearance``, 4 x the floor's noise) above the support (about
    3 mm), and every point below it, are background; the rest is the *object
    cloud*. Large vertical planes (bin walls) stay obstacles but give no seeds.
@@ -57,7 +58,8 @@ import numpy as np
 
 from .. import gripper as G
 from ..errors import ConfigError
-from ..geometry.pointcloud import pca_normals, ransac_plane, voxel_centroids, workspace_mask
+from ..geometry.pointcloud import pca_normals, unit, voxel_centroids, workspace_mask
+from ..geometry.support import split_support
 from ..types import GraspCandidates, RGBDFrame
 # depth_hash and workspace_mask stay importable from here for detectors/upstream.py
 from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, depth_hash, frame_rng  # noqa: F401
@@ -146,10 +148,6 @@ def window_min(a: np.ndarray, widths) -> list[np.ndarray]:
     return out
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
-
-
 class AntipodalDetector:
     """GPG-style antipodal sampler for the 2F-85 (see the module docstring).
 
@@ -202,7 +200,7 @@ class AntipodalDetector:
         if len(pts) < 50:
             return GraspCandidates.empty()
         cloud = voxel_centroids(pts, self.voxel_size)
-        scene = self._split_scene(cloud, rng)
+        scene = split_support(cloud, rng, self.plane_clearance, self.normal_k)
         obj = cloud[scene["object"]]
         if len(obj) < 20:
             return GraspCandidates.empty()
@@ -216,78 +214,6 @@ class AntipodalDetector:
             return GraspCandidates.empty()
         seeds = np.sort(rng.choice(cand, size=min(self.num_seeds, len(cand)), replace=False))
         return self._grasps(obj, normals, tree, seeds, scene, rng, frame)
-
-    # ------------------------------------------------------------------
-    def _split_scene(self, cloud: np.ndarray, rng: np.random.Generator) -> dict:
-        """Support plane, object mask and seedable mask of the voxel cloud."""
-        n = len(cloud)
-        out = {"up": np.array([0.0, 0.0, -1.0]), "offset": None, "object": np.ones(n, bool)}
-        # 512 hypotheses: under a full pile the floor can be a fifth of the cloud (1 % of 3-point samples)
-        plane = ransac_plane(cloud, rng, 512, 0.008, normal_ok=lambda m: np.abs(m[:, 2]) > 0.5, tight=0.004)
-        noise = 0.0
-        if plane is not None and plane[2].sum() >= max(100, 0.1 * n):
-            up, off, _, noise = plane
-            # Depth noise widens every band: support clearance, layers, walls.
-            # 4 sigma of the refined floor (about 2.7 mm for the D435 at 0.4 m): thin objects stay objects
-            clearance = max(self.plane_clearance, 4.0 * noise)
-            band = max(0.004, 2.5 * noise)
-            h = cloud @ up + off  # height above the plane, camera side positive
-            # A higher parallel layer covering a large area is the real support
-            # (bin floor above the table); object tops are smaller than 20 cm.
-            e1 = _unit(np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0]))
-            e2 = np.cross(up, e1)
-            for _ in range(2):
-                above = (h > clearance) & (h < 0.15)
-                if above.sum() < 0.15 * n:
-                    break
-                hist, edges = np.histogram(h[above], bins=np.arange(clearance, 0.15 + band, band))
-                if len(hist) < 2:
-                    break
-                pair = hist[:-1] + hist[1:]
-                j = int(np.argmax(pair))
-                if pair[j] < 0.15 * n:
-                    break
-                level = float(np.median(h[above & (h >= edges[j]) & (h < edges[j + 2])]))
-                layer = np.abs(h - level) < band
-                lp = cloud[layer]
-                span1 = np.subtract(*np.percentile(lp @ e1, [95, 5]))
-                span2 = np.subtract(*np.percentile(lp @ e2, [95, 5]))
-                if min(span1, span2) < 0.2:
-                    break
-                # a support is flat: a band cut from sloped (flared) bin walls is not
-                from scipy.spatial import cKDTree
-
-                ln, _ = pca_normals(lp, cKDTree(lp), self.normal_k)
-                if np.mean(np.abs(ln @ up) > 0.9) < 0.6:
-                    break
-                h = h - level
-                off = off - level
-            out.update(up=up, offset=off, object=h > clearance, height=h)
-        # Large vertical planes (bin walls) are obstacles, not grasp targets.
-        seedable = out["object"].copy()
-        pool = out["object"].copy()  # points still searched for walls
-        up = out["up"]
-        for _ in range(6):
-            idx = np.flatnonzero(pool)
-            if len(idx) < 150:
-                break
-            P = cloud[idx]
-            wall = ransac_plane(P, rng, 64, max(0.005, 2.5 * noise), normal_ok=lambda m: np.abs(m @ up) < 0.35)
-            if wall is None or wall[2].sum() < max(150, 0.05 * n):
-                break
-            nw, dw, inl, _ = wall
-            e = _unit(np.cross(nw, up))
-            s = P[inl] @ e
-            lo, hi = np.percentile(s, [5, 95])
-            pool[idx[inl]] = False
-            if hi - lo < 0.2:  # an object face, not a wall: keep its seeds
-                continue
-            se = P @ e
-            near = (np.abs(P @ nw + dw) < 0.012 + 2 * noise) & (se > lo - 0.01) & (se < hi + 0.01)
-            seedable[idx[near]] = False
-            pool[idx[near]] = False
-        out["seedable"] = seedable
-        return out
 
     # ------------------------------------------------------------------
     def _orientations(self, normals: np.ndarray, y0: np.ndarray, v: np.ndarray):
@@ -320,7 +246,7 @@ class AntipodalDetector:
         cm, sm = math.cos(math.radians(MAX_TILT)), math.sin(math.radians(MAX_TILT))
         an = np.where((cos_t < cm)[:, None], cm * vv + sm * side, an)
         tilted = cos_t < math.cos(math.radians(15.0))  # flatter faces are covered by the top-down set
-        yn = _unit(y0 - (y0 * an).sum(1, keepdims=True) * an)
+        yn = unit(y0 - (y0 * an).sum(1, keepdims=True) * an)
         xn = np.cross(an, yn)
         for phi in (0.0, math.pi / 4, math.pi / 2, 3 * math.pi / 4):
             A.append(an)
@@ -335,9 +261,9 @@ class AntipodalDetector:
             A.append(math.cos(th) * at + math.sin(th) * bt)
             Y.append(normals)
             ok.append(at_len > 0.3)
-        A = _unit(np.stack(A, axis=1))
+        A = unit(np.stack(A, axis=1))
         Y = np.stack(Y, axis=1)
-        Y = _unit(Y - (Y * A).sum(-1, keepdims=True) * A)
+        Y = unit(Y - (Y * A).sum(-1, keepdims=True) * A)
         ok = np.stack(ok, axis=1) & ((A @ v) >= math.cos(math.radians(MAX_TILT)) - 1e-9)
         return A, Y, ok
 
@@ -365,7 +291,7 @@ class AntipodalDetector:
         q = q - (q @ v)[..., None] * v
         cov = np.einsum("mpi,mpj->mij", q, q) / np.maximum(near.sum(1), 1.0)[:, None, None]
         narrow = np.linalg.eigh(cov)[1][:, :, 1]
-        narrow = _unit(narrow - (narrow @ v)[:, None] * v)
+        narrow = unit(narrow - (narrow @ v)[:, None] * v)
         y0 = np.where((plen > 0.35)[:, None], proj / np.maximum(plen, 1e-12)[:, None], narrow)
         A, Yax, ok = self._orientations(n_seed, y0, v)
         Zax = np.cross(A, Yax)

@@ -27,7 +27,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = ["voxel_grid", "voxel_centroids", "fps_batched", "project_points", "back_project_pixel",
-           "pca_normals", "ransac_plane", "workspace_mask", "vote_object_ids"]
+           "unit", "pca_normals", "ransac_plane", "workspace_mask", "vote_object_ids"]
 
 
 # ---------------------------------------------------------------------------
@@ -166,6 +166,11 @@ def back_project_pixel(depth: np.ndarray, intrinsics: np.ndarray, uv) -> np.ndar
 # ---------------------------------------------------------------------------
 # Surfaces
 # ---------------------------------------------------------------------------
+def unit(v: np.ndarray) -> np.ndarray:
+    """``v`` scaled to unit length along its last axis (zero vectors stay zero)."""
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
+
+
 def pca_normals(points: np.ndarray, tree, k: int) -> tuple[np.ndarray, np.ndarray]:
     """Unit normals (smallest PCA axis of the k nearest points), facing the camera.
 
