@@ -103,16 +103,16 @@ def test_every_seed_gives_a_scene_recipe():
 
 
 def test_a_packed_layout_that_cannot_be_placed_takes_the_next_draw(monkeypatch):
-    from grare_sim.sim import scene as scenemod
+    from grare_sim.sim import settle as settlemod
 
-    real = scenemod._packed_layout
+    real = settlemod._packed_layout
     calls = []
 
     def first_fails(scene, rng, restarts=30):
         calls.append(scene.recipe.draw)
         return None if len(calls) == 1 else real(scene, rng, restarts)
 
-    monkeypatch.setattr(scenemod, "_packed_layout", first_fails)
+    monkeypatch.setattr(settlemod, "_packed_layout", first_fails)
     r = recipe("smoke", 1, 0)
     s = build_scene(r, use_cache=False)
     assert calls == [0, 1] and s.recipe.draw == 1
