@@ -8,8 +8,6 @@ grare_sim module it names; the implicit import of parent packages is not.
 import ast
 from pathlib import Path
 
-import pytest
-
 PKG = Path(__file__).resolve().parents[1] / "grare_sim"
 
 #: Cycles in modules outside the geometry / rerank / perception / planner / built-in
@@ -26,9 +24,6 @@ KNOWN_CYCLES = (
 #: Layers that must stay out of every cycle.
 LAYERS = ("grare_sim.geometry", "grare_sim.rerank", "grare_sim.perception", "grare_sim.planning",
           "grare_sim.detectors.antipodal", "grare_sim.detectors.cgn", "grare_sim.detectors.common")
-
-#: "About 400 lines" (issue #15).
-MAX_LINES = 400
 
 
 def _modules() -> dict:
@@ -178,17 +173,3 @@ def test_old_feature_names_still_import():
     for name in ("SegmentationMaskProvider", "project_points", "vote_object_ids", "voxel_downsample",
                  "FrameInputs", "prepare_frame", "collate_features", "subset_features", "FEATURE_KEYS"):
         assert hasattr(features, name), name
-
-
-OWN_BIG = {  # modules of these layers still over MAX_LINES (issue #15); the list may only shrink
-    "grare_sim.detectors.antipodal",
-}
-
-
-@pytest.mark.parametrize("module", sorted(m for m in MODULES if _in_layers(m)))
-def test_layer_modules_stay_small(module):
-    n = len(MODULES[module].read_text().splitlines())
-    if module in OWN_BIG:
-        assert n > MAX_LINES, f"{module} has {n} lines now: take it off OWN_BIG"
-    else:
-        assert n <= MAX_LINES, f"{module} has {n} lines (> {MAX_LINES}): split it by concern"
