@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import grare_sim
+from grare_sim.bench_worker import (_WORKER_CACHE, _components, _detector_key, _pool_worker_init,  # noqa: F401
+                                    _worker_init, run_episode)
 from grare_sim.errors import ConfigError
 from grare_sim.protocol import MAX_CYCLES
 from grare_sim.robots import DEFAULT_ROBOT
@@ -121,7 +123,7 @@ def physics_fingerprint() -> str:
     files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
     # the loop, the robot spec and the planners decide outcomes as much as the executor does
     pkg = Path(__file__).parent
-    files += [pkg / "protocol.py", pkg / "sim" / "cell.py"]
+    files += [pkg / "protocol.py", pkg / "bench_worker.py", pkg / "sim" / "cell.py"]
     for sub in ("loop", "robots", "planning"):
         files += sorted((pkg / sub).glob("*.py"))
     for f in files:
@@ -160,38 +162,7 @@ def tasks_for(cfg: BenchConfig, num_scenes: int) -> list[EpisodeTask]:
     return [EpisodeTask(o, s, e) for s in scenes for e in range(cfg.episodes_per_scene) for o in cfg.orders]
 
 
-# --- the episode worker -------------------------------------------------------
-_WORKER_CACHE: dict = {}
-
-
-def _worker_init() -> None:
-    import torch
-
-    torch.set_num_threads(1)  # results must not depend on thread scheduling
-
-
-def _pool_worker_init(parent: int) -> None:
-    """A pool worker dies with its parent (a killed bench must not leave episodes running)."""
-    _worker_init()
-    if hasattr(os, "getppid"):
-        try:
-            import ctypes
-            import signal
-
-            libc = ctypes.CDLL(None, use_errno=True)
-            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG (Linux)
-        except (OSError, AttributeError):
-            pass
-        import threading
-
-        def watch():  # other systems, and a parent that died before prctl took effect
-            while os.getppid() == parent:
-                time.sleep(1.0)
-            os._exit(1)
-
-        threading.Thread(target=watch, daemon=True, name="grare-sim-parent-watch").start()
-
-
+# --- the episode worker: grare_sim.bench_worker --------------------------------
 def _preflight(cfg_dict: dict) -> str | None:
     """Build the detector and orders as a worker would; the error text, or None."""
     from grare_sim.errors import GrareSimError
@@ -206,81 +177,6 @@ def _preflight(cfg_dict: dict) -> str | None:
 def _config(cfg_dict: dict) -> BenchConfig:
     return BenchConfig(**{**cfg_dict, "orders": tuple(cfg_dict["orders"]), "scenes": tuple(cfg_dict["scenes"]),
                           "detector_kwargs": dict(cfg_dict.get("detector_kwargs", {}))})
-
-
-def _detector_key(cfg: BenchConfig) -> tuple:
-    return ("detector", cfg.detector, cfg.max_candidates, tuple(sorted(cfg.detector_kwargs.items())))
-
-
-def _components(cfg: BenchConfig) -> None:
-    """The detector and every order, built once per process."""
-    from grare_sim.detectors.base import make_detector
-    from grare_sim.ordering import make_order
-
-    key = _detector_key(cfg)
-    if key not in _WORKER_CACHE:
-        _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates, **cfg.detector_kwargs)
-    for order in cfg.orders:
-        okey = ("order", order, cfg.checkpoint, cfg.lam, cfg.masks)
-        if okey not in _WORKER_CACHE:
-            _WORKER_CACHE[okey] = make_order(order, seed=cfg.seed, detector=cfg.detector,
-                                             checkpoint=cfg.checkpoint, lam=cfg.lam, masks=cfg.masks)
-
-
-def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
-    """Run one episode in physics and return its record (attempts included)."""
-    from grare_sim.loop import PickLoop
-    from grare_sim.ordering import make_order
-    from grare_sim.sim.scene import build_scene
-    from grare_sim.sim.suites import recipe
-    from grare_sim.viz.recorder import make_recorder
-
-    t0 = time.perf_counter()
-    _components(cfg)
-    detector = _WORKER_CACHE[_detector_key(cfg)]
-    policy = _WORKER_CACHE[("order", task.order, cfg.checkpoint, cfg.lam, cfg.masks)]
-    policy.reset([cfg.seed, task.scene_index, task.episode])  # e.g. the random order restarts from the episode's seed
-    sseed = scene_seed(cfg.seed, task.scene_index, task.episode)
-    scene = build_scene(recipe(cfg.suite, task.scene_index, sseed), robot=cfg.robot)
-    rec_path = None
-    if cfg.rerun and out_dir:
-        rec_path = Path(out_dir) / "rerun" / f"{cfg.detector}-{task.order}-s{task.scene_index}-e{task.episode}.rrd"
-        rec_path.parent.mkdir(parents=True, exist_ok=True)
-    recorder = make_recorder(str(rec_path) if rec_path else None, scene=scene, model=scene.model)
-    loop = PickLoop(scene, detector, planner=cfg.planner, seed=sseed, depth_noise=cfg.depth_noise,
-                    on_step=recorder.log_physics if rec_path else None, max_cycles=cfg.max_cycles)
-    det_order = make_order("detector")
-    while not loop.done:
-        obs = loop.observe()
-        t = time.perf_counter()
-        # the loop labels every observation (the records score the executed grasp by them); only a
-        # privileged order (the oracle) is handed the labels
-        scores = policy.score(obs.frame, obs.candidates, obs.labels if policy.privileged else None)
-        order_s = time.perf_counter() - t
-        if rec_path:
-            recorder.log_observation(loop.cycle + 1, obs, {"detector": det_order.score(obs.frame, obs.candidates),
-                                                           task.order: scores})
-        # order_s is the whole ordering, GraRe's segmentation included (LAT counts it, as the paper's);
-        # the segmentation's share is recorded beside it
-        rec = loop.attempt(obs, scores, order_seconds=order_s)
-        segment_s = getattr(policy, "timings", {}).get("segment")
-        if segment_s is not None:
-            rec.timings["segment"] = float(segment_s)
-        if rec_path:
-            recorder.log_selected(rec.cycle, obs, rec.executed_slot, task.order)
-            recorder.log_attempt(rec.cycle, rec)
-    recorder.close()
-    summary = loop.summary()  # the episode's accounting: placed, left, pushed out, end reason, attempts
-    loop.close()
-    attempts = summary.pop("attempts")
-    return {
-        "key": task.key, "detector": cfg.detector, "order": task.order, "scene": task.scene_index,
-        "episode": task.episode, "scene_seed": sseed, "difficulty": scene.recipe.difficulty,
-        "objects": list(scene.recipe.object_ids), "objects_total": scene.num_objects,
-        **summary, "wall_seconds": time.perf_counter() - t0,
-        "sim_seconds": loop.executor.sim_time, "attempts": attempts,
-        "rerun": str(rec_path) if rec_path else None,
-    }
 
 
 def _run_task(args):
