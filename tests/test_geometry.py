@@ -55,6 +55,15 @@ def test_the_two_cell_rules_differ_exactly_on_cell_boundaries():
     assert len(P.voxel_centroids(pts, v)) != len(P.voxel_grid(pts, v)[0])
 
 
+def test_the_open3d_grid_is_the_graspnet_tools_one():
+    # labels/graspnet.py keeps its own copy until it imports this one
+    from grare_sim.labels.graspnet import voxel_down_sample
+
+    pts = _cloud(5000, seed=4)
+    assert np.array_equal(P.voxel_down_sample_open3d(pts, 0.008), voxel_down_sample(pts, 0.008))
+    assert P.voxel_down_sample_open3d(np.zeros((0, 3)), 0.008).shape == (0, 3)
+
+
 def test_fps_starts_at_row_0_takes_the_farthest_and_ignores_padding():
     pts = np.zeros((2, 6, 3), np.float32)
     pts[0, :4] = [[0, 0, 0], [1, 0, 0], [3, 0, 0], [2, 0, 0]]

@@ -3,7 +3,9 @@
 numpy + scipy only; nothing here knows about grasps, models or the robot.
 
 * Voxel grids: :func:`voxel_grid` (centroids, first point and voxel of every
-  point) and :func:`voxel_centroids` (centroids only, the detectors' grid).
+  point), :func:`voxel_centroids` (centroids only, the built-in detectors'
+  grid) and :func:`voxel_down_sample_open3d` (open3d's grid, for the GraspNet
+  tools and the ported detectors).
 * Sampling: :func:`fps_batched` (farthest point sampling over padded groups).
 * Camera: :func:`project_points` (camera frame -> pixels) and
   :func:`back_project_pixel` (one pixel + depth -> camera frame).
@@ -18,7 +20,8 @@ computes ``floor(p / voxel)`` and sums by counting. The two disagree for points
 lying exactly on a cell boundary and, on sparse boxes, in the last bits of the
 centroids; the re-ranker's features and the detectors' candidates are pinned to
 their own grid bit for bit, so each keeps its rule. On generic clouds (camera
-depth) they give the same cells.
+depth) they give the same cells. open3d's grid is a third one: its cells start
+half a voxel below the cloud's minimum.
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["voxel_grid", "voxel_centroids", "fps_batched", "project_points", "back_project_pixel",
+__all__ = ["voxel_grid", "voxel_centroids", "voxel_down_sample_open3d", "fps_batched", "project_points", "back_project_pixel",
            "unit", "pca_normals", "ransac_plane", "workspace_mask", "vote_object_ids"]
 
 
@@ -94,6 +97,25 @@ def voxel_centroids(points: np.ndarray, voxel: float) -> np.ndarray:
     for j in range(3):
         out[:, j] = np.bincount(inv, weights=points[:, j], minlength=len(counts)) / counts
     return out
+
+
+def voxel_down_sample_open3d(points: np.ndarray, voxel: float) -> np.ndarray:
+    """open3d's ``voxel_down_sample``: the mean of the points in each voxel (the GraspNet tools' grid).
+
+    The grid starts half a voxel below the points' minimum; points are
+    accumulated in input order (so each mean has open3d's rounding). Output is
+    sorted by voxel index (open3d's order is its hash map's).
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) == 0:
+        return pts.copy()
+    lo = pts.min(axis=0) - voxel * 0.5
+    idx = np.floor((pts - lo) / voxel).astype(np.int64)
+    _, inv, cnt = np.unique(idx, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    acc = np.zeros((len(cnt), 3))
+    np.add.at(acc, inv, pts)
+    return acc / cnt[:, None]
 
 
 # ---------------------------------------------------------------------------
