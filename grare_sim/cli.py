@@ -114,6 +114,8 @@ def cmd_eval(args) -> int:
     det = _detector(args)
     context = dict(seed=args.seed, detector=args.detector, checkpoint=args.checkpoint, lam=args.lam, masks=args.masks)
     orders = {n: make_order(n, **context) for n in names}
+    for policy in orders.values():
+        policy.preflight()
     if args.lams:
         import copy
 
