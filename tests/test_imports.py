@@ -1,7 +1,7 @@
 """The dependency picture of grare_sim, read from the source (AST), nothing imported.
 
 Every ``import`` counts, module-level or inside a function (a lazy import is
-still a dependency). An import of ``a.b.c`` is an edge to the most specific
+still a dependency), except under ``if TYPE_CHECKING:``. An import of ``a.b.c`` is an edge to the most specific
 grare_sim module it names; the implicit import of parent packages is not.
 """
 
@@ -45,10 +45,24 @@ def _resolve(name: str) -> str | None:
     return name or None
 
 
+def _runtime_nodes(tree):
+    """Every node except those under ``if TYPE_CHECKING:`` (never executed)."""
+    todo = [tree]
+    while todo:
+        node = todo.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            test = getattr(child, "test", None) if isinstance(child, ast.If) else None
+            if test is not None and getattr(test, "id", getattr(test, "attr", None)) == "TYPE_CHECKING":
+                todo.extend(child.orelse)
+                continue
+            todo.append(child)
+
+
 def _imports(module: str, path: Path) -> set:
     pkg = module if path.name == "__init__.py" else module.rpartition(".")[0]
     out = set()
-    for node in ast.walk(ast.parse(path.read_text())):
+    for node in _runtime_nodes(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             out |= {_resolve(a.name) for a in node.names if a.name.split(".")[0] == "grare_sim"}
         elif isinstance(node, ast.ImportFrom):
@@ -122,6 +136,13 @@ def _cycles(graph=None) -> list:
 
 def _in_layers(m: str) -> bool:
     return any(m == p or m.startswith(p + ".") for p in LAYERS)
+
+
+def test_type_checking_imports_do_not_count():
+    tree = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import grare_sim.bench\n"
+                     "else:\n    import grare_sim.cli\ndef f():\n    import grare_sim.errors\n")
+    names = {a.name for n in _runtime_nodes(tree) if isinstance(n, ast.Import) for a in n.names}
+    assert names == {"grare_sim.cli", "grare_sim.errors"}
 
 
 def test_the_graph_is_read():
