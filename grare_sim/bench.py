@@ -15,13 +15,12 @@ import contextlib
 import math
 import os
 import time
-import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import grare_sim
 from grare_sim.bench_worker import (_WORKER_CACHE, _components, _detector_key, _pool_worker_init,  # noqa: F401
-                                    _worker_init, run_episode)
+                                    _worker_init, run_episode, scene_seed)
 from grare_sim.errors import ConfigError
 from grare_sim.protocol import MAX_CYCLES
 from grare_sim.robots import DEFAULT_ROBOT
@@ -150,11 +149,6 @@ def comparable(episodes: list) -> list:
         e["attempts"] = [{k: v for k, v in a.items() if k != "timings"} for a in e["attempts"]]
         out.append(e)
     return out
-
-
-def scene_seed(base: int, scene_index: int, episode: int) -> int:
-    """Scene seed of one episode: shared by every order (the pairing)."""
-    return int(zlib.crc32(f"{base}/{scene_index}/{episode}".encode()) & 0x7FFFFFFF)
 
 
 def tasks_for(cfg: BenchConfig, num_scenes: int) -> list[EpisodeTask]:

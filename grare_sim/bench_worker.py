@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import time
+import zlib
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -15,6 +16,11 @@ if TYPE_CHECKING:
     from grare_sim.bench import BenchConfig, EpisodeTask
 
 _WORKER_CACHE: dict = {}
+
+
+def scene_seed(base: int, scene_index: int, episode: int) -> int:
+    """Scene seed of one episode: shared by every order (the pairing)."""
+    return int(zlib.crc32(f"{base}/{scene_index}/{episode}".encode()) & 0x7FFFFFFF)
 
 
 def _worker_init() -> None:
@@ -66,7 +72,6 @@ def _components(cfg: BenchConfig) -> None:
 
 def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
     """Run one episode in physics and return its record (attempts included)."""
-    from grare_sim.bench import scene_seed
     from grare_sim.loop import PickLoop
     from grare_sim.ordering import make_order
     from grare_sim.sim.scene import build_scene

@@ -3,10 +3,9 @@
 The UR3 + Robotiq 2F-85 of the paper is the one built-in robot (``ur3_2f85``, the default).
 """
 
-from grare_sim.robots.spec import GripperSpec, RobotSpec, get_robot, register_robot, robot_names
+from grare_sim.robots.spec import DEFAULT_ROBOT, GripperSpec, RobotSpec, get_robot, register_robot, robot_names
 from grare_sim.robots.ur3_2f85 import UR3_2F85
 
-DEFAULT_ROBOT = UR3_2F85.name
 register_robot(UR3_2F85)
 
 __all__ = ["RobotSpec", "GripperSpec", "register_robot", "get_robot", "robot_names", "UR3_2F85", "DEFAULT_ROBOT"]

@@ -100,6 +100,13 @@ class RobotSpec:
         cell.attach(self.arm_mjspec(), prefix=self.prefix, site=cell.site(self.cell_mount_site))
         return cell
 
+    def set_ctrl(self, model, data, q_arm, gripper: float | None = None) -> None:
+        """Set the arm (and optionally the gripper) position targets."""
+        for name, q in zip(self.arm_actuators, q_arm):
+            data.ctrl[model.actuator(name).id] = q
+        if gripper is not None:
+            data.ctrl[model.actuator(self.gripper_actuator).id] = gripper
+
     def robot_geom_mask(self, model) -> np.ndarray:
         """(ngeom,) bool: geoms of the robot (arm, gripper, camera), found by walking up to the base."""
         root = model.body(self.base_body).id
@@ -124,6 +131,7 @@ class RobotSpec:
 
 
 _ROBOTS: dict = {}
+DEFAULT_ROBOT = "ur3_2f85"  # the paper's robot (grare_sim.robots.ur3_2f85), registered on import
 
 
 def register_robot(spec: RobotSpec, *, overwrite: bool = False) -> RobotSpec:
@@ -146,8 +154,6 @@ def get_robot(name: str | RobotSpec | None = None) -> RobotSpec:
     """The registered spec ``name`` (a spec passes through; None: the default robot)."""
     if isinstance(name, RobotSpec):
         return name
-    from grare_sim.robots import DEFAULT_ROBOT
-
     name = DEFAULT_ROBOT if name is None else name
     if name not in _ROBOTS:
         from grare_sim.errors import unknown

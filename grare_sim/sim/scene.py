@@ -116,10 +116,7 @@ def static_boxes(model, data, robot: RobotSpec = UR3_2F85) -> list:
 
 def set_arm_ctrl(model, data, q_arm, gripper: float | None = None, robot: RobotSpec = UR3_2F85) -> None:
     """Set the arm (and optionally the gripper) position targets."""
-    for name, q in zip(robot.arm_actuators, q_arm):
-        data.ctrl[model.actuator(name).id] = q
-    if gripper is not None:
-        data.ctrl[model.actuator(robot.gripper_actuator).id] = gripper
+    robot.set_ctrl(model, data, q_arm, gripper)
 
 
 def scene_spec(assets, robot: RobotSpec = UR3_2F85):

@@ -161,8 +161,6 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     """
     import mujoco
 
-    from grare_sim.sim.scene import set_arm_ctrl
-
     model, recipe = scene.model, scene.recipe
     # Settling runs without sleeping (the cell enables it for episodes), so settled poses are
     # those of SETTLE_VERSION 6 bit for bit: the settle loop's own stop test ends the drop.
@@ -173,7 +171,7 @@ def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     bins = cellmod.cell_geometry(robot)
     arm_q = [model.joint(j).qposadr[0] for j in robot.arm_joints]
     data.qpos[arm_q] = robot.home_q
-    set_arm_ctrl(model, data, robot.home_q, gripper=0.0, robot=robot)
+    robot.set_ctrl(model, data, robot.home_q, gripper=0.0)
     n = scene.num_objects
     x0, x1, y0, y1, floor = bins.grasp_bin
     gravcomp0 = model.body_gravcomp.copy()
