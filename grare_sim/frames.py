@@ -78,7 +78,7 @@ class FrameSource:
             return
         if self._camera is not None:
             self._camera.close()
-        self._scene = build_scene(recipe(self.suite.name, index, self.seed))
+        self._scene = build_scene(recipe(self.suite.name, index, self.seed), robot=self.spec)
         self._data = self._scene.make_data()
         self._camera = WristCamera(self._scene.model, self.spec.camera, self._scene.geom_to_object,
                                    noise=DepthNoise() if self.depth_noise else None,
