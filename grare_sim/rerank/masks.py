@@ -18,8 +18,7 @@ from grare_sim.geometry.pointcloud import back_project_pixel, vote_object_ids
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.types import RGBDFrame
 
-__all__ = ["MaskProvider", "SegmentationMaskProvider", "mask_area_ok", "prompt_one", "generic_assign",
-           "vote_object_ids"]
+__all__ = ["MaskProvider", "SegmentationMaskProvider", "mask_area_ok", "prompt_one", "generic_assign"]
 
 
 def mask_area_ok(mask: np.ndarray, cfg: GraReConfig) -> bool:
