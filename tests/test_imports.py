@@ -14,7 +14,6 @@ PKG = Path(__file__).resolve().parents[1] / "grare_sim"
 #: detector layers, as they stood when this test was written; remove an entry when
 #: its cycle is gone. A cycle not covered here fails the test.
 KNOWN_CYCLES = (
-    {"grare_sim.robots", "grare_sim.robots.spec", "grare_sim.robots.ur3_2f85"},
     {"grare_sim.detectors.base", "grare_sim.detectors.eg", "grare_sim.detectors.gn", "grare_sim.detectors.sbg",
      "grare_sim.detectors.upstream", "grare_sim.episode", "grare_sim.labels.graspnet", "grare_sim.labels.labeler",
      "grare_sim.loop.pick_loop"},
