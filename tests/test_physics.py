@@ -75,8 +75,8 @@ def test_settling_does_not_depend_on_the_sleep_flag(monkeypatch):
     asleep = scmod.build_scene(r, use_cache=False)
     spec_of = scmod.scene_spec
 
-    def no_sleep(assets):
-        spec = spec_of(assets)
+    def no_sleep(*args):
+        spec = spec_of(*args)
         spec.option.enableflags &= ~SLEEP
         return spec
 
