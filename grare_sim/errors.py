@@ -38,3 +38,15 @@ class EnvStateError(GrareSimError, RuntimeError):
 
 class OrderError(GrareSimError, ValueError):
     """An ordering policy's scores are unusable (wrong length, not numbers, non-finite)."""
+
+
+class InputError(GrareSimError, ValueError):
+    """Values handed to a grare-sim function that it cannot use (shape, length, non-finite, range)."""
+
+
+class DataError(GrareSimError, ValueError):
+    """A stored file (dataset shard, manifest) is damaged, of another version, or inconsistent."""
+
+
+class PlanningError(GrareSimError, RuntimeError):
+    """The cell cannot be planned in: a fixed pose of the protocol (observe, place) is unreachable."""

@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from grare_sim.errors import InputError
+
 #: Columns of GraspNet's GraspGroup array (graspnetAPI): score, width, height,
 #: depth, rotation (9, row-major), translation (3), object id.
 GRASPNET_COLUMNS = 17
@@ -101,7 +103,7 @@ class GraspCandidates:
     def from_graspnet_array(cls, arr: np.ndarray) -> "GraspCandidates":
         arr = np.asarray(arr, dtype=np.float64)
         if arr.ndim != 2 or arr.shape[1] != GRASPNET_COLUMNS:
-            raise ValueError(f"GraspGroup array must be (K, 17), got {arr.shape}")
+            raise InputError(f"GraspGroup array must be (K, 17), got {arr.shape}")
         return cls(
             rotations=arr[:, 4:13].reshape(-1, 3, 3),
             translations=arr[:, 13:16],

@@ -55,12 +55,16 @@ def test_the_two_cell_rules_differ_exactly_on_cell_boundaries():
     assert len(P.voxel_centroids(pts, v)) != len(P.voxel_grid(pts, v)[0])
 
 
-def test_the_open3d_grid_is_the_graspnet_tools_one():
-    # labels/graspnet.py keeps its own copy until it imports this one
-    from grare_sim.labels.graspnet import voxel_down_sample
+def test_the_open3d_grid_starts_half_a_voxel_below_the_minimum():
+    # open3d's grid (the GraspNet tools' models): cells from min - v/2, so 0.0 and 0.04 share a cell
+    # at v = 0.1 while 0.0 and 0.06 do not; the labeller's models use it at GN_VOXEL
+    from grare_sim.labels.graspnet import GN_VOXEL, voxel_down_sample
 
-    pts = _cloud(5000, seed=4)
-    assert np.array_equal(P.voxel_down_sample_open3d(pts, 0.008), voxel_down_sample(pts, 0.008))
+    pts = np.array([[0.0, 0, 0], [0.04, 0, 0], [0.06, 0, 0]])
+    out = P.voxel_down_sample_open3d(pts, 0.1)
+    assert np.allclose(out, [[0.02, 0, 0], [0.06, 0, 0]])
+    cloud = _cloud(5000, seed=4)
+    assert np.array_equal(voxel_down_sample(cloud), P.voxel_down_sample_open3d(cloud, GN_VOXEL))
     assert P.voxel_down_sample_open3d(np.zeros((0, 3)), 0.008).shape == (0, 3)
 
 

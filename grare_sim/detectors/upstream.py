@@ -55,11 +55,11 @@ import numpy as np
 
 from .. import gripper as G
 from ..errors import CheckpointError, ConfigError, DetectorError
-from ..labels.graspnet import voxel_down_sample
 from ..labels.metrics import grasp_nms
 from ..paths import cache_dir
 from ..types import GRASPNET_COLUMNS, GraspCandidates, RGBDFrame
-from .antipodal import depth_hash, workspace_mask
+from ..geometry.pointcloud import voxel_down_sample_open3d as voxel_down_sample, workspace_mask
+from .common import depth_hash
 
 #: graspnetAPI GraspGroup.nms() defaults (translation_thresh=0.03, rotation_thresh=30 deg).
 NMS_TRANS = 0.03
@@ -404,7 +404,7 @@ class UpstreamDetector:
 
         The one hook a port fills (gn, sbg, eg do, through :class:`PublishedNetDetector`).
         """
-        raise TypeError(f"{type(self).__name__} defines no predict(): a port implements it")
+        raise DetectorError(f"{type(self).__name__} defines no predict(): a port implements it")
 
     def detect(self, frame: RGBDFrame) -> GraspCandidates:
         """Candidates in the camera frame, in NMS / score order (detector rank 0 first)."""

@@ -100,22 +100,10 @@ class GraspnetModel:
 
 
 def voxel_down_sample(points: np.ndarray, voxel: float = GN_VOXEL) -> np.ndarray:
-    """open3d's ``voxel_down_sample``: the mean of the points in each voxel.
+    """open3d's ``voxel_down_sample`` at the GraspNet models' voxel (:func:`grare_sim.geometry.pointcloud.voxel_down_sample_open3d`)."""
+    from grare_sim.geometry.pointcloud import voxel_down_sample_open3d
 
-    The voxel grid starts half a voxel below the points' minimum; points are
-    accumulated in input order (so each mean has open3d's rounding). Output
-    is sorted by voxel index (open3d's order is its hash map's).
-    """
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if len(pts) == 0:
-        return pts.copy()
-    lo = pts.min(axis=0) - voxel * 0.5
-    idx = np.floor((pts - lo) / voxel).astype(np.int64)
-    _, inv, cnt = np.unique(idx, axis=0, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
-    acc = np.zeros((len(cnt), 3))
-    np.add.at(acc, inv, pts)
-    return acc / cnt[:, None]
+    return voxel_down_sample_open3d(points, voxel)
 
 
 def _parts(mesh):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from grare_sim.errors import InputError
+
 __all__ = ["FEATURE_KEYS", "PER_OBJECT_KEYS", "collate_features", "subset_features", "make_batches"]
 
 #: Keys of the feature dict consumed by :class:`grare_sim.rerank.model.GraReModel`.
@@ -47,11 +49,11 @@ def collate_features(feature_dicts: list[dict]) -> dict:
     import torch
 
     if not feature_dicts:
-        raise ValueError("collate_features needs at least one feature dict")
+        raise InputError("collate_features needs at least one feature dict")
     keys = set(feature_dicts[0])
     for d in feature_dicts[1:]:
         if set(d) != keys:
-            raise ValueError(f"feature dicts have different keys: {sorted(keys)} vs {sorted(d)}")
+            raise InputError(f"feature dicts have different keys: {sorted(keys)} vs {sorted(d)}")
     out = {}
     for key in keys:
         if key == "object_index":

@@ -57,7 +57,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grare_sim.errors import ConfigError
+from grare_sim.errors import ConfigError, DataError
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.shards import (DATASET_VERSION, DEFAULT_LABELS, DEFAULT_MASKS, LEGACY_LABELS,  # noqa: F401
                                      LEGACY_MASKS, MANIFEST, PREPARE_FIELDS, SHARD_KEYS, SHARD_VERSION, SPLIT_SEED,
@@ -87,7 +87,7 @@ def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels:
     label_mode = labels
     modes = getattr(lf, "label_modes", None) or {}
     if modes and label_mode not in modes:
-        raise ValueError(f"the frame carries {', '.join(modes)} labels, not {label_mode}")
+        raise DataError(f"the frame carries {', '.join(modes)} labels, not {label_mode}")
     cands, labels = lf.candidates, modes.get(label_mode, lf.labels)
     inputs = prepare_frame(lf.frame, cands, cfg, mask_provider=make_mask_provider(masks, cfg))
     oid = np.asarray(labels.object_id, dtype=np.int64).reshape(-1)

@@ -54,6 +54,7 @@ from grare_sim.rerank.inputs import (FrameInputs, prepare_frame, prepare_from_po
                                      sample_object_points, sample_object_sets)
 from grare_sim.rerank.masks import MaskProvider, SegmentationMaskProvider, mask_area_ok, prompt_one  # noqa: F401
 from grare_sim.types import GraspCandidates, RGBDFrame
+from grare_sim.errors import InputError
 
 __all__ = ["candidate_vectors", "local_shells", "object_patches", "features_from_inputs", "build_features",
            "build_features_from_points"]
@@ -228,7 +229,7 @@ def features_from_inputs(inputs: FrameInputs, cands: GraspCandidates, cfg: GraRe
 
     k = len(cands)
     if len(inputs.object_index) != k:
-        raise ValueError(f"FrameInputs has {len(inputs.object_index)} candidates, cands has {k}")
+        raise InputError(f"FrameInputs has {len(inputs.object_index)} candidates, cands has {k}")
     out = {"candidate": torch.from_numpy(candidate_vectors(cands, cfg))}
     if cfg.use_local:
         loc = local_shells(inputs.scene_points, cands.rotations, cands.translations, cfg)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from grare_sim.errors import InputError
+
 
 def zscore(x) -> np.ndarray:
     """Z-score within the set (population std). Constant or empty input -> zeros.
@@ -22,7 +24,7 @@ def zscore(x) -> np.ndarray:
     if x.size == 0:
         return x.copy()
     if not np.all(np.isfinite(x)):
-        raise ValueError("zscore needs finite values; got NaN or inf")
+        raise InputError("zscore needs finite values; got NaN or inf")
     if np.ptp(x) == 0.0:
         return np.zeros_like(x)
     sd = x.std()
@@ -45,7 +47,7 @@ def fuse_scores(confidence, quality, lam: float = 1.0) -> np.ndarray:
     """
     lam = float(lam)
     if not 0.0 <= lam <= 1.0:
-        raise ValueError(f"lam must lie in [0, 1], got {lam}")
+        raise InputError(f"lam must lie in [0, 1], got {lam}")
     b = np.asarray(confidence, dtype=np.float64).reshape(-1)
     s = np.zeros_like(b)
     if lam < 1.0:
@@ -53,7 +55,7 @@ def fuse_scores(confidence, quality, lam: float = 1.0) -> np.ndarray:
     if lam > 0.0:
         g = np.asarray(quality, dtype=np.float64).reshape(-1)
         if g.shape != b.shape:
-            raise ValueError(f"confidence and quality must have the same length, got {b.shape} and {g.shape}")
+            raise InputError(f"confidence and quality must have the same length, got {b.shape} and {g.shape}")
         s = s + lam * zscore(g)
     return s
 

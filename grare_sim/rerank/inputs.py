@@ -25,6 +25,7 @@ from grare_sim.geometry.pointcloud import fps_batched, project_points, vote_obje
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.masks import SegmentationMaskProvider, generic_assign, mask_area_ok
 from grare_sim.types import GraspCandidates, RGBDFrame
+from grare_sim.errors import InputError
 
 __all__ = ["FrameInputs", "prepare_frame", "prepare_from_points", "sample_object_sets", "sample_object_points"]
 
@@ -49,7 +50,7 @@ def sample_object_sets(point_sets: list, cfg: GraReConfig) -> list:
     for i, pts in enumerate(point_sets):
         pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
         if len(pts) == 0:
-            raise ValueError("sample_object_sets needs non-empty point sets")
+            raise InputError("sample_object_sets needs non-empty point sets")
         start = int(np.argmin(((pts - pts.mean(0)) ** 2).sum(1)))
         pts = np.roll(pts, -start, axis=0).astype(np.float32)
         if len(pts) > n_keep:
@@ -197,7 +198,7 @@ def prepare_from_points(points_cam: np.ndarray, cands: GraspCandidates, cfg: Gra
     scene, first, _ = voxel_grid(points, cfg.voxel_size)
     if masks is not None:
         if pixel_rc is None:
-            raise ValueError("masks need pixel_rc (row, col) per point")
+            raise InputError("masks need pixel_rc (row, col) per point")
         rc = np.asarray(pixel_rc, dtype=np.int64).reshape(-1, 2)
         labels = np.full(len(points), -1, dtype=np.int64)
         for i, m in enumerate(masks):

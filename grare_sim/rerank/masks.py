@@ -17,6 +17,7 @@ import numpy as np
 from grare_sim.geometry.pointcloud import back_project_pixel, vote_object_ids
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.types import RGBDFrame
+from grare_sim.errors import InputError
 
 __all__ = ["MaskProvider", "SegmentationMaskProvider", "mask_area_ok", "prompt_one", "generic_assign"]
 
@@ -84,7 +85,7 @@ class SegmentationMaskProvider:
                 at ``cfg.cloud_stride``.
         """
         if frame.segmentation is None:
-            raise ValueError("SegmentationMaskProvider needs frame.segmentation")
+            raise InputError("SegmentationMaskProvider needs frame.segmentation")
         seg = np.asarray(frame.segmentation)
         centers_cam = np.asarray(centers_cam, dtype=np.float64).reshape(-1, 3)
         if cloud is None:
@@ -118,7 +119,7 @@ def generic_assign(provider: Callable, frame: RGBDFrame, uv: np.ndarray, ok: np.
             if m is not None:
                 m = np.asarray(m, dtype=bool)
                 if m.shape != frame.depth.shape:
-                    raise ValueError(f"mask provider returned shape {m.shape}, expected {frame.depth.shape}")
+                    raise InputError(f"mask provider returned shape {m.shape}, expected {frame.depth.shape}")
                 if mask_area_ok(m, cfg):
                     h = hashlib.blake2b(np.packbits(m).tobytes(), digest_size=16).digest()
                     if h not in by_hash:

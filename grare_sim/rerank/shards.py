@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from grare_sim.errors import ConfigError, GrareSimError
+from grare_sim.errors import ConfigError, DataError, GrareSimError
 from grare_sim.rerank.config import GraReConfig
 
 __all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "VAL_FRACTION", "SPLIT_SEED",
@@ -96,13 +96,13 @@ def _load_shard(path) -> dict:
         d = {k: z[k] for k in z.files}
     missing = [k for k in SHARD_KEYS if k not in d]
     if missing:
-        raise ValueError(f"missing keys {missing}")
+        raise DataError(f"missing keys {missing}")
     if int(d["shard_version"]) != SHARD_VERSION:
-        raise ValueError(f"shard version {int(d['shard_version'])}, expected {SHARD_VERSION}")
+        raise DataError(f"shard version {int(d['shard_version'])}, expected {SHARD_VERSION}")
     k = len(d["grasps"])
     for key in ("detector_rank", "mu", "collision", "empty", "object_id", "object_class", "object_index"):
         if len(d[key]) != k:
-            raise ValueError(f"{key} has {len(d[key])} rows, grasps {k}")
+            raise DataError(f"{key} has {len(d[key])} rows, grasps {k}")
     return d
 
 

@@ -23,8 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from grare_sim.orders.base import BASELINE
 from grare_sim.stats import paired_bootstrap
 
+#: Colours by name for the built-in orders (a stable look across figures); any other order gets
+#: the next colour of matplotlib's cycle.
 ORDER_COLORS = {"detector": "#4c72b0", "grare": "#dd8452", "oracle": "#55a868", "random": "#8172b3"}
 ORDER_STYLES = {"oracle": "--", "random": ":"}
 MU_LEVELS = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
@@ -134,11 +137,11 @@ def _gain_axes(ax, rows: list, unit: str, what: str) -> None:
 def fig_gain_offline(payload: dict, seed: int = 0):
     """Per-scene AP gain over the detector order with the paired scene bootstrap interval."""
     suites = payload["suites"]
-    if "detector" not in suites[0]["orders"] or not all("frame_scenes" in s for s in suites):
+    if BASELINE not in suites[0]["orders"] or not all("frame_scenes" in s for s in suites):
         return None
-    base = scene_ap(suites, "detector")
+    base = scene_ap(suites, BASELINE)
     rows = []
-    for k, order in enumerate(o for o in _base_orders(suites) if o != "detector"):
+    for k, order in enumerate(o for o in _base_orders(suites) if o != BASELINE):
         mine = scene_ap(suites, order)
         units = sorted(base)
         d = np.array([mine[u] - base[u] for u in units])
@@ -156,20 +159,22 @@ def fig_gain_offline(payload: dict, seed: int = 0):
 def fig_lambda(payload: dict):
     """AP against the fusion weight lambda per split (needs ``eval --lams``)."""
     suites = payload["suites"]
-    lams = sorted({float(n.split("@", 1)[1]) for n in suites[0]["orders"] if n.startswith("grare@")})
-    if not lams:
+    swept = sorted({n.split("@", 1)[0] for n in suites[0]["orders"] if "@" in n})  # eval --lams: NAME@LAM
+    if not swept:
         return None
+    name = swept[0]
+    lams = sorted({float(n.split("@", 1)[1]) for n in suites[0]["orders"] if n.startswith(name + "@")})
     plt = _plt()
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for k, s in enumerate(suites):
-        y = [s["orders"][f"grare@{lam:g}"]["AP"] for lam in lams]
-        ax.plot(lams, y, marker="o", color=f"C{k}", label=f"GraRe, {s['suite']}")
-        if "detector" in s["orders"]:
-            ax.axhline(s["orders"]["detector"]["AP"], color=f"C{k}", ls=":", lw=1,
-                       label=f"detector order, {s['suite']}")
+        y = [s["orders"][f"{name}@{lam:g}"]["AP"] for lam in lams]
+        ax.plot(lams, y, marker="o", color=f"C{k}", label=f"{name}, {s['suite']}")
+        if BASELINE in s["orders"]:
+            ax.axhline(s["orders"][BASELINE]["AP"], color=f"C{k}", ls=":", lw=1,
+                       label=f"{BASELINE} order, {s['suite']}")
     if len(suites) > 1:
-        ax.plot(lams, [np.mean([s["orders"][f"grare@{lam:g}"]["AP"] for s in suites]) for lam in lams],
-                marker="s", color="black", lw=2, label="GraRe, mean over splits")
+        ax.plot(lams, [np.mean([s["orders"][f"{name}@{lam:g}"]["AP"] for s in suites]) for lam in lams],
+                marker="s", color="black", lw=2, label=f"{name}, mean over splits")
     ax.set_xlabel("fusion weight lambda (0 = detector scores, 1 = GraRe quality)")
     ax.set_ylabel("AP (%)")
     ax.grid(alpha=0.3)
@@ -211,11 +216,11 @@ def fig_gain_loop(cfg: dict, episodes: list, seed: int = 0):
     from grare_sim.stats import paired_differences
 
     orders = list(cfg["orders"])
-    if "detector" not in orders or len(orders) < 2:
+    if BASELINE not in orders or len(orders) < 2:
         return None
-    base = scene_gsr(episodes, "detector")
+    base = scene_gsr(episodes, BASELINE)
     rows = []
-    for k, order in enumerate(o for o in orders if o != "detector"):
+    for k, order in enumerate(o for o in orders if o != BASELINE):
         _, d = paired_differences(base, scene_gsr(episodes, order))
         rows.append((order, d, paired_bootstrap(d, seed=seed), k))
     plt = _plt()
@@ -264,11 +269,11 @@ def fig_scene(cfg: dict, episodes: list, scene: int, episode: int = 0):
         for a in _executed(atts):
             ok = a["outcome"] == "success"
             ax.scatter(a["cycle"], a["rank_detector"] + 1, marker="o" if ok else "x", s=40, color=c)
-            if order != "detector":
+            if order != BASELINE:
                 ax.scatter(a["cycle"], a["rank_order"] + 1, marker="s", s=30, facecolors="none", edgecolors="black")
         ax.scatter([], [], marker="o", color=c, label="rank under the detector order (success)")
         ax.scatter([], [], marker="x", color=c, label="rank under the detector order (failure)")
-        if order != "detector":
+        if order != BASELINE:
             ax.scatter([], [], marker="s", facecolors="none", edgecolors="black",
                        label=f"rank under the {order} order")
         ax.set_yscale("log")
@@ -297,7 +302,7 @@ def fig_scene(cfg: dict, episodes: list, scene: int, episode: int = 0):
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("cycle")
         # the detector order scores a candidate by minus its detector rank
-        ax.set_ylabel("detector order score: -rank (-)" if order == "detector" else f"{order} order score (-)")
+        ax.set_ylabel("detector order score: -rank (-)" if order == BASELINE else f"{order} order score (-)")
         ax.set_title(f"{order} order: score distribution per cycle" + ("" if with_scores else " (not recorded)"),
                      fontsize=10)
         ax.grid(alpha=0.3)

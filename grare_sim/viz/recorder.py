@@ -40,6 +40,7 @@ from grare_sim.sim.cell import STATIC_BODIES
 from grare_sim.sim.robot import ROBOT_PREFIX
 from grare_sim.sim.scene import PALETTE  # same colours as the MuJoCo renders
 from grare_sim.viz.geometry import body_visual_mesh, gripper_outlines, score_colors  # noqa: F401 (re-exported)
+from grare_sim.errors import OrderError
 
 APPLICATION_ID = "grare-sim"
 TOP_K = 50  # candidates drawn per order
@@ -188,7 +189,7 @@ class EpisodeRecorder:
         for name, scores in scores_by_order.items():
             scores = np.asarray(scores, np.float64)
             if len(scores) != len(cands):
-                raise ValueError(f"order {name!r}: {len(scores)} scores for {len(cands)} candidates")
+                raise OrderError(f"order {name!r}: {len(scores)} scores for {len(cands)} candidates")
             top = np.argsort(-scores, kind="stable")[:TOP_K]
             s.log(e(f"world/candidates/{name}"), rr.LineStrips3D(
                 gripper_outlines(cands, T, top), colors=score_colors(scores[top]), radii=0.0006))
