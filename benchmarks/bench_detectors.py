@@ -63,8 +63,8 @@ def save_frames(out_dir: str, scenes) -> None:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from grare_sim.bench import scene_seed
-    from grare_sim.episode import PickLoop
+    from grare_sim.protocol.run import scene_seed
+    from grare_sim.loop import PickLoop
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe
 
@@ -88,7 +88,7 @@ def reach_table() -> None:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from grare_sim import gripper as G
+    from grare_sim.robots import robotiq_2f85 as G
     from grare_sim.planning.ik import IKSolver
     from grare_sim.sim import cell as cellmod
     from grare_sim.sim import robot

@@ -135,7 +135,7 @@ def bench_probe(n: int) -> None:
 
     os.environ.setdefault("MUJOCO_GL", "egl")
     from grare_sim.detectors.base import make_detector
-    from grare_sim.frames import FrameSource
+    from grare_sim.labelled_frames import FrameSource
     from grare_sim.probe import GraspProbe
 
     src = FrameSource("test-seen", 0, make_detector("antipodal"), label_modes=("pad",))

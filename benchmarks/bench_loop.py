@@ -33,10 +33,11 @@ import numpy as np
 
 import grare_sim  # noqa: F401
 import mujoco
-from grare_sim import episode as episode_mod
-from grare_sim.bench import scene_seed
+from grare_sim.loop import execution as transfer_mod
+from grare_sim.loop.pick_loop import PickLoop
+from grare_sim.protocol.run import scene_seed
 from grare_sim.detectors.base import make_detector
-from grare_sim.ordering import make_order
+from grare_sim.orders import make_order
 from grare_sim.paths import ASSETS
 from grare_sim.planning import motion
 from grare_sim.sim import cell as cellmod
@@ -52,7 +53,7 @@ _PLAN_IN_EXECUTE = {"on": False, "seconds": 0.0, "cpu": 0.0, "execute_cpu": 0.0}
 
 
 def _instrument_planning():
-    plan, execute = motion.MotionPlanner.plan, episode_mod.PickLoop._execute
+    plan, execute = motion.MotionPlanner.plan, PickLoop._execute
 
     @functools.wraps(plan)
     def timed_plan(self, *a, **k):
@@ -75,7 +76,7 @@ def _instrument_planning():
             _PLAN_IN_EXECUTE["execute_cpu"] += time.process_time() - c
 
     motion.MotionPlanner.plan = timed_plan
-    episode_mod.PickLoop._execute = flagged_execute
+    PickLoop._execute = flagged_execute
 
 
 def _attempt(loop, obs, scores, **kw):
@@ -145,15 +146,15 @@ def _cpu_ratio(rec) -> float:
 def compare_transfer(args, det, pol, scenes):
     """Every attempt from the same state with the transfer planned by RRT* (old) and by
     episode.TRANSFER_PLANNER (new), alternating which goes first."""
-    new_planner = episode_mod.TRANSFER_PLANNER
-    new_cfg = (episode_mod.TRANSFER_PLANNER, episode_mod.TRANSFER_SEEDS, episode_mod.TRANSFER_CHECK_BUDGET)
+    new_planner = transfer_mod.TRANSFER_PLANNER
+    new_cfg = (transfer_mod.TRANSFER_PLANNER, transfer_mod.TRANSFER_SEEDS, transfer_mod.TRANSFER_CHECK_BUDGET)
     old_cfg = (args.planner, motion.SEEDS, 40000)  # before issue #14: the grasp motion's planner
     pairs = []
     t_total = {"old": 0.0, "new": 0.0}
     for idx in scenes:
         scene = build_scene(recipe(args.suite, idx, scene_seed(args.seed, idx, 0)))
-        new = episode_mod.PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
-        old = episode_mod.PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
+        new = PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
+        old = PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
         state = np.empty(mujoco.mj_stateSize(new.model, STATE))
         while not new.done:
             obs = new.observe()
@@ -166,12 +167,12 @@ def compare_transfer(args, det, pol, scenes):
             order = (old, new) if len(pairs) % 2 == 0 else (new, old)
             recs = {}
             for loop in order:
-                (episode_mod.TRANSFER_PLANNER, episode_mod.TRANSFER_SEEDS,
-                 episode_mod.TRANSFER_CHECK_BUDGET) = new_cfg if loop is new else old_cfg
+                (transfer_mod.TRANSFER_PLANNER, transfer_mod.TRANSFER_SEEDS,
+                 transfer_mod.TRANSFER_CHECK_BUDGET) = new_cfg if loop is new else old_cfg
                 c = time.process_time()
                 recs[loop is new] = _attempt(loop, obs, scores)
                 t_total["new" if loop is new else "old"] += time.process_time() - c
-            episode_mod.TRANSFER_PLANNER, episode_mod.TRANSFER_SEEDS, episode_mod.TRANSFER_CHECK_BUDGET = new_cfg
+            transfer_mod.TRANSFER_PLANNER, transfer_mod.TRANSFER_SEEDS, transfer_mod.TRANSFER_CHECK_BUDGET = new_cfg
             r_old, r_new = recs[False], recs[True]
             if r_new.timings.get("execute_wall", 0) > 0 and r_old.timings.get("execute_wall", 0) > 0:
                 pairs.append((idx, scene.recipe.difficulty, r_old, r_new))
@@ -213,8 +214,8 @@ def compare(args, det, pol, scenes):
     t_total = {"old": 0.0, "new": 0.0}
     for idx in scenes:
         scene = build_scene(recipe(args.suite, idx, scene_seed(args.seed, idx, 0)))
-        new = episode_mod.PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
-        old = episode_mod.PickLoop(_baseline_scene(scene, args.compare), det, planner=args.planner, seed=0,
+        new = PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
+        old = PickLoop(_baseline_scene(scene, args.compare), det, planner=args.planner, seed=0,
                                    max_cycles=args.cycles)
         old.executor = OldExecutor(old.model, old.data, speed_scale=new.executor.speed_scale)
         old.executor.watch(old.static_geoms)
@@ -290,7 +291,7 @@ def main():
     rows = []
     for idx in scenes:
         scene = build_scene(recipe(args.suite, idx, scene_seed(args.seed, idx, 0)))
-        loop = episode_mod.PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
+        loop = PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
         while not loop.done:
             obs = loop.observe()
             t = time.perf_counter()

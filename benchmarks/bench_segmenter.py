@@ -1,6 +1,6 @@
 """Mask quality and speed of the own segmenter (``--masks own``) against the simulator's segmentation.
 
-Frames come from :class:`grare_sim.frames.FrameSource` with depth noise on, as
+Frames come from :class:`grare_sim.labelled_frames.FrameSource` with depth noise on, as
 ``grare-sim eval`` renders them; the prompts are the projected grasp points of
 the antipodal detector's candidates, as GraRe uses them. For each prompt the
 reference is the true object at the prompt pixel (where that pixel is
@@ -36,7 +36,7 @@ import time
 import numpy as np
 
 from grare_sim.detectors import make_detector
-from grare_sim.frames import FrameSource, frame_slots
+from grare_sim.labelled_frames import FrameSource, frame_slots
 from grare_sim.perception.segmenter import GeometricMaskProvider
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.features import SegmentationMaskProvider, project_points, vote_object_ids, voxel_downsample
@@ -142,7 +142,7 @@ def bin_check(views: int) -> dict:
     """False 'not empty' over ``views`` empty-tray views; false 'empty' over one-object trays."""
     import mujoco
 
-    from grare_sim.frames import VIEW_JITTER
+    from grare_sim.labelled_frames import VIEW_JITTER
     from grare_sim.paths import cache_dir
     from grare_sim.perception.bin_contents import observed_objects
     from grare_sim.sim import robot

@@ -46,7 +46,7 @@ def _frames(scenes: list[int]):
     frames = [("tabletop", synthetic_tabletop_frame())]
     if scenes:
         from grare_sim.detectors.antipodal import AntipodalDetector
-        from grare_sim.frames import FrameSource
+        from grare_sim.labelled_frames import FrameSource
 
         src = FrameSource("paper10", 0, AntipodalDetector(max_candidates=16))
         frames += [(f"paper10-{i}", src.get(i, 0).frame) for i in scenes]

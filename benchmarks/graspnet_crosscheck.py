@@ -176,7 +176,7 @@ def grasp_array(cands, scores) -> np.ndarray:
 
 def pick_frames(split: str, frames: int):
     """The first frames of the split plus its hard piles (scene index, view)."""
-    from grare_sim.frames import frame_slots
+    from grare_sim.labelled_frames import frame_slots
     from grare_sim.sim.suites import load_suite, recipe
 
     suite = load_suite(split)
@@ -191,8 +191,8 @@ def pick_frames(split: str, frames: int):
 def export(split: str, slots, seed: int, work: Path) -> dict:
     import grare_sim  # noqa: F401  (sets MUJOCO_GL)
     from grare_sim.detectors import make_detector
-    from grare_sim.frames import FrameSource
-    from grare_sim.labels import metrics as M
+    from grare_sim.labelled_frames import FrameSource
+    from grare_sim.labels import offline_metrics as M
     from grare_sim.labels.graspnet import label_graspnet, scene_from_sim
 
     src = FrameSource(split, seed, make_detector("antipodal"), label_modes=("graspnet",))

@@ -81,7 +81,7 @@ def make_frames(out: str, suite: str, indices, seed: int) -> None:
     import mujoco
 
     from grare_sim.detectors import upstream as U
-    from grare_sim.frames import FrameSource
+    from grare_sim.labelled_frames import FrameSource
     from grare_sim.sim import robot
 
     src = FrameSource(suite, seed, detector=None)

@@ -222,7 +222,7 @@ def simulated_frames():
     frames = [("tabletop", synthetic_tabletop_frame())]
     try:
         from grare_sim.detectors.antipodal import AntipodalDetector
-        from grare_sim.frames import FrameSource
+        from grare_sim.labelled_frames import FrameSource
 
         src = FrameSource("paper10", 0, AntipodalDetector(max_candidates=16))
         frames.append(("paper10-1", src.get(1, 0).frame))

@@ -37,7 +37,7 @@ def spearman(a: np.ndarray, b: np.ndarray) -> float:
 
 def main(argv=None) -> int:
     from grare_sim.detectors.base import make_detector
-    from grare_sim.frames import FrameSource, frame_slots
+    from grare_sim.labelled_frames import FrameSource, frame_slots
     from grare_sim.rerank.checkpoint import load_checkpoint
     from grare_sim.rerank.model import quality_targets
     from grare_sim.rerank.predict import predict_quality

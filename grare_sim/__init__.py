@@ -36,7 +36,7 @@ def _register_envs() -> None:
     from grare_sim.protocol import MAX_CYCLES
 
     if "GraRePick-v0" not in gymnasium.registry:
-        gymnasium.register(id="GraRePick-v0", entry_point="grare_sim.envs.pick_env:GraRePickEnv",
+        gymnasium.register(id="GraRePick-v0", entry_point="grare_sim.gym_env.pick_env:GraRePickEnv",
                            max_episode_steps=MAX_CYCLES)
 
 

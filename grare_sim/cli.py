@@ -223,7 +223,7 @@ def cmd_bench(args) -> int:
     import json
     from pathlib import Path
 
-    from grare_sim.bench import BenchConfig, load_records, repair_run, run_bench
+    from grare_sim.protocol.run import BenchConfig, load_records, repair_run, run_bench
     from grare_sim.detectors.base import parse_detector_kwargs
     from grare_sim.errors import ConfigError
     from grare_sim.orders.base import parse_orders
@@ -264,7 +264,7 @@ def cmd_bench(args) -> int:
 def cmd_report(args) -> int:
     from pathlib import Path
 
-    from grare_sim.bench import load_records
+    from grare_sim.protocol.run import load_records
     from grare_sim.errors import ConfigError
     from grare_sim.report import format_seed_table, format_tables, run_masks, summarize_run, write_plots
 

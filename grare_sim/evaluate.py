@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from grare_sim.labels import metrics as M
+from grare_sim.labels import offline_metrics as M
 from grare_sim.orders.base import BASELINE
 
 DS_KS = (1, 5, 10, 50)
@@ -45,7 +45,7 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
     """
     from tqdm import tqdm
 
-    from grare_sim.frames import FrameSource, frame_slots
+    from grare_sim.labelled_frames import FrameSource, frame_slots
 
     from grare_sim.labels import check_label_mode
 

@@ -229,7 +229,7 @@ def probe_frames(num_scenes: int, frames: int) -> list:
 
 def _ranked(cands, scores, labels, top_k: int) -> list:
     """First ``top_k`` rows of the AP ranking (NMS, MAX_PER_OBJECT per object) of an order."""
-    from grare_sim.labels.metrics import graspnet_ap_frame
+    from grare_sim.labels.offline_metrics import graspnet_ap_frame
 
     if len(cands) == 0:
         return []
@@ -297,7 +297,7 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
 
     pkg = os.path.dirname(os.path.abspath(grare_sim.__file__))
     src = lambda sub: [os.path.join(pkg, sub, n) for n in os.listdir(os.path.join(pkg, sub)) if n.endswith(".py")]  # noqa: E731
-    from grare_sim.bench import physics_fingerprint
+    from grare_sim.protocol.run import physics_fingerprint
 
     # the detector's module, the labels, the cell, the executor, the loop's grasp code and GraspProbe may
     # change between a run and its resume: a resume over other code is refused (the tables' code may change)
@@ -316,7 +316,7 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
               detector_kwargs: dict | None = None) -> list:
     """Probe ``frames`` frames of each suite, appending to ``out``; returns all records."""
     from grare_sim.detectors.base import make_detector
-    from grare_sim.frames import FrameSource, frame_slots
+    from grare_sim.labelled_frames import FrameSource, frame_slots
     from grare_sim.orders.base import make_order
 
     import sys

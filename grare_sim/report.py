@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 import grare_sim
-from grare_sim.metrics import LATENCY_PARTS, cleared, executed, max_consecutive_failures, successes, summarize
+from grare_sim.closed_loop_metrics import LATENCY_PARTS, cleared, executed, max_consecutive_failures, successes, summarize
 from grare_sim.orders.base import BASELINE
 
 DIFFICULTIES = ("easy", "medium", "hard")

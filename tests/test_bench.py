@@ -5,8 +5,8 @@ import json
 import pytest
 
 import grare_sim  # noqa: F401
-from grare_sim import bench
-from grare_sim.bench import BenchConfig, load_run, run_bench
+from grare_sim.protocol import run as bench
+from grare_sim.protocol.run import BenchConfig, load_run, run_bench
 from grare_sim.errors import ConfigError
 from grare_sim.report import format_tables, summarize_run
 
@@ -148,7 +148,7 @@ def test_kill_9_at_a_random_point_then_resume_equals_an_uninterrupted_run(one_wo
     import numpy as np
 
     src, eps = one_worker_run
-    script = (f"from grare_sim.bench import BenchConfig, run_bench\n"
+    script = (f"from grare_sim.protocol.run import BenchConfig, run_bench\n"
               f"cfg = BenchConfig(**{{**{CFG.to_dict()!r}, 'orders': {CFG.orders!r}, 'scenes': {CFG.scenes!r}}})\n"
               f"run_bench(cfg, {str(tmp_path)!r}, workers=1, progress=False)\n")
     proc = subprocess.Popen([sys.executable, "-c", script])

@@ -21,7 +21,7 @@ from grare_sim.detectors import (
 )
 from grare_sim.detectors import base
 from grare_sim.errors import ConfigError, DetectorError
-from grare_sim.gripper import MAX_WIDTH
+from grare_sim.robots.robotiq_2f85 import MAX_WIDTH
 from grare_sim.types import GraspCandidates, RGBDFrame
 
 BOXES = ((0.0, 0.0, 0.06, 0.04, 0.05, 0.3), (0.09, 0.05, 0.05, 0.05, 0.08, -0.5))

@@ -137,7 +137,7 @@ def test_max_episode_steps_is_the_cycle_limit():
     """One source for the cycle limit: gym.make's max_episode_steps (default: the paper's 30) decides."""
     import gymnasium as gym
 
-    from grare_sim.envs.pick_env import GraRePickEnv
+    from grare_sim.gym_env.pick_env import GraRePickEnv
     from grare_sim.protocol import MAX_CYCLES
 
     assert gym.spec("GraRePick-v0").max_episode_steps == MAX_CYCLES == 30

@@ -7,7 +7,7 @@ import json
 import grare_sim  # noqa: F401  (first: headless GL backend before mujoco loads)
 import numpy as np
 import pytest
-from grare_sim.bench import BenchConfig, load_run, run_bench
+from grare_sim.protocol.run import BenchConfig, load_run, run_bench
 from grare_sim.viz import figures as F
 
 
@@ -28,7 +28,7 @@ def eval_payload(tmp_path_factory):
     """A smoke eval with the lambda sweep, written to JSON and read back (the figures see stored results only)."""
     from grare_sim.detectors.base import make_detector
     from grare_sim.evaluate import evaluate_suite, write_json
-    from grare_sim.ordering import make_order
+    from grare_sim.orders import make_order
 
     det = make_detector("antipodal", max_candidates=120)
     orders = {n: make_order(n, seed=0, detector="antipodal") for n in ("detector", "grare", "oracle", "random")}

@@ -18,7 +18,7 @@ from hypothesis.extra import numpy as hnp
 import grare_sim  # noqa: F401
 from grare_sim import detectors
 from grare_sim.errors import ActionError, GrareSimError
-from grare_sim.gripper import MAX_WIDTH
+from grare_sim.robots.robotiq_2f85 import MAX_WIDTH
 from grare_sim.types import GraspCandidates
 
 N = 16

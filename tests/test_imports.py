@@ -10,16 +10,6 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parents[1] / "grare_sim"
 
-#: Cycles in modules outside the geometry / rerank / perception / planner / built-in
-#: detector layers, as they stood when this test was written; remove an entry when
-#: its cycle is gone. A cycle not covered here fails the test.
-KNOWN_CYCLES = (
-    {"grare_sim.detectors.base", "grare_sim.detectors.eg", "grare_sim.detectors.gn", "grare_sim.detectors.sbg",
-     "grare_sim.detectors.upstream", "grare_sim.episode", "grare_sim.labels.graspnet", "grare_sim.labels.labeler",
-     "grare_sim.loop.pick_loop"},
-    {"grare_sim.bench", "grare_sim.ray_backend", "grare_sim.report", "grare_sim.viz.figures"},
-)
-
 #: Layers that must stay out of every cycle.
 LAYERS = ("grare_sim.geometry", "grare_sim.rerank", "grare_sim.perception", "grare_sim.planning",
           "grare_sim.detectors.antipodal", "grare_sim.detectors.cgn", "grare_sim.detectors.common")
@@ -138,7 +128,7 @@ def _in_layers(m: str) -> bool:
 
 
 def test_type_checking_imports_do_not_count():
-    tree = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import grare_sim.bench\n"
+    tree = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import grare_sim.protocol.run\n"
                      "else:\n    import grare_sim.cli\ndef f():\n    import grare_sim.errors\n")
     names = {a.name for n in _runtime_nodes(tree) if isinstance(n, ast.Import) for a in n.names}
     assert names == {"grare_sim.cli", "grare_sim.errors"}
@@ -181,9 +171,9 @@ def test_no_cycle_touches_the_layers():
     assert not bad, f"import cycles through geometry / rerank / perception / planning / detectors: {bad}"
 
 
-def test_no_new_import_cycles():
-    new = [sorted(c) for c in _cycles() if not any(c <= known for known in KNOWN_CYCLES)]
-    assert not new, f"import cycles among grare_sim modules: {new}"
+def test_no_import_cycles():
+    cycles = [sorted(c) for c in _cycles()]
+    assert not cycles, f"import cycles among grare_sim modules: {cycles}"
 
 
 def test_old_feature_names_still_import():

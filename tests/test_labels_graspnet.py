@@ -13,7 +13,7 @@ import trimesh
 from grare_sim.errors import ConfigError
 from grare_sim.labels import check_label_mode
 from grare_sim.labels import graspnet as G
-from grare_sim.labels import metrics as M
+from grare_sim.labels import offline_metrics as M
 from grare_sim.labels.labeler import label_grasps
 from grare_sim.types import GraspCandidates, SceneGeometry
 

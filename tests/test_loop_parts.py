@@ -66,7 +66,7 @@ def test_the_summary_counts_delivered_objects_and_objects_pushed_out():
 def test_one_cycle_limit_for_loop_bench_and_env():
     import gymnasium as gym
 
-    from grare_sim.bench import BenchConfig
+    from grare_sim.protocol.run import BenchConfig
     from grare_sim.loop import PickLoop
 
     assert BenchConfig().max_cycles == MAX_CYCLES

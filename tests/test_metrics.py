@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from grare_sim.labels.metrics import (
+from grare_sim.labels.offline_metrics import (
     ap_summary,
     average_ap,
     discounted_success_at_k,

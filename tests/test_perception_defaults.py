@@ -28,7 +28,7 @@ class _Trap:
 @pytest.fixture(scope="module")
 def smoke_frame():
     from grare_sim.detectors import make_detector
-    from grare_sim.frames import FrameSource
+    from grare_sim.labelled_frames import FrameSource
 
     src = FrameSource("smoke", 0, make_detector("antipodal"), depth_noise=True)
     try:
@@ -48,7 +48,7 @@ def _poisons(seg: np.ndarray):
 
 
 def test_default_grare_order_never_reads_the_segmentation_or_the_labels(smoke_frame):
-    from grare_sim.ordering import make_order
+    from grare_sim.orders import make_order
 
     lf = smoke_frame
     frame, cands = lf.frame, lf.candidates
@@ -71,7 +71,7 @@ def test_default_grare_order_never_reads_the_segmentation_or_the_labels(smoke_fr
 def test_grare_order_time_includes_its_segmentation(smoke_frame):
     import time
 
-    from grare_sim.ordering import make_order
+    from grare_sim.orders import make_order
 
     grare = make_order("grare")
     t = time.perf_counter()
@@ -83,8 +83,8 @@ def test_grare_order_time_includes_its_segmentation(smoke_frame):
 
 
 def test_bench_records_the_segmentation_inside_the_order_latency(tmp_path):
-    from grare_sim.bench import BenchConfig, EpisodeTask, run_episode
-    from grare_sim.metrics import summarize
+    from grare_sim.protocol.run import BenchConfig, EpisodeTask, run_episode
+    from grare_sim.closed_loop_metrics import summarize
     from grare_sim.report import format_tables, summarize_run
 
     cfg = BenchConfig(suite="smoke", orders=("grare",), scenes=(1,), max_cycles=1, max_candidates=100)
@@ -103,7 +103,7 @@ def test_bench_records_the_segmentation_inside_the_order_latency(tmp_path):
 
 
 def test_masks_are_part_of_the_run_config(tmp_path):
-    from grare_sim.bench import BenchConfig
+    from grare_sim.protocol.run import BenchConfig
     from grare_sim.errors import ConfigError
     from grare_sim.rundir import RunDir, config_hash
 
@@ -184,7 +184,7 @@ def test_stopping_rule_on_the_observed_tray(away):
     """The loop's rule fed by observed_objects: an observed empty tray twice ends the episode as
     'bin empty'; a tray where the thin scissors are seen does not count as empty."""
     from grare_sim.detectors import make_detector
-    from grare_sim.episode import Observation, PickLoop
+    from grare_sim.loop import Observation, PickLoop
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import SceneRecipe
     from grare_sim.types import GraspCandidates

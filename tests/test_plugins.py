@@ -14,7 +14,7 @@ import torch
 
 from grare_sim.detectors.base import (available_detectors, detect_checked, make_detector, synthetic_tabletop_frame,
                                       validate_candidates)
-from grare_sim.episode import check_scores
+from grare_sim.loop import check_scores
 from grare_sim.errors import DetectorError
 from grare_sim.orders import Order, available_orders, make_order
 from grare_sim.sim.suites import list_suites, load_suite, recipe
@@ -65,7 +65,7 @@ def test_every_detector_is_seeded_bounded_and_valid(name, tmp_path):
 
 @pytest.fixture(scope="module")
 def labelled():
-    from grare_sim.frames import FrameSource
+    from grare_sim.labelled_frames import FrameSource
 
     src = FrameSource("smoke", 0, make_detector("antipodal", seed=0, max_candidates=60))
     try:

@@ -56,7 +56,7 @@ def test_report_refuses_to_pool_runs_of_different_masks(tmp_path):
     import contextlib
     import io
 
-    from grare_sim.bench import BenchConfig
+    from grare_sim.protocol.run import BenchConfig
     from grare_sim.cli import main
     from grare_sim.rundir import RunDir
 

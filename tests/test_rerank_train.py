@@ -15,7 +15,7 @@ import pytest
 import torch
 
 from grare_sim.errors import CheckpointError, ConfigError
-from grare_sim.frames import LabelledFrame
+from grare_sim.labelled_frames import LabelledFrame
 from grare_sim.rerank import dataset as D
 from grare_sim.rerank.checkpoint import (
     FORMAT_VERSION, checkpoint_meta, default_checkpoint, load_checkpoint, save_checkpoint, write_model_card,
@@ -352,7 +352,7 @@ def test_checkpoint_roundtrip_identical_predictions(trained, tmp_path):
     assert checkpoint_meta(again) == {"note": 1.5, "shape": [1, 2]}
     assert predict_quality(model, cfg2, lf.frame, GraspCandidates.empty()).shape == (0,)
     # the ordering policy takes the checkpoint
-    from grare_sim.ordering import GraReOrder
+    from grare_sim.orders.grare import GraReOrder
 
     s = GraReOrder(checkpoint=out, lam=1.0).score(lf.frame, lf.candidates)
     assert s.shape == (16,)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import R_DOWN, pose, primitive_cell
-from grare_sim import gripper as gspec
+from grare_sim.robots import robotiq_2f85 as gspec
 from grare_sim.planning.executor import Executor
 from grare_sim.sim import robot
 from grare_sim.sim.cell import cell_spec

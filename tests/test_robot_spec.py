@@ -108,7 +108,7 @@ def slow_robot():
 
 
 def test_a_registered_robot_drives_the_env_scene_and_loop(slow_robot):
-    from grare_sim.envs.pick_env import GraRePickEnv
+    from grare_sim.gym_env.pick_env import GraRePickEnv
     from grare_sim.sim.scene import _cache_key
 
     env = GraRePickEnv(suite="smoke", scene_index=1, scene_seed=3, robot="ur3_slow", max_candidates=20)
@@ -127,7 +127,7 @@ def test_a_registered_robot_drives_the_env_scene_and_loop(slow_robot):
 
 
 def test_a_bench_config_names_its_robot_only_when_not_the_default():
-    from grare_sim.bench import BenchConfig
+    from grare_sim.protocol.run import BenchConfig
 
     assert "robot" not in BenchConfig().to_dict()  # older runs keep their config hash
     assert BenchConfig(robot="ur3_2f85").to_dict() == BenchConfig().to_dict()

@@ -93,7 +93,7 @@ def test_unknown_object_id_lists_choices():
 
 def test_every_seed_gives_a_scene_recipe():
     """Packed draws that do not fit are re-drawn from the same stream (seeds that failed before)."""
-    from grare_sim.bench import scene_seed
+    from grare_sim.protocol.run import scene_seed
 
     for base in (28, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10):
         for index in (1, 2):

@@ -22,7 +22,7 @@ MIN_OBJECT_IOU = 0.75
 @pytest.fixture(scope="module")
 def smoke():
     from grare_sim.detectors import make_detector
-    from grare_sim.frames import FrameSource
+    from grare_sim.labelled_frames import FrameSource
 
     src = FrameSource("smoke", 0, make_detector("antipodal"), depth_noise=True)
     try:
@@ -178,7 +178,7 @@ def test_masks_option_defaults_to_own():
 
 
 def test_grare_order_takes_the_provider_by_name():
-    from grare_sim.ordering import make_order
+    from grare_sim.orders import make_order
 
     own = make_order("grare")
     assert isinstance(own.mask_provider, GeometricMaskProvider) and own.masks == "own"  # the default

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import rerun as rr
 import trimesh
-from grare_sim.bench import BenchConfig, run_bench
+from grare_sim.protocol.run import BenchConfig, run_bench
 from grare_sim.cli import main
-from grare_sim.episode import AttemptRecord, Observation
+from grare_sim.loop import AttemptRecord, Observation
 from grare_sim.types import GraspCandidates, RGBDFrame
 from grare_sim.viz import viewer as viewer_mod
 from grare_sim.viz.geometry import body_visual_mesh
@@ -178,7 +178,7 @@ def test_gripper_outline_geometry():
     np.testing.assert_allclose(strip[3], tcp + [0.025, 0, 0], atol=1e-6)
     np.testing.assert_allclose(strip[6], tcp - [0.025, 0, 0], atol=1e-6)
     # palm line FINGER_LENGTH behind the tips along -approach (camera -z here)
-    assert strip[1][2] == pytest.approx(tcp[2] - grare_sim.gripper.FINGER_LENGTH)
+    assert strip[1][2] == pytest.approx(tcp[2] - grare_sim.robots.robotiq_2f85.FINGER_LENGTH)
 
 
 def test_null_recorder_accepts_same_calls():

@@ -56,7 +56,7 @@ import math
 
 import numpy as np
 
-from .. import gripper as G
+from ..robots import robotiq_2f85 as G
 from ..errors import ConfigError
 from ..geometry.pointcloud import pca_normals, unit, voxel_centroids, workspace_mask
 from ..geometry.support import split_support

@@ -25,7 +25,7 @@ from typing import Callable, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import ConfigError, DetectorError, unknown
-from ..gripper import MAX_WIDTH
+from ..robots.robotiq_2f85 import MAX_WIDTH
 from ..registry import Registry, one_line
 from ..types import GraspCandidates, RGBDFrame
 

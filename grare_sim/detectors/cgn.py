@@ -33,7 +33,7 @@ import importlib.util
 
 import numpy as np
 
-from .. import gripper as G
+from ..robots import robotiq_2f85 as G
 from ..errors import ConfigError, DetectorError
 from ..geometry.pointcloud import voxel_centroids, workspace_mask
 from ..types import GraspCandidates, RGBDFrame

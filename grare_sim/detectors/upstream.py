@@ -20,7 +20,7 @@ network lives here, shared:
   goes), so rotation, translation and depth carry over unchanged; widths are
   clipped to the 2F-85's 85 mm stroke (GraspNet allows 0.1 m). Then
   graspnetAPI's ``GraspGroup.nms()`` as the demo applies it (3 cm, 30 deg,
-  :func:`grare_sim.labels.metrics.grasp_nms`, the exact grasp_nms semantics),
+  :func:`grare_sim.labels.offline_metrics.grasp_nms`, the exact grasp_nms semantics),
   ``sort_by_score()``, the first ``max_candidates``; the detector rank is that
   order.
 * **Weights as published** (:func:`resolve_checkpoint`): ``checkpoint=PATH``
@@ -53,9 +53,9 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from .. import gripper as G
+from ..robots import robotiq_2f85 as G
 from ..errors import CheckpointError, ConfigError, DetectorError
-from ..labels.metrics import grasp_nms
+from ..labels.offline_metrics import grasp_nms
 from ..paths import cache_dir
 from ..types import GRASPNET_COLUMNS, GraspCandidates, RGBDFrame
 from ..geometry.pointcloud import voxel_down_sample_open3d as voxel_down_sample, workspace_mask

@@ -1,7 +1,7 @@
 """Analytic ground truth (labeler) and ranking metrics (GraspNet AP, DS@K, oracle)."""
 
 from grare_sim.labels.labeler import MU_LEVELS, label_grasps, sample_mesh_surface
-from grare_sim.labels.metrics import (
+from grare_sim.labels.offline_metrics import (
     ap_summary,
     average_ap,
     discounted_success_at_k,

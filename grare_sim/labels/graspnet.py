@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grare_sim.labels.metrics import MU_LEVELS
+from grare_sim.labels.offline_metrics import MU_LEVELS
 
 # graspnetAPI 1.2.11, eval_utils.collision_detection / graspnet_eval.eval_scene
 GN_HEIGHT = 0.02

@@ -2,7 +2,7 @@
 
 The check follows the official GraspNet evaluator (see
 ``shared/reference/graspnet_eval_protocol.md``) with the Robotiq 2F-85's real
-dimensions from :mod:`grare_sim.gripper`, and with these deliberate changes:
+dimensions from :mod:`grare_sim.robots.robotiq_2f85`, and with these deliberate changes:
 
 * Geometry is the 2F-85's: fingers are boxes from the TCP (``t + depth * x``)
   back ``FINGER_LENGTH`` along -x at ``|y|`` in (w/2, w/2 + FINGER_THICKNESS),
@@ -10,7 +10,7 @@ dimensions from :mod:`grare_sim.gripper`, and with these deliberate changes:
   ``heights`` column is ignored (the evaluator also ignores it). Widths are
   clipped to [0, MAX_WIDTH] (85 mm, the 2F-85 stroke; the evaluator uses 0.1).
 * Collision also covers the approach as the executor runs it
-  (:meth:`grare_sim.episode.PickLoop._execute`): the jaws are pre-shaped to
+  (:func:`grare_sim.loop.grasp_and_lift`): the jaws are pre-shaped to
   ``w' = min(MAX_WIDTH, w + PRESHAPE_MARGIN)`` and the palm box is swept back
   ``PREGRASP_OFFSET`` along -x (the straight pre-grasp -> grasp motion). The
   pre-shaped fingers at ``|y|`` in (w'/2, w'/2 + FINGER_THICKNESS) are
@@ -56,10 +56,10 @@ from collections import OrderedDict
 import numpy as np
 from scipy.spatial import cKDTree
 
-from grare_sim import gripper as g
-from grare_sim.episode import GUARD_SLACK, PRESHAPE_MARGIN
+from grare_sim.robots import robotiq_2f85 as g
+from grare_sim.loop.execution import GUARD_SLACK, PRESHAPE_MARGIN
 from grare_sim.errors import ConfigError, unknown
-from grare_sim.labels.metrics import MU_LEVELS
+from grare_sim.labels.offline_metrics import MU_LEVELS
 from grare_sim.types import GraspCandidates, GraspLabels, SceneGeometry
 
 #: Mean spacing of the surface samples [m].

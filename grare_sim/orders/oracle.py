@@ -18,6 +18,6 @@ class OracleOrder(BaseOrder):
             return np.zeros(0)
         if labels is None:
             raise ConfigError("the oracle order needs the privileged ground-truth labels")
-        from grare_sim.labels.metrics import oracle_scores
+        from grare_sim.labels.offline_metrics import oracle_scores
 
         return oracle_scores(labels, cands.scores)

@@ -2,7 +2,7 @@
 
 Mask providers for GraRe's object context, by name:
 
-- ``own`` (the default of ``eval``, ``bench`` and :func:`grare_sim.ordering.make_order`):
+- ``own`` (the default of ``eval``, ``bench`` and :func:`grare_sim.orders.make_order`):
   :class:`grare_sim.perception.segmenter.GeometricMaskProvider`, a geometric
   promptable segmenter on RGB-D (never reads ``frame.segmentation``).
 - ``truth``: :class:`grare_sim.rerank.masks.SegmentationMaskProvider`, the

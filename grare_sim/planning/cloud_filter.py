@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from grare_sim import gripper as g
+from grare_sim.robots import robotiq_2f85 as g
 from grare_sim.geometry.pointcloud import voxel_grid
 from grare_sim.types import GraspCandidates
 

@@ -1,7 +1,7 @@
 """GraRe training data: ``grare-sim dataset`` renders, labels and stores one compressed shard per frame.
 
 ``grare-sim dataset`` (:func:`generate_dataset`) renders the frames of a suite
-(:func:`grare_sim.frames.frame_slots`), runs the frozen detector, labels the
+(:func:`grare_sim.labelled_frames.frame_slots`), runs the frozen detector, labels the
 candidates analytically and stores per frame one shard::
 
     <out_dir>/<suite>-s<seed>-i<index>-v<view>.npz
@@ -39,7 +39,7 @@ same directory at the same time.
 
 Frames are spread over ``workers`` processes started with the ``spawn``
 context (MuJoCo's EGL rendering does not survive ``fork``); each worker builds
-its own :class:`~grare_sim.frames.FrameSource` and detector and works through
+its own :class:`~grare_sim.labelled_frames.FrameSource` and detector and works through
 whole scenes (all views of a scene go to one worker, so a scene is built once).
 
 :class:`~grare_sim.rerank.shards.ShardDataset` (:mod:`grare_sim.rerank.shards`, the on-disk
@@ -75,7 +75,7 @@ __all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "
 # ---------------------------------------------------------------------------
 def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels: str = LEGACY_LABELS,
                  masks: str = LEGACY_MASKS) -> dict:
-    """One :class:`~grare_sim.frames.LabelledFrame` -> the shard's arrays (see :data:`SHARD_KEYS`).
+    """One :class:`~grare_sim.labelled_frames.LabelledFrame` -> the shard's arrays (see :data:`SHARD_KEYS`).
 
     ``labels``: the label mode stored; the frame's labels of that mode when it carries several
     (``label_modes``), else its ``labels``.
@@ -123,7 +123,7 @@ def _default_producer(suite: str, seed: int, detector_name: str, detector_kwargs
                       labels: str = DEFAULT_LABELS):
     """A frame source (``get(index, view) -> LabelledFrame``, ``close()``) for one worker."""
     from grare_sim.detectors.base import make_detector
-    from grare_sim.frames import FrameSource
+    from grare_sim.labelled_frames import FrameSource
 
     return FrameSource(suite, seed, make_detector(detector_name, **detector_kwargs), label_modes=(labels,))
 
@@ -261,7 +261,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
     Args:
         detector_name: registered detector (``make_detector``).
         suite: suite name (envs/<suite>.toml); frame f is scene ``1 + f % num_scenes``, view
-            ``f // num_scenes`` (:func:`grare_sim.frames.frame_slots`).
+            ``f // num_scenes`` (:func:`grare_sim.labelled_frames.frame_slots`).
         frames: number of frames (>= 1).
         seed: base seed of the scenes and the depth noise (FrameSource seed).
         workers: worker processes (``spawn``); 1 runs in this process.
@@ -309,7 +309,7 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
         _producer = functools.partial(_default_producer, labels=labels)  # picklable for spawn
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    from grare_sim.frames import frame_slots
+    from grare_sim.labelled_frames import frame_slots
 
     slots = frame_slots(suite_obj.num_scenes, int(frames))
     run = {"suite": suite_obj.name, "seed": int(seed), "frames": int(frames), "detector_kwargs": detector_kwargs,

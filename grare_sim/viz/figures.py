@@ -353,9 +353,10 @@ def main(argv=None) -> int:
     src = Path(args.results)
     try:
         if src.is_dir():
-            from grare_sim.bench import load_run
+            from grare_sim.rundir import RunDir
 
-            cfg, episodes = load_run(src)
+            recs = RunDir(src).read()
+            cfg, episodes = recs.config, recs.episodes
             files = bench_figures(cfg, episodes, args.out or src, scene=args.scene)
         elif src.is_file():
             files = eval_figures(json.loads(src.read_text()), args.out or src.parent)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from grare_sim import gripper as gspec
+from grare_sim.robots import robotiq_2f85 as gspec
 
 VISUAL_GROUP = 2  # MuJoCo geom group of every visual geom in our MJCF (collision geoms are group 3)
 APPROACH_TAIL = 0.02  # m of approach axis drawn behind the palm line, to show direction

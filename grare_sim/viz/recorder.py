@@ -161,7 +161,7 @@ class EpisodeRecorder:
 
         Args:
             cycle: value on the ``cycle`` timeline.
-            obs: :class:`grare_sim.episode.Observation`.
+            obs: :class:`grare_sim.loop.Observation`.
             scores_by_order: order name -> (K,) scores over ``obs.candidates``
                 (higher = tried first).
         """
@@ -276,10 +276,10 @@ class EpisodeRecorder:
 
     # --- outcome ----------------------------------------------------------
     def log_attempt(self, cycle: int, record) -> None:
-        """Log an :class:`grare_sim.episode.AttemptRecord` as text and scalars.
+        """Log an :class:`grare_sim.loop.AttemptRecord` as text and scalars.
 
         ``metrics/gsr_running`` is the episode's GSR so far in percent over
-        executed attempts (as :func:`grare_sim.metrics.summarize`);
+        executed attempts (as :func:`grare_sim.closed_loop_metrics.summarize`);
         ``metrics/latency`` is the paper's LAT, detect + order seconds.
         """
         rr, s, e = self._rr, self.stream, self._e

@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import grare_sim
-from grare_sim.bench_worker import (_WORKER_CACHE, _components, _detector_key, _pool_worker_init,  # noqa: F401
+from grare_sim.protocol.worker import (_WORKER_CACHE, _components, _detector_key, _pool_worker_init,  # noqa: F401
                                     _worker_init, run_episode, scene_seed)
 from grare_sim.errors import ConfigError
 from grare_sim.protocol import MAX_CYCLES
@@ -64,15 +64,16 @@ class BenchConfig:
     def validate(self) -> None:
         """Every option checked before any file is written (one line each)."""
         from grare_sim.errors import unknown
-        from grare_sim.ordering import ORDERS
+        from grare_sim.orders import available_orders
         from grare_sim.planning.motion import PLANNERS
         from grare_sim.sim.suites import load_suite
 
+        orders = available_orders()
         if not self.orders:
-            raise ConfigError(f"--orders is empty; valid choices: {', '.join(ORDERS)}")
+            raise ConfigError(f"--orders is empty; valid choices: {', '.join(orders)}")
         for o in self.orders:
-            if o not in ORDERS:
-                raise unknown("order", o, ORDERS)
+            if o not in orders:
+                raise unknown("order", o, orders)
         if len(set(self.orders)) != len(self.orders):
             raise ConfigError(f"--orders lists an order twice: {','.join(self.orders)}")
         if self.planner not in PLANNERS:
@@ -122,9 +123,9 @@ def physics_fingerprint() -> str:
     files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
     # the loop, the robot spec and the planners decide outcomes as much as the executor does
     pkg = Path(__file__).parent
-    files += [pkg / "protocol.py", pkg / "bench_worker.py", pkg / "sim" / "cell.py"]
+    files += [pkg / "__init__.py", pkg / "worker.py", pkg.parent / "sim" / "cell.py"]
     for sub in ("loop", "robots", "planning"):
-        files += sorted((pkg / sub).glob("*.py"))
+        files += sorted((pkg.parent / sub).glob("*.py"))
     for f in files:
         h.update(f.read_bytes())
     return h.hexdigest()[:12]
@@ -156,7 +157,7 @@ def tasks_for(cfg: BenchConfig, num_scenes: int) -> list[EpisodeTask]:
     return [EpisodeTask(o, s, e) for s in scenes for e in range(cfg.episodes_per_scene) for o in cfg.orders]
 
 
-# --- the episode worker: grare_sim.bench_worker --------------------------------
+# --- the episode worker: grare_sim.protocol.worker --------------------------------
 def _preflight(cfg_dict: dict) -> str | None:
     """Build the detector and orders as a worker would; the error text, or None."""
     from grare_sim.errors import GrareSimError
@@ -246,7 +247,7 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     with contextlib.ExitStack() as stack:
         pool = None
         if backend == "ray":
-            from grare_sim.ray_backend import RayPool
+            from grare_sim.protocol.ray_backend import RayPool
 
             pool = stack.enter_context(RayPool(address, num_cpus=workers))
         elif workers > 1:
@@ -323,7 +324,7 @@ def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
 
 
 def _running(episodes: list, last: dict) -> str:
-    from grare_sim.metrics import executed
+    from grare_sim.closed_loop_metrics import executed
 
     parts = [f"scene {last.get('scene')}"]
     by: dict = {}

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from grare_sim.bench import BenchConfig, EpisodeTask
+    from grare_sim.protocol.run import BenchConfig, EpisodeTask
 
 _WORKER_CACHE: dict = {}
 
@@ -58,7 +58,7 @@ def _detector_key(cfg: BenchConfig) -> tuple:
 def _components(cfg: BenchConfig) -> None:
     """The detector and every order, built once per process."""
     from grare_sim.detectors.base import make_detector
-    from grare_sim.ordering import make_order
+    from grare_sim.orders import make_order
 
     key = _detector_key(cfg)
     if key not in _WORKER_CACHE:
@@ -73,7 +73,7 @@ def _components(cfg: BenchConfig) -> None:
 def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
     """Run one episode in physics and return its record (attempts included)."""
     from grare_sim.loop import PickLoop
-    from grare_sim.ordering import make_order
+    from grare_sim.orders import make_order
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe
     from grare_sim.viz.recorder import make_recorder
