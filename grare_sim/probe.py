@@ -306,7 +306,7 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
             "checkpoint_hash": digest([ck]),
             "detector_source": digest([detector_file]) if detector_file else None,
             "labels_source": digest(src("labels")),
-            "physics_source": physics_fingerprint() + "-" + digest([os.path.join(pkg, "episode.py")])
+            "physics_source": physics_fingerprint()  # the cell, robot, loop (grasp code included), planners
             + "-" + hashlib.blake2b(inspect.getsource(GraspProbe).encode(), digest_size=8).hexdigest(),
             "version": grare_sim.__version__}
 
