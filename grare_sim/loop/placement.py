@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from grare_sim.errors import PlanningError
+
 PLACE_HEIGHT = 0.22  # m, highest TCP height above the placement-bin floor when releasing
 MIN_PLACE_HEIGHT = 0.06  # m: lowest release height (the fingers stay clear of the bin floor)
 RELEASE_CLEARANCE = 0.02  # m between the held object's lowest point and the bin floor at release
@@ -25,7 +27,8 @@ def solve_place(ik, place_bin: tuple, q_observe: np.ndarray, q_home: np.ndarray)
     T[:3, 3] = [(x0 + x1) / 2, (y0 + y1) / 2, floor + PLACE_HEIGHT]
     res = ik.solve(T, q_observe, symmetric=True, extra_seeds=(q_home,))
     if not res.success:
-        raise RuntimeError("placement pose unreachable: check the cell layout")
+        raise PlanningError("the placement pose above the placement bin is unreachable by IK: "
+                            "check the robot spec's placement bin and the cell layout")
     return res.q
 
 

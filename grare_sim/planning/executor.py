@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from grare_sim.errors import AssetError
 from grare_sim.robots import UR3_2F85, RobotSpec, get_robot
 
 SETTLE_TOL = 1e-3  # rad: a joint target counts as reached (at rest) within 1 mrad
@@ -312,5 +313,6 @@ def _view(arr: np.ndarray, idx: np.ndarray) -> np.ndarray:
     robot first, so its joints, dofs and actuators are)."""
     idx = np.asarray(idx)
     if not (len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx)))):
-        raise ValueError(f"robot state indices are not contiguous: {idx.tolist()}")
+        raise AssetError("the robot's joints, dofs or actuators are not contiguous in the model "
+                         f"(attach the robot first): {idx.tolist()}")
     return arr[idx[0]:idx[0] + len(idx)]

@@ -8,6 +8,7 @@ import numpy as np
 
 from grare_sim.sim import forksafe
 from grare_sim.types import RGBDFrame
+from grare_sim.errors import InputError
 
 WIDTH, HEIGHT = 640, 480
 # MuJoCo camera axes (x right, y up, looking along -z) -> OpenCV (x right, y down, z forward).
@@ -126,7 +127,7 @@ class WristCamera:
         depth[depth >= self.model.vis.map.zfar * self.model.stat.extent * 0.99] = 0.0
         if self.noise is not None:
             if rng is None:
-                raise ValueError("depth noise needs a seeded rng")
+                raise InputError("depth noise needs a seeded rng: pass rng=np.random.default_rng(seed)")
             depth = self.noise.apply(depth, rng)
         seg = None
         if segmentation:
