@@ -1,4 +1,15 @@
-"""grare-sim: the GraRe grasp re-ranking experiment as a MuJoCo benchmark."""
+"""grare-sim: the GraRe grasp re-ranking experiment as a MuJoCo benchmark.
+
+The public API is :data:`__all__`; everything else is internal and may move. Names load on first
+use, so ``import grare_sim`` stays light (no MuJoCo or torch until something needs them)::
+
+    import gymnasium as gym
+    import grare_sim
+
+    env = gym.make(grare_sim.ENV_ID, suite="smoke")
+    det = grare_sim.make_detector("antipodal")
+    order = grare_sim.make_order("grare")
+"""
 
 from __future__ import annotations
 
@@ -41,3 +52,49 @@ def _register_envs() -> None:
 
 
 _register_envs()
+
+
+#: Gymnasium id of the bin-picking env (registered on import).
+ENV_ID = "GraRePick-v0"
+
+# public name -> module it lives in (loaded on first attribute access)
+_PUBLIC = {
+    # the episode loop and the closed-loop protocol
+    "PickLoop": "grare_sim.loop", "Episode": "grare_sim.loop", "Observation": "grare_sim.loop",
+    "AttemptRecord": "grare_sim.loop", "MAX_CYCLES": "grare_sim.protocol",
+    "BenchConfig": "grare_sim.protocol.run", "run_bench": "grare_sim.protocol.run",
+    # detectors and ordering policies (registries with entry points)
+    "make_detector": "grare_sim.detectors", "available_detectors": "grare_sim.detectors",
+    "register_detector": ("grare_sim.detectors", "register"), "Detector": "grare_sim.detectors",
+    "make_order": "grare_sim.orders", "available_orders": "grare_sim.orders",
+    "register_order": ("grare_sim.orders", "register"), "Order": "grare_sim.orders",
+    "BaseOrder": "grare_sim.orders", "BASELINE": "grare_sim.orders",
+    # robots, suites, scenes
+    "RobotSpec": "grare_sim.robots", "register_robot": "grare_sim.robots", "get_robot": "grare_sim.robots",
+    "UR3_2F85": "grare_sim.robots", "list_suites": "grare_sim.sim.suites", "load_suite": "grare_sim.sim.suites",
+    "recipe": "grare_sim.sim.suites", "build_scene": "grare_sim.sim.scene",
+    # candidate types and the offline evaluator
+    "GraspCandidates": "grare_sim.types", "GraspLabels": "grare_sim.types", "RGBDFrame": "grare_sim.types",
+    "FrameSource": "grare_sim.labelled_frames", "evaluate_suite": "grare_sim.evaluate",
+    "predict_quality": "grare_sim.rerank.predict",
+    # errors
+    "GrareSimError": "grare_sim.errors", "ConfigError": "grare_sim.errors",
+}
+
+__all__ = ["__version__", "ENV_ID", *_PUBLIC]
+
+
+def __getattr__(name: str):
+    where = _PUBLIC.get(name)
+    if where is None:
+        raise AttributeError(f"module 'grare_sim' has no attribute {name!r}")
+    import importlib
+
+    module, attr = where if isinstance(where, tuple) else (where, name)
+    value = getattr(importlib.import_module(module), attr)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
