@@ -58,7 +58,7 @@ def test_the_two_cell_rules_differ_exactly_on_cell_boundaries():
 def test_the_open3d_grid_starts_half_a_voxel_below_the_minimum():
     # open3d's grid (the GraspNet tools' models): cells from min - v/2, so 0.0 and 0.04 share a cell
     # at v = 0.1 while 0.0 and 0.06 do not; the labeller's models use it at GN_VOXEL
-    from grare_sim.labels.graspnet import GN_VOXEL, voxel_down_sample
+    from grare_sim.labels.graspnet_model import GN_VOXEL, voxel_down_sample
 
     pts = np.array([[0.0, 0, 0], [0.04, 0, 0], [0.06, 0, 0]])
     out = P.voxel_down_sample_open3d(pts, 0.1)

@@ -13,6 +13,8 @@ import trimesh
 from grare_sim.errors import ConfigError
 from grare_sim.labels import check_label_mode
 from grare_sim.labels import graspnet as G
+from grare_sim.labels import graspnet_contacts as C
+from grare_sim.labels import graspnet_model as GM
 from grare_sim.labels import offline_metrics as M
 from grare_sim.labels.labeler import label_grasps
 from grare_sim.types import GraspCandidates, SceneGeometry
@@ -30,7 +32,7 @@ def top_down(t, depth, width, yaw=0.0):
 
 def both_modes(mesh, cands):
     """(graspnet labels, pad labels) of grasps on one object at the origin, camera = world."""
-    gs = G.GraspnetScene(np.array([0]), [G.graspnet_model(mesh, disk_cache=False)], np.eye(4)[None],
+    gs = G.GraspnetScene(np.array([0]), [GM.graspnet_model(mesh, disk_cache=False)], np.eye(4)[None],
                          np.zeros((0, 3)))
     return G.label_graspnet(cands, gs), label_grasps(cands, np.eye(4), SceneGeometry({0: mesh}, []))
 
@@ -99,7 +101,7 @@ def test_nms_at_exactly_30_degrees_follows_the_official_cplusplus():
 def test_grasps_grouped_by_the_nearest_model_point():
     # two balls 60 mm apart; every grasp closes on ball A but sits nearer ball B's model points
     a = trimesh.creation.icosphere(subdivisions=3, radius=0.02)
-    models = [G.graspnet_model(a, disk_cache=False)] * 2
+    models = [GM.graspnet_model(a, disk_cache=False)] * 2
     poses = np.stack([np.eye(4), np.eye(4)])
     poses[1, :3, 3] = [0.06, 0, 0]
     gs = G.GraspnetScene(np.array([3, 7]), models, poses, np.zeros((0, 3)))
@@ -139,7 +141,7 @@ def synthetic_scene():
         T = trimesh.transformations.rotation_matrix(rng.uniform(0, 2 * np.pi), [0, 0, 1])
         T[:3, 3] = [x, y, h]
         poses.append(T_cw @ T)
-        models.append(G.graspnet_model(make(), disk_cache=False))
+        models.append(GM.graspnet_model(make(), disk_cache=False))
     table_pose = np.eye(4)
     table_pose[2, 3] = -0.01
     table = G.box_points(T_cw @ table_pose, [0.2, 0.2, 0.01])
@@ -181,8 +183,8 @@ def test_labels_and_ap_match_the_official_evaluator():
 
 def test_force_closure_matches_dexnet_on_a_cylinder():
     fx = json.loads(FIXTURE.read_text())["cylinder"]
-    model = G.graspnet_model(trimesh.creation.cylinder(radius=0.025, height=0.08, sections=48), disk_cache=False)
-    mu = G.force_closure_mu(model, np.array(fx["centres"]), np.array(fx["axes"]), np.array(fx["widths"]))
+    model = GM.graspnet_model(trimesh.creation.cylinder(radius=0.025, height=0.08, sections=48), disk_cache=False)
+    mu = C.force_closure_mu(model, np.array(fx["centres"]), np.array(fx["axes"]), np.array(fx["widths"]))
     assert np.where(np.isfinite(mu), mu, -1).tolist() == pytest.approx(fx["official"], abs=1e-12)
     assert 0 < np.isfinite(mu).mean() < 1
 
@@ -190,7 +192,7 @@ def test_force_closure_matches_dexnet_on_a_cylinder():
 def test_voxel_down_sample_is_open3ds():
     fx = json.loads(FIXTURE.read_text())["voxel"]
     pts = np.random.default_rng(fx["seed"]).uniform(-0.05, 0.05, (fx["n"], 3))
-    ours = G.voxel_down_sample(pts, 0.008)
+    ours = GM.voxel_down_sample(pts, 0.008)
     theirs = np.array(fx["open3d"])
     assert ours.shape == theirs.shape
     key = lambda a: a[np.lexsort(a.T[::-1])]  # noqa: E731

@@ -1,0 +1,258 @@
+"""The evaluator's object model for the ``graspnet`` label mode: voxelised surface points and the SDF.
+
+How the model is built and read is described in :mod:`grare_sim.labels.graspnet`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections import OrderedDict
+from dataclasses import dataclass
+
+import numpy as np
+
+# graspnetAPI 1.2.11: the models' voxel (graspnet_eval.eval_scene)
+GN_VOXEL = 0.008
+# GraspNet's SDFGen call: 100^3 grid, 5 cells of padding (graspnetAPI's dex-model generation)
+SDF_DIM = 100
+SDF_PADDING = 5
+#: Outside the surface, values beyond this many cells are clamped (never read by a test).
+SDF_CLAMP_CELLS = 6.0
+#: Spacing of the dense surface samples that stand in for GraspNet's model vertices [m].
+MODEL_SPACING = 0.0015
+_VERSION = b"gn-model-1"
+
+_MODEL_CACHE: "OrderedDict[bytes, GraspnetModel]" = OrderedDict()
+_MODEL_CACHE_MAX = 48
+
+
+@dataclass
+class GraspnetModel:
+    """What the evaluator knows of one object, in the object frame.
+
+    Attributes:
+        dense: (N, 3) dense surface samples (the ``nontextured.ply`` points) [m].
+        points: (M, 3) ``dense`` voxelised at 8 mm [m].
+        sdf: (D, D, D) float64 signed distances [m] (float32 values).
+        origin: (3,) position of node (0, 0, 0) [m].
+        res: grid spacing [m].
+    """
+
+    dense: np.ndarray
+    points: np.ndarray
+    sdf: np.ndarray
+    origin: np.ndarray
+    res: float
+
+
+def voxel_down_sample(points: np.ndarray, voxel: float = GN_VOXEL) -> np.ndarray:
+    """open3d's ``voxel_down_sample`` at the GraspNet models' voxel (:func:`grare_sim.geometry.pointcloud.voxel_down_sample_open3d`)."""
+    from grare_sim.geometry.pointcloud import voxel_down_sample_open3d
+
+    return voxel_down_sample_open3d(points, voxel)
+
+
+def _parts(mesh):
+    """Convex parts of a concatenated collision mesh: (vertices, triangles (F, 3, 3), normals, offsets)."""
+    import trimesh
+
+    comps = trimesh.graph.connected_components(mesh.face_adjacency, nodes=np.arange(len(mesh.faces)), min_len=1)
+    out = []
+    for faces in sorted(comps, key=lambda f: int(np.min(f))):
+        sub = mesh.submesh([np.sort(faces)], append=True)
+        tri = np.asarray(sub.triangles, dtype=np.float64)
+        nrm = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        ln = np.linalg.norm(nrm, axis=1)
+        keep = ln > 1e-15
+        tri, nrm = tri[keep], nrm[keep] / ln[keep, None]
+        off = np.einsum("fj,fj->f", nrm, tri[:, 0])
+        centre = np.asarray(sub.vertices).mean(axis=0)
+        flip = nrm @ centre - off > 0  # keep normals outward whatever the winding
+        nrm[flip], off[flip] = -nrm[flip], -off[flip]
+        out.append((np.asarray(sub.vertices, dtype=np.float64), tri, nrm, off))
+    return out
+
+
+def _point_triangle_d2(p, a, b, c):
+    """Squared distance from points p to triangles (a, b, c), all (n, 3) (Ericson's regions)."""
+    ab, ac, ap = b - a, c - a, p - a
+    bp, cp = p - b, p - c
+
+    def dot(u, v):
+        return np.einsum("nj,nj->n", u, v)
+
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_ab = (d1 / (d1 - d3))[:, None]
+        s_ac = (d2 / (d2 - d6))[:, None]
+        s_bc = ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[:, None]
+        den = 1.0 / (va + vb + vc)
+        face = a + ab * (vb * den)[:, None] + ac * (vc * den)[:, None]
+    conds = [
+        (d1 <= 0) & (d2 <= 0),
+        (d3 >= 0) & (d4 <= d3),
+        (vc <= 0) & (d1 >= 0) & (d3 <= 0),
+        (d6 >= 0) & (d5 <= d6),
+        (vb <= 0) & (d2 >= 0) & (d6 <= 0),
+        (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0),
+    ]
+    choices = [a, b, a + s_ab * ab, c, a + s_ac * ac, b + s_bc * (c - b)]
+    q = np.select([m[:, None] for m in conds], choices, default=face)
+    d = p - q
+    return dot(d, d)
+
+
+def _part_sdf(pts, tri, nrm, off, clamp):
+    """Signed distance of points to one convex part; outside values above ``clamp`` clamped."""
+    plane = np.einsum("nj,fj->nf", pts, nrm) - off  # (n, F); einsum: no BLAS threads
+    m = plane.max(axis=1)
+    val = np.where(m <= 0, m, clamp)
+    near = np.flatnonzero((m > 0) & (m < clamp))
+    if len(near) == 0:
+        return val
+    # m is a lower bound, attained where the point projects into its highest face
+    f = plane[near].argmax(axis=1)
+    a, b, c = tri[f, 0], tri[f, 1], tri[f, 2]
+    q = pts[near] - m[near, None] * nrm[f]
+    inside = np.ones(len(near), dtype=bool)
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("nj,nj->n", np.cross(v - u, q - u), nrm[f]) >= 0
+    val[near[inside]] = m[near[inside]]
+    rest, f = near[~inside], f[~inside]
+    if len(rest) == 0:
+        return val
+    # else the nearest point lies on a face above which the point is, no farther than the highest face
+    upper = _point_triangle_d2(pts[rest], tri[f, 0], tri[f, 1], tri[f, 2])
+    centre = tri.mean(axis=1)
+    radius = np.sqrt(((tri - centre[:, None]) ** 2).sum(axis=2).max(axis=1))
+    p = pts[rest]
+    dc = np.sqrt(np.maximum((p**2).sum(1)[:, None] - 2 * np.einsum("nj,fj->nf", p, centre) + (centre**2).sum(1), 0))
+    r, g = np.nonzero((plane[rest] > 0) & (dc - radius < np.sqrt(upper)[:, None] + 1e-9))
+    d2 = _point_triangle_d2(p[r], tri[g, 0], tri[g, 1], tri[g, 2])
+    best = upper.copy()
+    np.minimum.at(best, r, d2)
+    val[rest] = np.minimum(np.sqrt(best), clamp)
+    return val
+
+
+def _build_sdf(parts):
+    verts = np.concatenate([p[0] for p in parts])
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    res = float((hi - lo).max()) / (SDF_DIM - 2 * SDF_PADDING)
+    origin = 0.5 * (lo + hi) - 0.5 * (SDF_DIM - 1) * res
+    clamp = SDF_CLAMP_CELLS * res
+    data = np.full((SDF_DIM,) * 3, clamp)
+    for pv, tri, nrm, off in parts:
+        a = np.clip(np.floor((pv.min(axis=0) - clamp - origin) / res).astype(int), 0, SDF_DIM - 1)
+        b = np.clip(np.ceil((pv.max(axis=0) + clamp - origin) / res).astype(int), 0, SDF_DIM - 1) + 1
+        ii, jj, kk = np.meshgrid(*[np.arange(a[d], b[d]) for d in range(3)], indexing="ij")
+        ijk = np.stack([ii.ravel(), jj.ravel(), kk.ravel()], axis=1)
+        pts = origin + ijk * res
+        val = np.empty(len(pts))
+        step = max(1, 4_000_000 // max(len(tri), 1))
+        for s in range(0, len(pts), step):
+            val[s : s + step] = _part_sdf(pts[s : s + step], tri, nrm, off, clamp)
+        sub = data[a[0] : b[0], a[1] : b[1], a[2] : b[2]]
+        np.minimum(sub, val.reshape(sub.shape), out=sub)
+    return data.astype(np.float32).astype(np.float64), origin, res
+
+
+def _dense_points(parts, spacing=MODEL_SPACING):
+    """Surface samples of the union of the parts (samples inside another part dropped)."""
+    import trimesh
+
+    from grare_sim.labels.labeler import sample_mesh_surface
+
+    out = []
+    for i, (pv, tri, _, _) in enumerate(parts):
+        m = trimesh.Trimesh(vertices=tri.reshape(-1, 3), faces=np.arange(len(tri) * 3).reshape(-1, 3), process=False)
+        p, _, on_face = sample_mesh_surface(m, spacing)
+        p = np.concatenate([p[on_face], pv])
+        keep = np.ones(len(p), dtype=bool)
+        for j, (_, _, nrm, off) in enumerate(parts):
+            if j != i:
+                keep &= (p @ nrm.T - off).max(axis=1) > -1e-6
+        out.append(p[keep])
+    return np.concatenate(out)
+
+
+def _mesh_key(mesh) -> bytes:
+    v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
+    f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    return hashlib.blake2b(_VERSION + v.tobytes() + f.tobytes(), digest_size=16).digest()
+
+
+def graspnet_model(mesh, *, disk_cache: bool = True) -> GraspnetModel:
+    """The evaluator's model of one object (object-frame mesh of convex parts), cached."""
+    key = _mesh_key(mesh)
+    hit = _MODEL_CACHE.get(key)
+    if hit is not None:
+        _MODEL_CACHE.move_to_end(key)
+        return hit
+    path = None
+    model = None
+    if disk_cache:
+        from grare_sim.paths import cache_dir
+
+        folder = cache_dir() / "graspnet-models"
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"{key.hex()}.npz"
+        if path.is_file():
+            try:
+                z = np.load(path)
+                model = GraspnetModel(z["dense"], z["points"], z["sdf"].astype(np.float64), z["origin"],
+                                      float(z["res"]))
+            except Exception:  # a torn file: rebuild it
+                model = None
+    if model is None:
+        parts = _parts(mesh)
+        sdf, origin, res = _build_sdf(parts)
+        dense = _dense_points(parts)
+        model = GraspnetModel(dense, voxel_down_sample(dense), sdf, origin, res)
+        if path is not None:
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez_compressed(tmp, dense=model.dense, points=model.points, sdf=model.sdf.astype(np.float32),
+                                origin=model.origin, res=model.res)
+            tmp.replace(path)
+    _MODEL_CACHE[key] = model
+    if len(_MODEL_CACHE) > _MODEL_CACHE_MAX:
+        _MODEL_CACHE.popitem(last=False)
+    return model
+
+
+# dex-net's Sdf3D trilinear corner order (min/max_coords_x/y/z): bits (x, y, z) of each of the 8 corners
+_CORNERS = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1], [1, 1, 1]])
+_FAR_SDF = 1.0  # stands in for dex-net's out-of-grid value (always far from the surface)
+
+
+def _to_grid(model: GraspnetModel, x: np.ndarray) -> np.ndarray:
+    """dex-net's transform_pt_obj_to_grid: float32 cast, then x / res - origin / res."""
+    s = 1.0 / model.res
+    return s * x.astype(np.float32).astype(np.float64) + (-s * model.origin)
+
+
+def _to_obj(model: GraspnetModel, g: np.ndarray) -> np.ndarray:
+    """dex-net's transform_pt_grid_to_obj: float32 cast, then res * g + origin."""
+    return model.res * g.astype(np.float32).astype(np.float64) + model.origin
+
+
+def sdf_at(model: GraspnetModel, coords: np.ndarray) -> np.ndarray:
+    """Sdf3D._signed_distance at grid coordinates (..., 3), vectorised, same sum order."""
+    c = np.asarray(coords, dtype=np.float64)
+    dims = np.array(model.sdf.shape)
+    oob = np.any(c < 0, axis=-1) | np.any(c >= dims, axis=-1)
+    cb = np.clip(c, 0, dims - 1)
+    lo = np.floor(cb).astype(np.int64)
+    sd = np.zeros(c.shape[:-1])
+    flat = model.sdf.reshape(-1)
+    for corner in _CORNERS:
+        p = lo + corner
+        inb = np.all(p < dims, axis=-1)
+        pc = np.minimum(p, dims - 1)
+        v = np.where(inb, flat[(pc[..., 0] * dims[1] + pc[..., 1]) * dims[2] + pc[..., 2]], 0.0)
+        f = -np.abs(p - cb) + 1
+        sd = sd + (f[..., 0] * f[..., 1]) * f[..., 2] * v
+    return np.where(oob, _FAR_SDF, sd)
