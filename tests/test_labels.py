@@ -12,8 +12,9 @@ import pytest
 import trimesh
 
 from grare_sim.errors import ConfigError
-from grare_sim.labels import labeler
-from grare_sim.labels.labeler import label_grasps, obb_overlap
+from grare_sim.labels import surface
+from grare_sim.labels.labeler import label_grasps
+from grare_sim.labels.pad_geometry import obb_overlap
 from grare_sim.types import GraspCandidates, SceneGeometry
 
 
@@ -221,7 +222,7 @@ def test_labels_do_not_depend_on_the_camera_and_are_deterministic():
     grasps = [_top_down([0, 0, 0.08], spin_deg=a, width=0.085) for a in (0, 10, 20, 40)]
     lab_a = _label(scene, grasps)
     lab_b = _label(scene, grasps, T_world_cam=np.eye(4))
-    labeler._SAMPLE_CACHE.clear()
+    surface._SAMPLE_CACHE.clear()
     lab_c = _label(scene, grasps)
     for other in (lab_b, lab_c):
         assert np.array_equal(lab_a.mu, other.mu)
@@ -252,7 +253,7 @@ def test_labels_are_invariant_to_moving_the_whole_scene():
 def test_surface_samples_follow_the_area():
     # Box area 2 (0.05*0.03 + 0.05*0.08 + 0.03*0.08) = 0.0158 m^2; at 2.5 mm
     # spacing ceil(0.0158 / 0.0025^2) = 2528 samples, plus its 8 vertices.
-    pts, nrm, on_face = labeler.sample_mesh_surface(_box(BOX))
+    pts, nrm, on_face = surface.sample_mesh_surface(_box(BOX))
     assert len(pts) == 2528 + 8 and on_face.sum() == 2528
     np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0)
     lo, hi = pts.min(axis=0), pts.max(axis=0)

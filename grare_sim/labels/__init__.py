@@ -1,7 +1,8 @@
 """Analytic ground truth (labeler) and ranking metrics (GraspNet AP, DS@K, oracle)."""
 
-from grare_sim.labels.labeler import MU_LEVELS, label_grasps, sample_mesh_surface
+from grare_sim.labels.labeler import label_grasps
 from grare_sim.labels.offline_metrics import (
+    MU_LEVELS,
     ap_summary,
     average_ap,
     discounted_success_at_k,
@@ -14,6 +15,7 @@ from grare_sim.labels.offline_metrics import (
     top1_transitions,
     topk_frame_success,
 )
+from grare_sim.labels.surface import sample_mesh_surface
 
 #: Label modes: ``graspnet`` (the official evaluator's model, :mod:`grare_sim.labels.graspnet`) and
 #: ``pad`` (the 2F-85's pads, palm and camera, :mod:`grare_sim.labels.labeler`).

@@ -164,7 +164,7 @@ def _dense_points(parts, spacing=MODEL_SPACING):
     """Surface samples of the union of the parts (samples inside another part dropped)."""
     import trimesh
 
-    from grare_sim.labels.labeler import sample_mesh_surface
+    from grare_sim.labels.surface import sample_mesh_surface
 
     out = []
     for i, (pv, tri, _, _) in enumerate(parts):
