@@ -142,7 +142,7 @@ def test_result_file_drops_a_torn_last_line_and_a_resume_with_other_settings_is_
     assert read_results(str(path)) == [{"kind": "config", "top_k": 7}]
     with pytest.raises(ConfigError, match="other settings .*top_k"):
         run_probe(["smoke"], 1, out=str(path), top_k=10)
-    from grare_sim.probe import _drop_torn_tail
+    from grare_sim.probe.run import _drop_torn_tail
 
     _drop_torn_tail(str(path))  # before a resume appends: records start on a line of their own
     assert path.read_text() == json.dumps({"kind": "config", "top_k": 7}) + "\n"
