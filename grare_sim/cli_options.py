@@ -1,0 +1,28 @@
+"""Options shared by several ``grare-sim`` subcommands (detector, suite, seed, detector options, masks)."""
+
+from __future__ import annotations
+
+from grare_sim.perception import DEFAULT_MASKS, MASK_PROVIDERS
+
+
+def add_common(p, detector=True, suite="paper10", seed=True):
+    if detector:
+        p.add_argument("--detector", default="antipodal", help="frozen grasp detector: antipodal (built in, default), gn, sbg, eg (the paper's, with "
+                       "their published weights), cgn (optional) or one registered through the grare_sim.detectors "
+                       "entry points")
+    if suite is not None:
+        p.add_argument("--suite", default=suite, help=f"scene suite from envs/*.toml (default: {suite})")
+    if seed:
+        p.add_argument("--seed", type=int, default=0, help="base seed of scenes and noise (default: 0)")
+
+
+def add_detector_kwargs(p) -> None:
+    p.add_argument("--detector-kwargs", default=None, metavar="K=V[,K=V]",
+                   help="the detector's own options, e.g. checkpoint=PATH for gn, sbg, eg (its published weights), "
+                   "threads=1, camera=kinect")
+
+
+def add_masks(p) -> None:
+    p.add_argument("--masks", choices=MASK_PROVIDERS, default=DEFAULT_MASKS,
+                   help=f"GraRe's object masks (default: {DEFAULT_MASKS}): own (the RGB-D segmenter, sees only the "
+                   f"observation) or truth (the simulator's segmentation: privileged, an upper bound)")
