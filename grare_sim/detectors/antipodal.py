@@ -42,7 +42,7 @@ Pipeline, per frame:
    the two jaws, number of points between the fingers, approach alignment
    with "down", centredness of the enclosed points and depth. It is meant to
    be informative but imperfect: it cannot see occluded sides, friction or
-   mass.
+   mass (:mod:`grare_sim.detectors.antipodal_confidence`).
 7. Near-duplicates (same 1 cm TCP cell and 15-degree axes) are merged, and the
    ``max_candidates`` best are returned sorted by confidence.
 
@@ -61,8 +61,9 @@ from ..errors import ConfigError
 from ..geometry.pointcloud import pca_normals, unit, voxel_centroids, workspace_mask
 from ..geometry.support import split_support
 from ..types import GraspCandidates, RGBDFrame
-# depth_hash and workspace_mask stay importable from here for detectors/upstream.py
-from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, depth_hash, frame_rng  # noqa: F401
+from .antipodal_confidence import grasp_confidence
+from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, frame_rng
+
 #: Shallowest depth [m] where the support, not the cloud, stops the fingers (a thin object lying
 #: on the floor: the fingertips close 1 mm above the floor, on its sides).
 THIN_DEPTH_MIN = 0.004
@@ -95,37 +96,6 @@ _HALF_OPEN = _bins(G.MAX_WIDTH / 2)  # 17
 _FINGER_T = _bins(G.FINGER_THICKNESS)  # 4
 _PALM_HALF = _bins(G.PALM_HALF_Y)  # 20
 _OFFSETS = np.arange(-14, 15, 2)  # lateral hand offsets tried, in bins (+-35 mm, 5 mm steps)
-
-
-#: Confidence weights over the observed-geometry features (sum 1).
-_WEIGHTS = {"jaws": 0.40, "occupancy": 0.15, "align": 0.10, "centred": 0.05, "depth": 0.10, "clear": 0.20}
-
-
-def occluded_fraction(frame: RGBDFrame, a: np.ndarray, y: np.ndarray, z: np.ndarray,
-                      tcp: np.ndarray, width: np.ndarray, behind: float = 0.005) -> np.ndarray:
-    """Share of sample points on the two fingers that lie in unseen space.
-
-    A point is unseen when it projects outside the image or lies more than
-    ``behind`` metres beyond the observed surface at its pixel: the observed
-    cloud cannot rule out a collision there (the occluded side of an object).
-    Inputs are camera-frame (K, 3) axes / TCPs and (K,) widths.
-    """
-    xs = np.array([0.0, -0.015, -0.03])
-    zs = np.array([-0.8, 0.0, 0.8]) * G.FINGER_HEIGHT / 2
-    off_y = (width / 2 + G.FINGER_THICKNESS / 2)[:, None] * np.array([1.0, -1.0])[None, :]
-    p = (tcp[:, None, None, None, :]
-         + xs[None, :, None, None, None] * a[:, None, None, None, :]
-         + off_y[:, None, :, None, None] * y[:, None, None, None, :]
-         + zs[None, None, None, :, None] * z[:, None, None, None, :]).reshape(len(tcp), -1, 3)
-    K = frame.intrinsics
-    h, w = frame.depth.shape
-    zc = np.maximum(p[..., 2], 1e-6)
-    col = np.round(K[0, 0] * p[..., 0] / zc + K[0, 2]).astype(np.int64)
-    row = np.round(K[1, 1] * p[..., 1] / zc + K[1, 2]).astype(np.int64)
-    inside = (col >= 0) & (col < w) & (row >= 0) & (row < h) & (p[..., 2] > 0)
-    d = frame.depth[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)]
-    unseen = ~inside | ((d > 0) & (p[..., 2] > d + behind))
-    return unseen.mean(axis=1)
 
 
 def window_min(a: np.ndarray, widths) -> list[np.ndarray]:
@@ -401,60 +371,9 @@ class AntipodalDetector:
         hv, yc, width, tcp, depth, top_v = hv[keep], yc[keep], width[keep], tcp[keep], depth[keep], top_v[keep]
 
         # Confidence from observed geometry.
-        mi, oi = hv // O, hv % O
-        Xv = X.reshape(H, P)[hv]
-        Yv = Y.reshape(H, P)[hv] - yc[:, None].astype(np.float32)
-        Zv = Z.reshape(H, P)[hv]
-        # Neighbour normals along each kept hypothesis' closing axis.
-        npad = np.vstack([normals, np.zeros((1, 3))]).astype(np.float32)
-        useeds, inv = np.unique(mi, return_inverse=True)
-        nl = npad[nb[useeds]]  # (U, P, 3)
-        ny = np.einsum("hpk,hk->hp", nl[inv], y_f[hv].astype(np.float32))
-        half_in = (width / 2 - self.width_margin)[:, None]
-        close = (np.abs(Zv) < hf) & (Xv <= tcp[:, None]) & (np.abs(Yv) < width[:, None] / 2)
-        n_close = close.sum(1)
-        nh = len(hv)
-        # (a) Normals near each jaw facing that jaw (seen where the sides are visible).
-        right = close & (Yv > half_in - 0.006)
-        left = close & (Yv < -(half_in - 0.006))
-        s_r = (np.clip(ny, 0, 1) * right).sum(1) / np.maximum(right.sum(1), 1)
-        s_l = (np.clip(-ny, 0, 1) * left).sum(1) / np.maximum(left.sum(1), 1)
-        # (b) Silhouette at each jaw: the outermost enclosed point per height
-        # slice should not move along the closing axis (contact face parallel
-        # to the pad); a slanted edge or a corner makes it drift.
-        nz = 4
-        zb = np.clip(((Zv + hf) / (2 * hf) * nz).astype(np.int32), 0, nz - 1)
-        cell = np.arange(nh, dtype=np.int32)[:, None] * nz + zb
-        ext_r = np.full(nh * nz, -np.inf, np.float32)
-        ext_l = np.full(nh * nz, np.inf, np.float32)
-        np.maximum.at(ext_r, cell[close], Yv[close])
-        np.minimum.at(ext_l, cell[close], Yv[close])
-        ext_r, ext_l = ext_r.reshape(nh, nz), ext_l.reshape(nh, nz)
-        seen = np.isfinite(ext_r)
-        n_seen = seen.sum(1)
-        drift_r = np.where(seen, ext_r, -np.inf).max(1) - np.where(seen, ext_r, np.inf).min(1)
-        drift_l = np.where(seen, ext_l, -np.inf).max(1) - np.where(seen, ext_l, np.inf).min(1)
-        slice_h = 2 * hf * np.maximum(n_seen - 1, 1) / nz
-        tilt_r = np.degrees(np.arctan2(drift_r, slice_h))
-        tilt_l = np.degrees(np.arctan2(drift_l, slice_h))
-        e_r = np.where(n_seen >= 2, np.clip(1 - (tilt_r - 10.0) / 20.0, 0, 1), 0.5)
-        e_l = np.where(n_seen >= 2, np.clip(1 - (tilt_l - 10.0) / 20.0, 0, 1), 0.5)
-        jaws = np.sqrt(np.maximum(s_r, e_r) * np.maximum(s_l, e_l))
-        # (c) Occupancy of the pad rectangle (span x pad height, 5 mm cells).
-        ny_cells = np.maximum(np.ceil(2 * half_in[:, 0] / 0.005 - 1e-6), 1).astype(np.int32)
-        yc_idx = np.clip(((Yv + half_in) / 0.005).astype(np.int32), 0, ny_cells[:, None] - 1)
-        occ_cell = (np.arange(nh, dtype=np.int64)[:, None] * 64 + yc_idx) * nz + zb
-        occupied = np.zeros(nh * 64 * nz, bool)
-        occupied[occ_cell[close]] = True
-        occupancy = occupied.reshape(nh, -1).sum(1) / (ny_cells * nz)
-        align = np.clip((a_f[hv] @ v - 0.5) / 0.5, 0.0, 1.0)
-        mean_y = (Yv * close).sum(1) / np.maximum(n_close, 1)
-        centred = 1.0 - np.clip(np.abs(mean_y) / np.maximum(half_in[:, 0], 1e-3), 0.0, 1.0)
-        clear = 1.0 - occluded_fraction(frame, a_f[hv], y_f[hv], z_f[hv],
-                                        p_seed[mi] + (tcp[:, None] * a_f[hv] + yc[:, None] * y_f[hv]), width)
-        feats = {"jaws": jaws, "occupancy": np.clip(occupancy, 0, 1), "align": align, "centred": centred,
-                 "depth": depth / DEPTH_MAX, "clear": clear}
-        score = sum(_WEIGHTS[k] * feats[k] for k in _WEIGHTS)
+        mi = hv // O
+        score = grasp_confidence(frame, X, Y, Z, hv, mi, yc, width, tcp, depth, normals, nb, a_f, y_f, z_f, p_seed,
+                                 v, self.width_margin)
 
         # Poses in the camera frame.
         a_v, y_v, z_v = a_f[hv], y_f[hv], z_f[hv]
