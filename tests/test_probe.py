@@ -164,3 +164,27 @@ def test_probe_options_are_checked_in_one_line(tmp_path):
         args = p.parse_args(["probe", *argv])
         with pytest.raises(ConfigError, match=msg):
             args.func(args)
+
+
+def test_probe_json_writes_nan_figures_as_null(tmp_path):
+    """One held grasp: no failure, so the AUC is nan; --json still writes strict JSON (null)."""
+    import argparse
+
+    from grare_sim import probe
+
+    label = {"class": "0.2", "object": 0}
+    records = [{"kind": "config", "top_k": 1},
+               {"kind": "frame", "suite": "smoke", "frame": 0, "scene": 1, "view": 0, "difficulty": "easy",
+                "candidates": 1, "ranked": {"detector": [0]}, "weights": {"0": 1.0}},
+               {"kind": "grasp", "suite": "smoke", "frame": 0, "candidate": 0, "weight": 1.0, "outcome": "success",
+                "success": True, "labels": {"graspnet": label, "pad": label}, "cpu_s": 0.1}]
+    out = tmp_path / "probe.jsonl"
+    out.write_text("".join(json.dumps(r) + "\n" for r in records))
+    p = argparse.ArgumentParser()
+    probe.add_parser(p.add_subparsers())
+    args = p.parse_args(["probe", "--suite", "smoke", "--frames", "1", "--report", "--out", str(out),
+                         "--json", str(tmp_path / "t.json")])
+    assert args.func(args) == 0
+    summ = json.loads((tmp_path / "t.json").read_text())
+    assert summ["suites"]["smoke"]["auc"]["graspnet"] is None
+    assert summ["suites"]["smoke"]["physics_ap"]["detector"] == 100.0

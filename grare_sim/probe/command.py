@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import os
 
 from grare_sim.errors import ConfigError
@@ -69,7 +68,9 @@ def cmd_probe(args) -> int:
     summ = summarise(records, selection=selection(suites, args.frames))
     print(format_summary(summ))
     if args.json:
+        from grare_sim.rundir import dumps
+
         with open(args.json, "w") as f:
-            json.dump(summ, f, indent=1, allow_nan=False, default=lambda x: None)
+            f.write(dumps(summ, indent=1))  # a table without both outcomes has nan AUC: null in strict JSON
         print(f"wrote {args.json}")
     return 0
