@@ -351,3 +351,14 @@ def test_workspace_planes_keep_wall_points_out():
     assert workspace_mask(frame, world).tolist() == [True, False, True, False, False]
     frame.meta = {"workspace": ws[:2]}  # a plain box still works
     assert workspace_mask(frame, world).tolist() == [True, True, True, True, False]
+
+
+def test_antipodal_occluded_fraction_by_hand():
+    """Fingers in front of the observed plane are seen, behind it or off the image unseen."""
+    from grare_sim.detectors.antipodal_confidence import occluded_fraction
+
+    frame = synthetic_tabletop_frame(boxes=(), width=160, height=120, fx=154.0, fy=154.0)  # plane 0.5 m away
+    a, y, z = (np.tile(v, (3, 1)) for v in np.eye(3)[[2, 0, 1]])  # approach along the view ray
+    tcp = np.array([[0.0, 0.0, 0.3], [0.0, 0.0, 0.6], [5.0, 0.0, 0.3]])
+    got = occluded_fraction(frame, a, y, z, tcp, np.full(3, 0.04))
+    assert np.array_equal(got, [0.0, 1.0, 1.0])
