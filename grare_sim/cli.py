@@ -73,7 +73,7 @@ def cmd_bench(args) -> int:
                       scenes=_int_list(args.scenes, "--scenes") if args.scenes else (),
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
                       detector_kwargs=parse_detector_kwargs(args.detector_kwargs), checkpoint=args.checkpoint, lam=args.lam, masks=args.masks, rerun=args.rerun,
-                      max_cycles=args.max_cycles)
+                      max_cycles=args.max_cycles, **({"robot": args.robot} if args.robot else {}))
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
     run_bench(cfg, out, workers=args.workers, progress=not args.quiet,
               log=lambda m: print(m, file=sys.stderr), backend=args.backend, address=args.address)
@@ -187,7 +187,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", default=None, help="run directory (default runs/<detector>-<suite>-s<seed>); "
                    "rerunning with the same --out resumes")
     b.add_argument("--json", default=None, help="write the summary figures to this JSON file")
-    b.add_argument("--planner", default="rrtstar", choices=["rrtstar", "rrtconnect"], help="OMPL planner (default: rrtstar, the paper's)")
+    b.add_argument("--planner", default="rrtstar", choices=["rrtstar", "rrtconnect"],
+                   help="OMPL planner of the grasp motion (default: rrtstar, the paper's); the transfer with the "
+                   "held object and the way back always use RRTConnect")
+    b.add_argument("--robot", default=None, help="registered robot spec (default: ur3_2f85, the UR3 + 2F-85, "
+                   "as grare_sim.robots.DEFAULT_ROBOT); see README, Extending grare-sim")
     b.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     b.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
     add_masks(b)
