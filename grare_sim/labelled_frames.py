@@ -84,6 +84,11 @@ class FrameSource:
                                    noise=DepthNoise() if self.depth_noise else None,
                                    workspace=cellmod.grasp_workspace(spec=self.spec))
 
+    @property
+    def scene(self):
+        """The scene of the last frame :meth:`get` returned (None before the first)."""
+        return self._scene
+
     def get(self, index: int, view: int) -> LabelledFrame:
         import mujoco
 

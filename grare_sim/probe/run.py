@@ -165,7 +165,7 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                 if probe_key != (suite, index):
                     if probe is not None:
                         probe.close()
-                    probe, probe_key = GraspProbe(src._scene), (suite, index)
+                    probe, probe_key = GraspProbe(src.scene), (suite, index)
                 for r in [r for r in sorted(weights) if (suite, fi, r) not in done]:
                     pose = np.asarray(json.loads(json.dumps(poses[str(r)])), dtype=np.float64)  # as recorded
                     c0, w0 = time.process_time(), time.perf_counter()
