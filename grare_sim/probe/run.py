@@ -46,6 +46,16 @@ def _append(f, rec: dict) -> None:
     f.flush()
 
 
+def _detector_digest(digest, src, pkg: str, detector_file: str | None) -> str | None:
+    """A built-in detector's code spans modules (its helpers, the ported nets, the geometry layer):
+    hash them all; a third-party detector's own module otherwise."""
+    if not detector_file:
+        return None
+    if os.path.abspath(detector_file).startswith(pkg + os.sep):
+        return digest(src("detectors") + src("nets") + src("geometry"))
+    return digest([detector_file])
+
+
 def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoint: str | None,
                  detector_file: str | None = None) -> dict:
     """What a result file's records depend on (a resume with another config is refused)."""
@@ -72,7 +82,7 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
     return {"kind": "config", "detector": detector, "seed": int(seed), "top_k": int(top_k),
             "per_frame": int(per_frame), "hold_s": HOLD_SECONDS, "checkpoint": os.path.basename(str(ck)),
             "checkpoint_hash": digest([ck]),
-            "detector_source": digest([detector_file]) if detector_file else None,
+            "detector_source": _detector_digest(digest, src, pkg, detector_file),
             "labels_source": digest(src("labels")),
             "physics_source": physics_fingerprint()  # the cell, robot, loop (grasp code included), planners
             + "-" + hashlib.blake2b(inspect.getsource(GraspProbe).encode(), digest_size=8).hexdigest(),
