@@ -43,17 +43,9 @@ class TrainRecipe:
 #: ``fast``: sized for 60 minutes on 2 CPU cores including dataset generation, with the object asset
 #: cache already built (``grare-sim assets --split seen``; cold, the first scenes also build their
 #: objects: ~5 s per YCB object, ~3 s per blob / cup, about 27 CPU-min for the 1030 seen objects).
-#: Measured on the shared 2-core dev machine (load 2-4 from other jobs):
-#:   generation, assets cached: 0.6-0.95 s per frame and process (render ~0.35 s, detect ~0.25 s,
-#:   label ~0.07 s, prepare 0.01 s; scene settle 0.02-0.7 s once per scene) -> ~0.5 s per frame with
-#:   2 workers (6 frames in 7.0 s including worker start-up);
-#:   training: 0.45 s forward + backward per 2100-candidate batch uncontended (~0.22 ms per
-#:   candidate and epoch), 2-4x that under the observed contention; features 7 ms per frame.
 #: fast = 1600 frames (400 scenes x 4 views, 300 candidates each, ~480 k candidates): data ~14 min,
-#: an epoch ~100 s uncontended, at most 26 epochs ~43 min -> ~53 min uncontended (20 epochs stopped
-#: still improving: best epoch 19 of 20). (The first fast recipe, 800 frames / 12 epochs, closed
-#: 22 % of the detector-to-oracle AP gap on test-novel, short of the 25 % target: more views of the
-#: same scenes and more epochs.)
+#: an epoch ~100 s uncontended, at most 26 epochs -> under an hour on 2 cores (CHANGELOG has the
+#: measurements that sized it).
 RECIPES = {
     "paper": TrainRecipe("paper", max_epochs=40, patience=10, frames=4000),
     "fast": TrainRecipe("fast", max_epochs=26, patience=5, frames=1600),
