@@ -183,3 +183,13 @@ def test_old_feature_names_still_import():
     for name in ("SegmentationMaskProvider", "project_points", "vote_object_ids", "voxel_downsample",
                  "FrameInputs", "prepare_frame", "collate_features", "subset_features", "FEATURE_KEYS"):
         assert hasattr(features, name), name
+
+
+#: "No module over about 400 lines" (issue #15): a module that grows past this is split by concern.
+MAX_LINES = 400
+
+
+def test_no_module_over_the_size_limit():
+    sizes = {m: len(p.read_text().splitlines()) for m, p in MODULES.items()}
+    big = sorted((n, m) for m, n in sizes.items() if n > MAX_LINES)
+    assert not big, f"modules over {MAX_LINES} lines: {big}"
