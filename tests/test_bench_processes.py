@@ -48,7 +48,9 @@ def test_workers_die_with_a_killed_parent(tmp_path):
     time.sleep(2.0)  # inside their first episode
     os.kill(parent.pid, signal.SIGKILL)
     parent.wait()
-    deadline = time.time() + 10
+    # a starved worker may take a while to be scheduled and die; an orphan without the death signal
+    # would finish its episode and then wait on the pool's queue forever
+    deadline = time.time() + 60
     while time.time() < deadline and any(_alive(w) for w in workers):
         time.sleep(0.2)
     left = [w for w in workers if _alive(w)]
