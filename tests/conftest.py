@@ -63,3 +63,18 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(prev)
+
+
+def strip_dataset_field(out, manifest_key: str, shard_key: str) -> None:
+    """Remove a field from a dataset directory's manifest and shards, as written before it existed."""
+    import json
+
+    from grare_sim.rerank.shards import write_shard
+
+    man = json.loads((out / "manifest.json").read_text())
+    del man[manifest_key]
+    (out / "manifest.json").write_text(json.dumps(man))
+    for p in out.glob("*.npz"):
+        with np.load(p) as z:
+            arrays = {k: z[k] for k in z.files if k != shard_key}
+        write_shard(p, arrays)

@@ -14,6 +14,7 @@ from grare_sim.errors import ConfigError
 from grare_sim.rerank import commands as C
 from grare_sim.rerank import dataset as D
 from grare_sim.types import GraspLabels
+from conftest import strip_dataset_field
 
 
 def _two_mode_frame(index, view, k=8, seed=0):
@@ -68,14 +69,7 @@ def test_a_resume_with_another_label_mode_is_refused_in_one_line(tmp_path):
 def test_an_old_dataset_without_the_field_holds_pad_labels(tmp_path):
     out = tmp_path / "old"
     D.generate_dataset("fake", "train", 3, out, workers=1, progress=False, _producer=TwoModeSource, labels="pad")
-    # strip the field from the manifest and the shards, as written before the option existed
-    man = json.loads((out / "manifest.json").read_text())
-    del man["labels"]
-    (out / "manifest.json").write_text(json.dumps(man))
-    for p in out.glob("*.npz"):
-        with np.load(p) as z:
-            arrays = {k: z[k] for k in z.files if k != "label_mode"}
-        D.write_shard(p, arrays)
+    strip_dataset_field(out, "labels", "label_mode")
     assert D.LEGACY_LABELS == "pad"
     ds = D.ShardDataset(out)
     assert ds.labels == "pad" and len(ds) == 3

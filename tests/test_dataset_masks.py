@@ -10,6 +10,7 @@ from test_dataset_labels import TwoModeSource
 
 from grare_sim.rerank import commands as C
 from grare_sim.rerank import dataset as D
+from conftest import strip_dataset_field
 
 
 def _make(out, frames, masks):
@@ -46,13 +47,7 @@ def test_the_provider_changes_the_stored_context_and_a_mixed_resume_is_refused(t
 def test_a_dataset_without_the_field_holds_truth_masks(tmp_path):
     out = tmp_path / "old"
     _make(out, 2, "truth")
-    man = json.loads((out / "manifest.json").read_text())
-    del man["masks"]
-    (out / "manifest.json").write_text(json.dumps(man))
-    for p in out.glob("*.npz"):
-        with np.load(p) as z:
-            arrays = {k: z[k] for k in z.files if k != "mask_source"}
-        D.write_shard(p, arrays)
+    strip_dataset_field(out, "masks", "mask_source")
     assert D.ShardDataset(out).masks == D.LEGACY_MASKS == "truth"
     s = _make(out, 3, "truth")  # resumes as truth
     assert (s["written"], s["skipped"]) == (1, 2)
