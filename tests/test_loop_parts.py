@@ -99,3 +99,32 @@ def test_the_probe_executes_the_loops_grasp_not_its_privates():
 
     src = inspect.getsource(probe.GraspProbe)
     assert "grasp_and_lift(" in src and "loop._" not in src
+
+
+def test_the_descent_into_the_placement_bin_is_vertical_and_starts_above_its_rim():
+    from types import SimpleNamespace
+
+    from grare_sim.loop.placement import DESCENT_STEPS, PRE_PLACE_CLEARANCE, descent_line, solve_place
+    from grare_sim.planning.ik import IKSolver
+    from grare_sim.robots import UR3_2F85 as S
+    from grare_sim.sim.cell import cell_geometry
+
+    ik, bins = IKSolver(), cell_geometry()
+    x0, x1, y0, y1, floor = bins.place_bin
+    q_high = solve_place(ik, bins.place_bin, S.observe_q, S.home_q)
+    T = ik.fk(q_high)
+    T[2, 3] = floor + 0.08  # a release pose low in the bin
+    q_release = ik.solve(T, q_high).q
+    # a 4 cm cube held 3 cm below the TCP (the hand's data: the TCP at the release pose)
+    hand = SimpleNamespace(site_xmat=T[:3, :3].reshape(1, 9), site_xpos=T[:3, 3].reshape(1, 3))
+    cube = T[:3, 3] + np.array([[sx, sy, sz] for sx in (-0.02, 0.02) for sy in (-0.02, 0.02)
+                                for sz in (-0.07, -0.03)])
+    line = descent_line(ik, hand, 0, cube, q_release, bins.place_bin_wall_top)
+    assert len(line) == DESCENT_STEPS + 1 and np.array_equal(line[-1], q_release)
+    tops = np.array([ik.fk(q)[:3, 3] for q in line])
+    assert np.abs(tops[:, :2] - T[:2, 3]).max() < 1e-3  # straight down
+    assert np.all(np.diff(tops[:, 2]) < 0)
+    lowest_at_top = tops[0, 2] - T[2, 3] + cube[:, 2].min()
+    assert lowest_at_top == pytest.approx(bins.place_bin_wall_top + PRE_PLACE_CLEARANCE, abs=1e-3)
+    # released high enough already: no descent
+    assert len(descent_line(ik, hand, 0, cube + [0, 0, 0.2], q_release, bins.place_bin_wall_top)) == 1

@@ -17,7 +17,7 @@ import numpy as np
 from grare_sim.loop.episode import Episode
 from grare_sim.loop.execution import Hand, grasp_and_lift, retreat, return_home, transfer_planner
 from grare_sim.loop.grasp_motion import APPROACH_CLEARANCE, grasp_poses
-from grare_sim.loop.placement import object_corners, place_config, solve_place
+from grare_sim.loop.placement import descent_line, object_corners, place_config, solve_place
 from grare_sim.loop.records import SCORE_QUANTILES, AttemptRecord, Observation, approach_axis_ok, check_scores
 from grare_sim.planning.executor import Executor, PhysicsError
 from grare_sim.protocol import MAX_CYCLES
@@ -271,7 +271,12 @@ class PickLoop:
         q_place = place_config(self.ik, checker, self.data, self.tcp_site, corners, self.bins.place_bin,
                                self.q_place)
         planner = transfer_planner(planner)
-        plan = planner.plan(ex.q, q_place)
+        # to the pre-place pose above the release, then straight down (the descent clear of the bin's
+        # walls and the placed objects, the object attached); else to the release pose directly
+        down = descent_line(self.ik, self.data, self.tcp_site, corners, q_place, self.bins.place_bin_wall_top)
+        if down is not None and checker.first_invalid(down, planner.resolution) is not None:
+            down = None
+        plan = planner.plan(ex.q, down[0] if down else q_place)
         rec.plans += 1
         rec.retries += max(0, plan.attempts - 1)
         checker.detach()
@@ -279,11 +284,16 @@ class PickLoop:
             rec.failed_plans += 1
             # fall back to a straight joint move high above the bins
             ex.move_path([self.q_place])
+            down = None
         else:
             ex.move_path(plan.path[1:])
+            if down and len(down) > 1:
+                ex.move_polyline(down[1:])
         held = self.held_object() == obj
         ex.open_gripper()
         ex.hold(0.5)
+        if down and len(down) > 1:
+            ex.move_polyline(down[-2::-1])  # straight up, the jaws open
         return_home(ex, checker, planner, q_observe)
         # lost on the way, or bounced out of the placement bin on release
         if obj in self.objects_in(self.bins.place_bin):

@@ -16,6 +16,12 @@ PLACE_GRID = tuple(sorted(((dx, dy) for dx in (-0.06, -0.03, 0.0, 0.03, 0.06) fo
                           key=lambda p: (round(p[0] ** 2 + p[1] ** 2, 6), p)))
 PLACE_YAWS = (0.0, np.pi / 2, -np.pi / 2)
 PLACE_WALL_MARGIN = 0.005  # m: a released object's footprint keeps this far inside the placement bin's walls
+# The transfer ends above the release pose and the hand goes straight down into the bin (and back up
+# after the release): a joint-space path into the low release pose swept the held object through
+# the bin's wall and sent most hard-scene transfers to the sampling planner (issue #14).
+PRE_PLACE_CLEARANCE = 0.03  # m between the held object's lowest point and the bin's rim before the descent
+DESCENT_STEPS = 4  # IK points along the descent
+MAX_DESCENT_JUMP = 0.5  # rad between neighbouring IK points: more is a branch switch, not a straight line
 _BOX_SIGNS = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
 
 
@@ -89,3 +95,27 @@ def inside_xy(points: np.ndarray, region, margin: float) -> bool:
     x0, x1, y0, y1 = region[:4]
     x, y = points[:, 0], points[:, 1]
     return bool(((x >= x0 + margin) & (x <= x1 - margin) & (y >= y0 + margin) & (y <= y1 - margin)).all())
+
+
+def descent_line(ik, data, tcp_site: int, corners: np.ndarray, q_release: np.ndarray, rim_z: float):
+    """Joint points of the straight vertical descent to ``q_release``: the first the pre-place pose,
+    with the held object (``corners``, world, rigid in the hand) PRE_PLACE_CLEARANCE above ``rim_z``,
+    the last ``q_release``. ``[q_release]`` when the release pose already clears the rim; None when
+    IK cannot follow the line."""
+    R_tcp = data.site_xmat[tcp_site].reshape(3, 3)
+    in_tcp = (corners - data.site_xpos[tcp_site]) @ R_tcp
+    T = ik.fk(q_release)
+    lowest = float((in_tcp @ T[:3, :3].T + T[:3, 3])[:, 2].min())
+    rise = rim_z + PRE_PLACE_CLEARANCE - lowest
+    if rise <= 0.0:
+        return [np.asarray(q_release, float)]
+    z0 = float(T[2, 3])
+    up, q = [], np.asarray(q_release, float)
+    for s in np.linspace(0.0, 1.0, DESCENT_STEPS + 1)[1:]:  # solved upwards from the release pose
+        T[2, 3] = z0 + s * rise
+        res = ik.solve(T, q)
+        if not res.success or np.abs(res.q - q).max() > MAX_DESCENT_JUMP:
+            return None
+        up.append(res.q)
+        q = res.q
+    return up[::-1] + [np.asarray(q_release, float)]
