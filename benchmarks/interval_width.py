@@ -24,7 +24,7 @@ def main(argv=None) -> int:
     ap.add_argument("--metrics", default="GSR,CR", help="comma list of GSR, CR, MCF (default GSR,CR)")
     args = ap.parse_args(argv)
     metrics = [m.strip() for m in args.metrics.split(",") if m.strip()]
-    episodes, errors, orders = [], [], None
+    episodes, errors, orders, suites = [], [], None, []
     print(f"{'runs':>4} {'pairs':>5}  order     metric   gain   95 % interval        width  pairs to decide")
     for k, path in enumerate(args.runs, 1):
         try:
@@ -33,6 +33,11 @@ def main(argv=None) -> int:
             print(f"interval_width: {exc}", file=sys.stderr)
             return 2
         orders = orders or list(recs.config["orders"])
+        if list(recs.config["orders"]) != orders:
+            print(f"interval_width: {path} has orders {','.join(recs.config['orders'])}, the first run "
+                  f"{','.join(orders)}: pool runs of the same orders", file=sys.stderr)
+            return 2
+        suites.append(f"{recs.config['suite']} seed {recs.config['seed']}")
         episodes += recs.episodes
         errors += getattr(recs, "errors", [])
         st = paired_stats(orders, episodes, errors)
@@ -43,6 +48,8 @@ def main(argv=None) -> int:
                 need = r["units_to_decide"]
                 print(f"{k:>4} {st['units']:>5}  {o:<9} {m:<6} {r['mean']:+6.1f}   [{lo:+6.1f}, {hi:+6.1f}]   "
                       f"{hi - lo:6.1f}  {need if need is not None else 'n/a'}")
+    # runs of different suites pool per scene-episode: say what went in
+    print(f"pooled: {'; '.join(suites)}")
     return 0
 
 
