@@ -116,7 +116,12 @@ def cmd_report(args) -> int:
     if not episodes:
         print("no plots: no episode finished")
         return 1
-    files = write_plots(summary, episodes, Path(args.run[0]) if len(runs) == 1 else Path(args.plots))
+    if len(runs) == 1:
+        out = Path(args.run[0])
+    else:  # beside the runs, named after them (not the current directory, which it used to litter)
+        first, last = Path(args.run[0]), Path(args.run[-1])
+        out = Path(args.plots) if args.plots else first.parent / f"pooled-{first.name}-to-{last.name}"
+    files = write_plots(summary, episodes, out)
     print("wrote " + ", ".join(str(f) for f in files))
     return 0
 
@@ -208,7 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("report", help="re-print a bench run's tables and write its PNG plots")
     r.add_argument("run", nargs="+", help="run directory (runs/NAME); several (e.g. one per seed) are pooled")
-    r.add_argument("--plots", default=".", help="where pooled plots go when several runs are given")
+    r.add_argument("--plots", default=None, help="where pooled plots go when several runs are given (default: "
+                   "pooled-FIRST-to-LAST beside the first run)")
     r.set_defaults(func=cmd_report)
 
     v = sub.add_parser("view", help="open an episode's .rrd, or every order's episode of one scene of a run, "

@@ -144,3 +144,21 @@ def test_figures_module_cli(bench_run, tmp_path, capsys):
     assert (tmp_path / "scene2_ranks_scores.png").is_file()
     assert F.main([str(tmp_path / "nothing.json")]) == 2
     assert "no such eval JSON or run directory" in capsys.readouterr().err
+
+
+def test_a_pooled_report_writes_its_plots_beside_the_runs_not_into_the_current_directory(
+        bench_run, tmp_path, monkeypatch, capsys):
+    import shutil
+
+    from grare_sim.cli import main
+
+    runs = [tmp_path / "runs" / n for n in ("s1", "s2")]
+    for r in runs:
+        shutil.copytree(bench_run, r, ignore=shutil.ignore_patterns("*.png", ".lock"))
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    assert main(["report", *map(str, runs)]) == 0
+    assert not list(cwd.iterdir())
+    pooled = tmp_path / "runs" / "pooled-s1-to-s2"
+    assert (pooled / "completion_matrix.png").is_file() and str(pooled) in capsys.readouterr().out
