@@ -274,8 +274,8 @@ class PickLoop:
         # to the pre-place pose above the release, then straight down (the descent clear of the bin's
         # walls and the placed objects, the object attached); else to the release pose directly
         down = descent_line(self.ik, self.data, self.tcp_site, corners, q_place, self.bins.place_bin_wall_top)
-        if down is not None and checker.first_invalid(down, planner.resolution) is not None:
-            down = None
+        if down is not None and (len(down) < 2 or checker.first_invalid(down, planner.resolution) is not None):
+            down = None  # released above the rim already, or the descent is blocked
         plan = planner.plan(ex.q, down[0] if down else q_place)
         rec.plans += 1
         rec.retries += max(0, plan.attempts - 1)
@@ -287,12 +287,12 @@ class PickLoop:
             down = None
         else:
             ex.move_path(plan.path[1:])
-            if down and len(down) > 1:
+            if down:
                 ex.move_polyline(down[1:])
         held = self.held_object() == obj
         ex.open_gripper()
         ex.hold(0.5)
-        if down and len(down) > 1:
+        if down:
             ex.move_polyline(down[-2::-1])  # straight up, the jaws open
         return_home(ex, checker, planner, q_observe)
         # lost on the way, or bounced out of the placement bin on release

@@ -9,7 +9,7 @@ over the detector order. :func:`card_section` is the model card's Markdown for i
 from __future__ import annotations
 
 import json
-import math
+import statistics
 from pathlib import Path
 
 from grare_sim.errors import DataError
@@ -34,12 +34,6 @@ def load_eval(path) -> dict:
                 raise DataError(f"{path}: split {s.get('suite')} has no {o!r} order "
                                 f"(evaluate with --orders detector,grare)")
     return d
-
-
-def _mean_sd(xs: list) -> tuple:
-    m = sum(xs) / len(xs)
-    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1)) if len(xs) > 1 else float("nan")
-    return m, sd
 
 
 def stability(evals: dict) -> dict:
@@ -75,7 +69,7 @@ def stability(evals: dict) -> dict:
                                           for i in range(len(seeds))] for j in (0, 1))
         for name in names:
             for what, xs in zip(("GraRe", "GraRe - detector"), per_split[name]):
-                m, sd = _mean_sd(xs)
+                m, sd = statistics.fmean(xs), statistics.stdev(xs)
                 rows.append({"split": name, "metric": metric, "what": what, "per_seed": xs, "mean": m, "sd": sd})
     return {"seeds": seeds, "rows": rows}
 
