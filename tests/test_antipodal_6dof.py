@@ -127,3 +127,49 @@ def test_tilted_candidates_are_seeded(loop):
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     c = make_detector("antipodal", seed=4).detect(frame)
     assert len(c) != len(a) or not np.array_equal(c.translations, a.translations)
+
+
+def _rot_y(deg: float) -> np.ndarray:
+    c, s = math.cos(math.radians(deg)), math.sin(math.radians(deg))
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _finger_corners_world(frame, cands) -> np.ndarray:
+    from grare_sim.detectors.antipodal_walls import hand_corners
+
+    R, t = frame.T_world_cam[:3, :3], frame.T_world_cam[:3, 3]
+    k = len(cands)
+    c = hand_corners(cands.tcp_positions(), cands.rotations[:, :, 0], cands.rotations[:, :, 1],
+                      cands.rotations[:, :, 2], np.zeros(k), np.zeros(k), cands.widths)
+    return c[:, :16] @ R.T + t  # the fingers' 16 corners
+
+
+def test_no_finger_behind_a_flared_wall_where_an_object_hides_it(loop, monkeypatch):
+    """A plate leaning on the tray's -x flared wall hides the wall under it: a grasp across the
+    plate's thickness puts one finger in the wall, though no observed point lies there. The
+    detector extends the observed wall planes behind what occludes them."""
+    from grare_sim.geometry import support
+
+    walls = [(T[:3, 3], T[:3, :3], 2 * np.asarray(h)) for T, h in loop.scene.geometry(loop.data).boxes
+             if abs(T[2, 2]) < 0.9 and 0.1 < T[0, 3] < 0.45]
+    assert len(walls) == 4  # the grasping tray's flared walls
+    s = math.sqrt(0.5)
+    n = np.array([s, 0.0, s])  # the -x wall's inner normal; its inner face: x + z = x0 + FLOOR_Z
+    x0 = 0.27 - 0.108  # the tray floor's -x edge (sim/cell.py GRASP_BIN)
+    face = np.array([x0 + FLOOR_Z - 0.032, 0.0, 0.032])
+    plate = (face + 0.0101 * n, _rot_y(-45.0), (0.05, 0.08, 0.02))  # 20 mm thick, flat on the wall
+    frame = _frame(loop, walls + [plate])
+
+    def behind(cands):
+        p = _finger_corners_world(frame, cands)
+        below_rim = p[..., 2] < 0.050
+        return ((p @ n - (x0 + FLOOR_Z) * s < -0.002) & below_rim).any(axis=1)
+
+    cands = make_detector("antipodal").detect(frame)
+    assert len(cands) >= 5
+    assert not behind(cands).any()
+    # without the wall planes the same detector puts fingers into the hidden wall
+    split = support.split_support
+    monkeypatch.setattr("grare_sim.detectors.antipodal.split_support",
+                        lambda *a, **k: {**split(*a, **k), "walls": []})
+    assert behind(make_detector("antipodal").detect(frame)).any()

@@ -147,3 +147,28 @@ def test_split_support_finds_the_floor_objects_and_walls():
     inner = np.abs(wall[:, 1]) < 0.17  # the wall's ends lie outside its 5-95 % extent
     assert s["object"][nf + nb:].all() and s["seedable"][nf:nf + nb].all() and not s["seedable"][nf + nb:][inner].any()
     np.testing.assert_allclose(s["height"][nf:nf + nb], 0.05, atol=1e-6)
+
+
+def test_split_support_returns_flared_walls_and_not_a_plane_across_the_pile():
+    from grare_sim.geometry.support import split_support
+
+    g = np.arange(-0.2, 0.2, 0.004)
+    fx, fy = np.meshgrid(g, g)
+    floor = np.column_stack([fx.ravel(), fy.ravel(), np.full(fx.size, 0.5)])  # camera frame: up is -z
+    # a 45-degree wall rising from the floor at x = 0.2 to 4 cm above it, over 30 cm
+    s, wy = np.meshgrid(np.arange(0.0, 0.04, 0.003), np.arange(-0.15, 0.15, 0.004))
+    wall = np.column_stack([0.2 + s.ravel(), wy.ravel(), 0.5 - s.ravel()])
+    # a 30-degree slab of pile tops 25 cm long with as many pile points behind it (below it)
+    r, ry = np.meshgrid(np.arange(0.0, 0.12, 0.004), np.arange(-0.12, 0.13, 0.004))
+    slab = np.column_stack([-0.15 + r.ravel(), ry.ravel(), 0.44 - 0.577 * r.ravel()])
+    below = slab + [0.0, 0.0, 0.02]
+    cloud = np.vstack([floor, wall, slab, below])
+    out = split_support(cloud, np.random.default_rng(0), 0.003, 10)
+    nf, nw = len(floor), len(wall)
+    assert len(out["walls"]) == 1
+    normal, offset, top = out["walls"][0]
+    np.testing.assert_allclose(np.abs(normal), [np.sqrt(0.5), 0.0, np.sqrt(0.5)], atol=0.02)
+    assert offset > 0 and 0.04 <= top <= 0.05  # the camera on its positive side; 4 cm high + 5 mm
+    mid = np.abs(wall[:, 1]) < 0.13
+    assert not out["seedable"][nf:nf + nw][mid].any()
+    assert out["seedable"][nf + nw:].mean() > 0.9  # the pile stays seedable

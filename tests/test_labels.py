@@ -167,6 +167,21 @@ def test_preshaped_fingers_hit_a_neighbour_the_closing_fingers_clear():
             assert lab.mu[0] == pytest.approx(0.2) and lab.object_id[0] == 1
 
 
+def test_a_wall_between_the_pads_is_a_collision_though_no_finger_touches_it():
+    # Object 2 cm thick along y (y in (-0.02, 0)); a thin wall 8 mm thick stands beside it
+    # up to z = 0.10 (under the palm face at 0.12). The jaws (width 0.06, pre-shaped to 0.07)
+    # clear both, but the wall lies between the pads: they would close on the wall. The same
+    # wall outside the pre-shaped fingers (|y| > 0.045) leaves the grasp antipodal.
+    for wall_y, hit in ((0.009, True), (0.054, False)):
+        T = np.eye(4)
+        T[:3, 3] = [0.0, wall_y, 0.05]
+        wall = (T, np.array([0.05, 0.004, 0.05]))
+        obj = _box((0.05, 0.02, 0.08), centre_xy=(0.0, -0.01))
+        lab = _label(SceneGeometry({3: obj}, [_table(), wall]), [_top_down([0, 0, 0.08], width=0.06)])
+        assert lab.collision[0] == hit, wall_y
+        assert np.isfinite(lab.mu[0]) != hit
+
+
 def test_turned_closing_axis_needs_tan_of_the_turn():
     # Closing axis turned 30 deg about the approach: the box faces' normals make
     # 30 deg with it; tan 30 = 0.577 -> smallest level 0.6. 45 deg -> 1.0.

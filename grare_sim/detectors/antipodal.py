@@ -12,7 +12,8 @@ Pipeline, per frame:
    large area (a bin floor above the table). Points up to
    max(``plane_clearance``, 4 x the floor's noise) above the support (about
    3 mm), and every point below it, are background; the rest is the *object
-   cloud*. Large vertical planes (bin walls) stay obstacles but give no seeds.
+   cloud*. Large steep planes with nothing behind them (bin walls, vertical or
+   flared) stay obstacles but give no seeds.
 3. PCA normals over k nearest object points, oriented towards the camera.
 4. Seeds are drawn from the object cloud. Each seed gets a set of hand
    orientations (rows of ``R_cam_grasp``: approach a, closing y, height z):
@@ -37,7 +38,8 @@ Pipeline, per frame:
    thin object on the floor) that the collision limit allows and at which the points between
    the jaws span at most 85 mm minus the margins; the hand is then
    re-centred on that span, the width set to span + 2 * ``width_margin``, and
-   fingers and palm re-checked at the new place.
+   fingers and palm re-checked at the new place, and against the wall planes
+   extended behind what hides them (:mod:`.antipodal_walls`).
 6. Confidence from observed geometry only: antipodality of the normals near
    the two jaws, number of points between the fingers, approach alignment
    with "down", centredness of the enclosed points and depth. It is meant to
@@ -62,6 +64,7 @@ from ..geometry.pointcloud import pca_normals, unit, voxel_centroids, workspace_
 from ..geometry.support import split_support
 from ..types import GraspCandidates, RGBDFrame
 from .antipodal_confidence import grasp_confidence
+from .antipodal_walls import clear_of_walls
 from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, frame_rng
 
 #: Shallowest depth [m] where the support, not the cloud, stops the fingers (a thin object lying
@@ -366,6 +369,8 @@ class AntipodalDetector:
             low = (h_seed[hv] - tcp * down[hv] + yc * yu_v
                    - (width / 2 + G.FINGER_THICKNESS) * np.abs(yu_v) - hf * zu_v)
             keep &= low >= floor - 1e-9
+        if scene.get("walls"):
+            keep &= clear_of_walls(p_seed[hv // O], a_f[hv], y_f[hv], z_f[hv], tcp, yc, width, scene, floor)
         if not keep.any():
             return GraspCandidates.empty()
         hv, yc, width, tcp, depth, top_v = hv[keep], yc[keep], width[keep], tcp[keep], depth[keep], top_v[keep]

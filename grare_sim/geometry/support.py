@@ -17,13 +17,18 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
     densest 1 mm slice, refitted), then a higher parallel plane when one
     covers a large area (a bin floor above the table). Points up to
     max(``plane_clearance``, 4 x the floor's noise) above the support, and
-    every point below it, are background; large vertical planes (bin walls)
-    stay objects but are not seedable. ``normal_k``: neighbours per PCA
-    normal of the flatness check.
+    every point below it, are background; large planes steeper than 25
+    degrees spanning 20 cm or more with nothing behind them below their top
+    (bin walls, vertical or flared) stay objects but are not seedable, and
+    are returned as walls. ``normal_k``:
+    neighbours per PCA normal of the flatness check.
 
     Returns a dict: ``up`` (3,) support normal towards the camera (default
     -z), ``offset`` (None without a support), ``object`` (N,) bool,
-    ``height`` (N,) above the support (with one), ``seedable`` (N,) bool.
+    ``height`` (N,) above the support (with one), ``seedable`` (N,) bool,
+    ``walls`` list of ``(normal (3,), offset, top)``: the plane
+    ``normal . p + offset = 0`` with the camera on its positive side, and the
+    height above the support of its highest inliers (inf without a support).
     """
     n = len(cloud)
     out = {"up": np.array([0.0, 0.0, -1.0]), "offset": None, "object": np.ones(n, bool)}
@@ -68,8 +73,10 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
             h = h - level
             off = off - level
         out.update(up=up, offset=off, object=h > clearance, height=h)
-    # Large vertical planes (bin walls) are obstacles, not grasp targets.
+    # Large steep planes that bound the cloud (bin walls) are obstacles, not grasp targets; a flared
+    # wall is as steep as 45 degrees.
     seedable = out["object"].copy()
+    walls = []
     pool = out["object"].copy()  # points still searched for walls
     up = out["up"]
     for _ in range(6):
@@ -77,7 +84,7 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
         if len(idx) < 150:
             break
         P = cloud[idx]
-        wall = ransac_plane(P, rng, 64, max(0.005, 2.5 * noise), normal_ok=lambda m: np.abs(m @ up) < 0.35)
+        wall = ransac_plane(P, rng, 128, max(0.005, 2.5 * noise), normal_ok=lambda m: np.abs(m @ up) < 0.9)
         if wall is None or wall[2].sum() < max(150, 0.05 * n):
             break
         nw, dw, inl, _ = wall
@@ -87,9 +94,20 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
         pool[idx[inl]] = False
         if hi - lo < 0.2:  # an object face, not a wall: keep its seeds
             continue
+        has_support = out["offset"] is not None
+        top = float(np.percentile(out["height"][idx[inl]], 99)) + 0.005 if has_support else np.inf
+        # A wall bounds the bin: below its top and along its length nothing lies behind it (a
+        # plane fitted across a pile has half the pile behind it).
+        O = cloud[out["object"]]
+        so = O @ e
+        along = (so > lo) & (so < hi) & ((out["height"][out["object"]] < top) if has_support else True)
+        if np.mean(O[along] @ nw + dw < -(0.01 + 2 * noise)) > 0.02:
+            continue
         se = P @ e
         near = (np.abs(P @ nw + dw) < 0.012 + 2 * noise) & (se > lo - 0.01) & (se < hi + 0.01)
         seedable[idx[near]] = False
         pool[idx[near]] = False
+        walls.append((nw, float(dw), top))
     out["seedable"] = seedable
+    out["walls"] = walls
     return out

@@ -23,6 +23,9 @@ dimensions from :mod:`grare_sim.robots.robotiq_2f85`, and with these deliberate 
   static box is moved back along -x by the smallest shift that clears it
   (bisection, ``GUARD_TOL``); up to ``GUARD_SLACK`` it is labelled at that
   halted pose (sweep shortened by the shift), beyond it is a collision.
+* A cell box between the pre-shaped pads (a finger beyond a bin wall, the
+  object inside it) is a collision: no finger touches the wall on the way
+  down, so the guard does not halt, and the pads would close on the wall.
 * Object geometry is the exact collision mesh, sampled at ``SAMPLE_SPACING``
   (plus its vertices); static cell boxes (table, bin) are tested analytically
   (separating-axis test), not as point slabs.
@@ -61,7 +64,7 @@ from grare_sim.robots import robotiq_2f85 as g
 from grare_sim.loop.execution import GUARD_SLACK, PRESHAPE_MARGIN
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.labels.pad_contacts import _contacts_mu
-from grare_sim.labels.pad_geometry import COLLISION_TOL, _gripper_boxes, _guard_shift
+from grare_sim.labels.pad_geometry import COLLISION_TOL, _gripper_boxes, _guard_shift, _static_collision
 from grare_sim.labels.surface import SAMPLE_SPACING, _ScenePoints
 from grare_sim.types import GraspCandidates, GraspLabels, SceneGeometry
 
@@ -115,6 +118,20 @@ def _palm_collision(sp: _ScenePoints, rot_w, t_w, palm, skip) -> np.ndarray:
         hit = _in_box(q, pc[cand] - ph[cand] + tol, pc[cand] + ph[cand] - tol).any(axis=1)
         hit_k[todo[cand[hit]]] = True
     return hit_k
+
+
+def _jaws_enclose_cell(rot_w, t_w, widths, depths, static_boxes) -> np.ndarray:
+    """(K,) bool: a cell box (a bin wall, its rim) lies between the pre-shaped pads.
+
+    The guarded approach does not halt on it (no finger touches it on the way) and the pads then
+    close on the wall, whatever object lies beyond it. Checked at the pose where the gripper
+    closes, not in the guard: backing off does not take the wall out of the jaws.
+    """
+    k = len(t_w)
+    open_w = np.minimum(g.MAX_WIDTH, widths + PRESHAPE_MARGIN)
+    c = np.stack([depths - g.FINGER_LENGTH / 2, np.zeros(k), np.zeros(k)], axis=1)
+    h = np.stack([np.full(k, g.FINGER_LENGTH / 2), open_w / 2, np.full(k, g.FINGER_HEIGHT / 2)], axis=1)
+    return _static_collision(rot_w, t_w, {"jaws": (c, h)}, static_boxes)
 
 
 def _closing_region(sp: _ScenePoints, rot_w, t_w, widths, depths, boxes):
@@ -214,6 +231,7 @@ def label_grasps(
     collision |= _palm_collision(sp, rot_w, t_w, boxes["camera"], skip=collision)
     finger_hit, counts, mu = _closing_region(sp, rot_w, t_w, widths, depths, boxes)
     collision |= finger_hit
+    collision |= _jaws_enclose_cell(rot_w, t_w, widths, depths, scene.boxes)
 
     empty = counts.sum(axis=1) < EMPTY_MIN_POINTS * (SAMPLE_SPACING / spacing) ** 2
     object_id = np.full(k, -1, dtype=np.int64)
