@@ -35,12 +35,8 @@ def hand_corners(p0, a, y, z, tcp, yc, width) -> np.ndarray:
 
 
 def clear_of_walls(p0, a, y, z, tcp, yc, width, scene, margin) -> np.ndarray:
-    """(K,) bool: no finger or palm corner below a wall's top lies within ``margin`` of its plane.
-
-    The observed wall planes are extended behind what occludes them (an object resting on a
-    flared wall hides the wall under it: a finger there is in the wall, though no point says so).
-    Inside a convex bin every point below the rim is on the inner side of every wall.
-    """
+    """(K,) bool: no finger or palm corner below a wall's top lies behind its plane or within
+    ``margin`` of it (``scene``: :func:`~grare_sim.geometry.support.split_support`'s dict)."""
     c = hand_corners(p0, a, y, z, tcp, yc, width)
     h = c @ scene["up"] + scene["offset"] if scene["offset"] is not None else None
     ok = np.ones(len(tcp), bool)
