@@ -79,6 +79,9 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
     walls = []
     pool = out["object"].copy()  # points still searched for walls
     up = out["up"]
+    has_support = out["offset"] is not None
+    obj = cloud[out["object"]]
+    obj_h = out["height"][out["object"]] if has_support else None
     for _ in range(6):
         idx = np.flatnonzero(pool)
         if len(idx) < 150:
@@ -94,14 +97,12 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
         pool[idx[inl]] = False
         if hi - lo < 0.2:  # an object face, not a wall: keep its seeds
             continue
-        has_support = out["offset"] is not None
         top = float(np.percentile(out["height"][idx[inl]], 99)) + 0.005 if has_support else np.inf
         # A wall bounds the bin: below its top and along its length nothing lies behind it (a
         # plane fitted across a pile has half the pile behind it).
-        O = cloud[out["object"]]
-        so = O @ e
-        along = (so > lo) & (so < hi) & ((out["height"][out["object"]] < top) if has_support else True)
-        if np.mean(O[along] @ nw + dw < -(0.01 + 2 * noise)) > 0.02:
+        so = obj @ e
+        along = (so > lo) & (so < hi) & ((obj_h < top) if has_support else True)
+        if np.mean(obj[along] @ nw + dw < -(0.01 + 2 * noise)) > 0.02:
             continue
         se = P @ e
         near = (np.abs(P @ nw + dw) < 0.012 + 2 * noise) & (se > lo - 0.01) & (se < hi + 0.01)

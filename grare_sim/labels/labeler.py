@@ -61,10 +61,11 @@ import math
 import numpy as np
 
 from grare_sim.robots import robotiq_2f85 as g
-from grare_sim.loop.execution import GUARD_SLACK, PRESHAPE_MARGIN
+from grare_sim.loop.execution import GUARD_SLACK
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.labels.pad_contacts import _contacts_mu
-from grare_sim.labels.pad_geometry import COLLISION_TOL, _gripper_boxes, _guard_shift, _static_collision
+from grare_sim.labels.pad_geometry import (COLLISION_TOL, _gripper_boxes, _guard_shift, _static_collision,
+                                           preshape_width)
 from grare_sim.labels.surface import SAMPLE_SPACING, _ScenePoints
 from grare_sim.types import GraspCandidates, GraspLabels, SceneGeometry
 
@@ -128,7 +129,7 @@ def _jaws_enclose_cell(rot_w, t_w, widths, depths, static_boxes) -> np.ndarray:
     closes, not in the guard: backing off does not take the wall out of the jaws.
     """
     k = len(t_w)
-    open_w = np.minimum(g.MAX_WIDTH, widths + PRESHAPE_MARGIN)
+    open_w = preshape_width(widths)
     c = np.stack([depths - g.FINGER_LENGTH / 2, np.zeros(k), np.zeros(k)], axis=1)
     h = np.stack([np.full(k, g.FINGER_LENGTH / 2), open_w / 2, np.full(k, g.FINGER_HEIGHT / 2)], axis=1)
     return _static_collision(rot_w, t_w, {"jaws": (c, h)}, static_boxes)
@@ -150,7 +151,7 @@ def _closing_region(sp: _ScenePoints, rot_w, t_w, widths, depths, boxes):
     near_h = np.stack(
         [
             np.full(k, g.FINGER_LENGTH / 2),
-            np.minimum(g.MAX_WIDTH, widths + PRESHAPE_MARGIN) / 2 + g.FINGER_THICKNESS,
+            preshape_width(widths) / 2 + g.FINGER_THICKNESS,
             np.full(k, max(g.FINGER_HEIGHT, g.PAD_HEIGHT) / 2),
         ],
         axis=1,

@@ -13,6 +13,11 @@ COLLISION_TOL = 0.001
 GUARD_TOL = 1.0e-4
 
 
+def preshape_width(widths) -> np.ndarray:
+    """(K,) jaw opening during the approach: the candidate's width plus PRESHAPE_MARGIN, at most the stroke."""
+    return np.minimum(g.MAX_WIDTH, np.asarray(widths, dtype=np.float64) + PRESHAPE_MARGIN)
+
+
 def _gripper_boxes(widths, depths, sweep=None):
     """Collision boxes of the 2F-85 in the grasp frame.
 
@@ -30,7 +35,7 @@ def _gripper_boxes(widths, depths, sweep=None):
     """
     k = len(widths)
     sweep = np.full(k, g.PREGRASP_OFFSET) if sweep is None else np.asarray(sweep, dtype=np.float64)
-    open_w = np.minimum(g.MAX_WIDTH, widths + PRESHAPE_MARGIN)
+    open_w = preshape_width(widths)
     fx = depths - g.FINGER_LENGTH / 2
     f_half = np.tile([g.FINGER_LENGTH / 2, g.FINGER_THICKNESS / 2, g.FINGER_HEIGHT / 2], (k, 1))
     palm_len = g.PALM_LENGTH + sweep
