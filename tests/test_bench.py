@@ -225,3 +225,36 @@ def test_backend_options_are_checked(tmp_path):
     with pytest.raises(ConfigError, match="--address names a Ray cluster"):
         run_bench(CFG, tmp_path / "b", progress=False, address="auto")
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_resuming_a_run_with_other_grare_weights_is_refused(tmp_path, monkeypatch):
+    import torch
+
+    from grare_sim.rerank.checkpoint import _read, atomic_torch_save, save_checkpoint
+    from grare_sim.rerank.config import GraReConfig
+    from grare_sim.rerank.model import GraReModel
+
+    small = dict(feature_dim=32, candidate_hidden=32, point_mlp=(16, 16), local_hidden=32, fusion_hidden=32,
+                 object_dim=16, object_point_mlp=(8, 16), dropout=0.0)
+
+    def save(seed):
+        torch.manual_seed(seed)
+        return save_checkpoint(tmp_path / "grare.pt", GraReModel(GraReConfig(**small)).eval(),
+                               meta={"variant": "full", "dataset": {"detector": "antipodal"}})
+
+    ckpt = save(0)
+    monkeypatch.setattr(bench, "_run_locked", lambda *a, **k: [])  # the configuration is what is checked
+    cfg = BenchConfig(**{**CFG.to_dict(), "orders": ("detector", "grare"), "scenes": CFG.scenes,
+                         "checkpoint": str(ckpt)})
+    out = tmp_path / "run"
+    run_bench(cfg, out, workers=1, progress=False)
+    recorded = json.loads((out / "config.json").read_text())["weights"]
+    assert set(recorded) == {"grare"} and len(recorded["grare"]) == 12
+    ck = _read(ckpt)  # new metadata, the same weights: the same run
+    ck["meta"]["command"] = "moved"
+    atomic_torch_save(ck, ckpt)
+    run_bench(cfg, out, workers=1, progress=False)
+    save(1)  # retrained at the same path: another run
+    with pytest.raises(ConfigError, match=r"another configuration \(weights: .*use a new --out") as err:
+        run_bench(cfg, out, workers=1, progress=False)
+    assert "\n" not in str(err.value)

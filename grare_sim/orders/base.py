@@ -5,7 +5,9 @@ An order gives one score per grasp candidate; candidates are tried in descending
 :meth:`Order.score` then receives), restarts every random choice from ``reset(seed)`` and checks
 in ``preflight()`` that it can run. Optional roles, read with ``getattr``: ``upper_bound`` (the
 far end of the gap-closed share, the oracle), ``model_card`` (its checkpoint ``path`` has a card
-that ``eval --card`` fills in) and ``lam`` (a fusion weight ``eval --lams`` sweeps).
+that ``eval --card`` fills in), ``lam`` (a fusion weight ``eval --lams`` sweeps) and ``fingerprint``
+(a short hash of the weights it scores with: a bench run records it, so resuming a run with other
+weights fails instead of mixing two models' episodes).
 
 Third-party packages add orders through the ``grare_sim.orders`` entry point group; each entry
 point loads a factory (usually the class); :func:`make_order` passes it only the keywords it

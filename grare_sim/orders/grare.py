@@ -38,6 +38,18 @@ class _TimedMasks:
             self.seconds += time.perf_counter() - t
 
 
+def weights_fingerprint(model) -> str:
+    """12 hex digits of SHA-1 over the model's parameters and buffers (names, shapes, values): the same
+    for a checkpoint whose stored metadata or card changed, different for any other weights."""
+    import hashlib
+
+    h = hashlib.sha1()
+    for name, t in sorted(model.state_dict().items()):
+        h.update(f"{name}{tuple(t.shape)}{t.dtype}".encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:12]
+
+
 class GraReOrder(BaseOrder):
     """GraRe quality fused with the detector confidence (paper's score fusion).
 
@@ -58,6 +70,7 @@ class GraReOrder(BaseOrder):
             raise unknown("mask provider", masks, MASK_PROVIDERS)
         self.path = checkpoint or default_checkpoint(detector)
         self.model, self.cfg = load_checkpoint(self.path, device=device)
+        self.fingerprint = weights_fingerprint(self.model)
         self.lam = float(lam)
         self.device = device
         self.masks = masks  # object-mask provider: "own" (perception.segmenter) or "truth" (simulator)

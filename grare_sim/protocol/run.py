@@ -15,7 +15,7 @@ import contextlib
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import grare_sim
@@ -51,6 +51,7 @@ class BenchConfig:
     robot: str = DEFAULT_ROBOT  # a registered robot spec (grare_sim.robots)
     version: str = field(default=grare_sim.__version__)
     physics: str = field(default_factory=lambda: physics_fingerprint())  # a run never mixes physics versions
+    weights: dict = field(default_factory=dict)  # order -> fingerprint of its weights (run_bench fills it in)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -59,6 +60,8 @@ class BenchConfig:
             del d["detector_kwargs"]  # so runs recorded before the option keep their config hash
         if d["robot"] == DEFAULT_ROBOT:
             del d["robot"]  # likewise
+        if not d["weights"]:
+            del d["weights"]  # no order reads weights (or not yet filled in by run_bench)
         return d
 
     def validate(self) -> None:
@@ -163,15 +166,32 @@ def _preflight(cfg_dict: dict) -> str | None:
     from grare_sim.errors import GrareSimError
 
     try:
-        _components(_config(cfg_dict))
+        cfg = _config(cfg_dict)
+        _components(cfg)
     except GrareSimError as exc:
         return str(exc)
+    built = _weights(cfg)
+    for order, want in cfg.weights.items():  # the checkpoint changed between the driver and this process
+        if built.get(order) != want:
+            return (f"order {order!r} loads weights {built.get(order)} here, not the run's {want}: "
+                    f"the checkpoint changed during the run")
     return None
 
 
 def _config(cfg_dict: dict) -> BenchConfig:
     return BenchConfig(**{**cfg_dict, "orders": tuple(cfg_dict["orders"]), "scenes": tuple(cfg_dict["scenes"]),
-                          "detector_kwargs": dict(cfg_dict.get("detector_kwargs", {}))})
+                          "detector_kwargs": dict(cfg_dict.get("detector_kwargs", {})),
+                          "weights": dict(cfg_dict.get("weights", {}))})
+
+
+def _weights(cfg: BenchConfig) -> dict:
+    """order -> fingerprint of the weights it scores with (orders that declare one), as built here."""
+    out = {}
+    for order in cfg.orders:
+        fp = getattr(_WORKER_CACHE.get(("order", order, cfg.checkpoint, cfg.lam, cfg.masks)), "fingerprint", None)
+        if fp:
+            out[order] = str(fp)
+    return out
 
 
 def _run_task(args):
@@ -241,6 +261,8 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     err = _preflight(cfg.to_dict())  # fail now, not in every worker (bad checkpoint, unknown detector)
     if err:
         raise ConfigError(err)
+    if not cfg.weights:
+        cfg = replace(cfg, weights=_weights(cfg))  # a resumed run must score with the same weights
     rd = RunDir(out)
     if (out / CONFIG_FILE).is_file() or rd.has_records():
         rd.check_or_write_config(cfg.to_dict())  # a mismatched run fails before workers start

@@ -65,9 +65,23 @@ def _components(cfg: BenchConfig) -> None:
         _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates, **cfg.detector_kwargs)
     for order in cfg.orders:
         okey = ("order", order, cfg.checkpoint, cfg.lam, cfg.masks)
-        if okey not in _WORKER_CACHE:
-            _WORKER_CACHE[okey] = make_order(order, seed=cfg.seed, detector=cfg.detector,
-                                             checkpoint=cfg.checkpoint, lam=cfg.lam, masks=cfg.masks)
+        cached = _WORKER_CACHE.get(okey)
+        if cached is None or _stamp(cached) != _STAMPS.get(okey):  # a checkpoint rewritten since it loaded
+            _WORKER_CACHE[okey] = cached = make_order(order, seed=cfg.seed, detector=cfg.detector,
+                                                      checkpoint=cfg.checkpoint, lam=cfg.lam, masks=cfg.masks)
+            _STAMPS[okey] = _stamp(cached)
+
+
+_STAMPS: dict = {}  # order key -> (mtime, size) of the file it loaded, when it has a ``path``
+
+
+def _stamp(order):
+    path = getattr(order, "path", None)
+    try:
+        st = os.stat(path) if path else None
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size) if st else None
 
 
 def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
