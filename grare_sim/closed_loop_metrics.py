@@ -37,6 +37,20 @@ def cleared(episode: dict) -> bool:
     return episode["objects_placed"] == episode["objects_total"]
 
 
+def empty_bin_views(episode: dict) -> list:
+    """The episode's closing views of an empty grasping bin: its trailing cycles that executed nothing,
+    when no object is left in the bin. The stopping rule ends every such episode with them; they are
+    not failures (a view of a bin that still holds objects and yields no candidate is)."""
+    if episode.get("objects_left", 1) != 0:
+        return []
+    tail = []
+    for a in reversed(episode["attempts"]):
+        if a.get("executed_slot", -1) >= 0 or a["outcome"] not in ("no_candidate", "bin_empty"):
+            break
+        tail.append(a)
+    return tail
+
+
 def _stats(values) -> dict:
     v = np.asarray(list(values), dtype=np.float64)
     if len(v) == 0:
@@ -64,6 +78,7 @@ def summarize(episodes: list) -> dict:
     ranks_r = [a["rank_order"] for a in exe]
     shifts = Counter("promoted" if r < d else "demoted" if r > d else "same" for d, r in zip(ranks_d, ranks_r))
     mcf = [max_consecutive_failures(e["attempts"]) for e in episodes]
+    closing = {id(a) for e in episodes for a in empty_bin_views(e)}
     return {
         "episodes": len(episodes),
         "attempts": len(exe),
@@ -82,7 +97,9 @@ def summarize(episodes: list) -> dict:
                      "failed_plans": sum(a.get("failed_plans", 0) for a in attempts),
                      "retries": sum(a.get("retries", 0) for a in attempts)},
         "latency": {p: _stats(a["timings"].get(p, 0.0) for a in exe) for p in LATENCY_PARTS},
-        "failures": dict(Counter(a["outcome"] for a in attempts if a["outcome"] not in ("success", "bin_empty"))),
+        "failures": dict(Counter(a["outcome"] for a in attempts
+                                 if a["outcome"] not in ("success", "bin_empty") and id(a) not in closing)),
+        "empty_bin_views": len(closing),
         "slips_lost_at": dict(Counter(a.get("lost_at") or "unknown" for a in attempts if a["outcome"] == "slip")),
         "objects_left": sum(e["objects_left"] for e in episodes),
         "objects_placed": sum(e["objects_placed"] for e in episodes),

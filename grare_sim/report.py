@@ -202,6 +202,8 @@ def format_tables(summary: dict) -> str:
             lost = s.get("slips_lost_at") or {}
             if lost:
                 line += " (slips lost at " + ", ".join(f"{k} {v}" for k, v in sorted(lost.items())) + ")"
+            if s.get("empty_bin_views"):
+                line += f"; and {s['empty_bin_views']} closing views of an empty bin (the stopping rule's, not failures)"
             L.append(line)
     L += ["", "Per scene (GSR % / CR %)"]
     for idx, sc in summary["scenes"].items():

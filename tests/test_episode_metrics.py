@@ -49,3 +49,14 @@ def test_slips_by_phase_and_objects_placed():
     assert s["slips_lost_at"] == {"lift": 1, "release": 1}
     assert s["objects_placed"] == 2 and s["objects_total"] == 4
     assert s["cleared"] == 0
+
+
+def test_closing_views_of_an_empty_bin_are_not_failures_but_a_stuck_view_is():
+    stop = [att("no_candidate", slot=-1), att("bin_empty", slot=-1)]
+    cleared = ep([att("success"), att("no_candidate", slot=-1), att("success")] + stop, 2, 2)
+    # the bin still holds an object: its no-candidate views are failures of the detector
+    stuck = ep([att("success"), att("no_candidate", slot=-1), att("no_candidate", slot=-1)], 2, 1)
+    s = summarize([cleared, stuck])
+    assert s["empty_bin_views"] == 2
+    # the mid-episode no_candidate of the cleared episode and both views of the stuck one count
+    assert s["failures"] == {"no_candidate": 3}
