@@ -106,6 +106,10 @@ def cmd_eval(args) -> int:
     payload = {"version": grare_sim.__version__, "detector": args.detector, "seed": args.seed,
                "detector_kwargs": _detector_kwargs(args), "lambda": args.lam, "labels": args.labels,
                "masks": args.masks, "suites": results}
+    weights = {n: str(p.fingerprint) for n, p in orders.items() if "@" not in n and getattr(p, "fingerprint", None)}
+    if weights:  # which weights each learned order scored with (the checkpoint's path alone can change)
+        payload["weights"] = weights
+        payload["checkpoints"] = {n: str(orders[n].path) for n in weights if getattr(orders[n], "path", None)}
     if len(results) > 1:
         payload["average"] = average_over_splits(results)
         print("Average AP: " + ", ".join(f"{n} {v['AP']:.2f}" for n, v in payload["average"].items()))

@@ -36,7 +36,14 @@ def test_eval_writes_figures_and_records_test_ap_in_the_card(tiny_checkpoint, tm
     assert args.func(args) == 0
     printed = capsys.readouterr().out
     assert "suite smoke: 2 frames" in printed and "wrote the test AP into" in printed
-    res = json.loads(out.read_text())["suites"][0]
+    payload = json.loads(out.read_text())
+    res = payload["suites"][0]
+    from grare_sim.orders.grare import weights_fingerprint
+    from grare_sim.rerank.checkpoint import load_checkpoint
+
+    # the JSON names the weights GraRe scored with (the sweep's variants share them)
+    assert payload["weights"] == {"grare": weights_fingerprint(load_checkpoint(tiny_checkpoint)[0])}
+    assert payload["checkpoints"] == {"grare": str(tiny_checkpoint)}
     assert res["suite"] == "smoke" and res["frames"] == 2 and res["candidates_per_frame"] > 0
     rows = res["orders"]
     assert set(rows) == {"detector", "grare", "oracle", "grare@0", "grare@1"}
