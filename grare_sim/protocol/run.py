@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import grare_sim
-from grare_sim.protocol.worker import (_WORKER_CACHE, _components, _detector_key, _pool_worker_init,  # noqa: F401
+from grare_sim.protocol.worker import (_WORKER_CACHE, _components, _detector_key, _order_key, _pool_worker_init,  # noqa: F401
                                     _worker_init, run_episode, scene_seed)
 from grare_sim.errors import ConfigError
 from grare_sim.protocol import MAX_CYCLES
@@ -188,7 +188,7 @@ def _weights(cfg: BenchConfig) -> dict:
     """order -> fingerprint of the weights it scores with (orders that declare one), as built here."""
     out = {}
     for order in cfg.orders:
-        fp = getattr(_WORKER_CACHE.get(("order", order, cfg.checkpoint, cfg.lam, cfg.masks)), "fingerprint", None)
+        fp = getattr(_WORKER_CACHE.get(_order_key(cfg, order)), "fingerprint", None)
         if fp:
             out[order] = str(fp)
     return out

@@ -55,6 +55,10 @@ def _detector_key(cfg: BenchConfig) -> tuple:
     return ("detector", cfg.detector, cfg.max_candidates, tuple(sorted(cfg.detector_kwargs.items())))
 
 
+def _order_key(cfg: BenchConfig, order: str) -> tuple:
+    return ("order", order, cfg.checkpoint, cfg.lam, cfg.masks)
+
+
 def _components(cfg: BenchConfig) -> None:
     """The detector and every order, built once per process."""
     from grare_sim.detectors.base import make_detector
@@ -64,7 +68,7 @@ def _components(cfg: BenchConfig) -> None:
     if key not in _WORKER_CACHE:
         _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates, **cfg.detector_kwargs)
     for order in cfg.orders:
-        okey = ("order", order, cfg.checkpoint, cfg.lam, cfg.masks)
+        okey = _order_key(cfg, order)
         cached = _WORKER_CACHE.get(okey)
         if cached is None or _stamp(cached) != _STAMPS.get(okey):  # a checkpoint rewritten since it loaded
             _WORKER_CACHE[okey] = cached = make_order(order, seed=cfg.seed, detector=cfg.detector,
@@ -95,7 +99,7 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
     t0 = time.perf_counter()
     _components(cfg)
     detector = _WORKER_CACHE[_detector_key(cfg)]
-    policy = _WORKER_CACHE[("order", task.order, cfg.checkpoint, cfg.lam, cfg.masks)]
+    policy = _WORKER_CACHE[_order_key(cfg, task.order)]
     policy.reset([cfg.seed, task.scene_index, task.episode])  # e.g. the random order restarts from the episode's seed
     sseed = scene_seed(cfg.seed, task.scene_index, task.episode)
     scene = build_scene(recipe(cfg.suite, task.scene_index, sseed), robot=cfg.robot)
