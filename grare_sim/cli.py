@@ -102,6 +102,13 @@ def cmd_report(args) -> int:
                           + ", ".join(f"{p} ({r.config['detector']}, {r.config['suite']}, "
                                       f"{','.join(r.config['orders'])}, masks {run_masks(r.config)})"
                                       for p, r in zip(args.run, runs)))
+    from grare_sim.environment import differences
+
+    for p, r in zip(args.run[1:], runs[1:]):  # another machine's or install's run is another instrument
+        diff = differences(runs[0].config.get("environment"), r.config.get("environment"))
+        if diff:
+            raise ConfigError(f"report pools runs of one environment; {args.run[0]} and {p} differ in "
+                              f"{', '.join(diff[:8])} (first / second)")
     if len(runs) > 1:
         print(format_seed_table([(r.config, summarize_run(r.config, r.episodes)) for r in runs]))
         print()

@@ -98,6 +98,8 @@ def cmd_eval(args) -> int:
                 variant = copy.copy(base)  # shares the model; only the fusion weight differs
                 variant.lam = lam
                 orders[f"{name}@{lam:g}"] = variant
+    from grare_sim.environment import environment
+
     results = []
     for suite in [s.strip() for s in args.suite.split(",") if s.strip()]:
         res = evaluate_suite(suite, det, orders, args.frames, args.seed, progress=not args.quiet, labels=args.labels)
@@ -105,7 +107,7 @@ def cmd_eval(args) -> int:
         results.append(res)
     payload = {"version": grare_sim.__version__, "detector": args.detector, "seed": args.seed,
                "detector_kwargs": _detector_kwargs(args), "lambda": args.lam, "labels": args.labels,
-               "masks": args.masks, "suites": results}
+               "masks": args.masks, "suites": results, "environment": environment()}
     weights = {n: str(p.fingerprint) for n, p in orders.items() if "@" not in n and getattr(p, "fingerprint", None)}
     if weights:  # which weights each learned order scored with (the checkpoint's path alone can change)
         payload["weights"] = weights

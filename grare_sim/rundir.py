@@ -162,6 +162,15 @@ class RunDir:
             diff = [k for k in sorted(set(old) | set(new)) if old.get(k) != new.get(k)]
             if diff:
                 k = diff[0]
+                if k == "environment":
+                    from grare_sim.environment import differences
+
+                    raise ConfigError(f"{self.path} holds a run made in another environment "
+                                      f"({', '.join(differences(old.get(k), new.get(k))[:6])}; there / now); "
+                                      f"use a new --out, or the environment it was made in")
+                if k == "suite_sha":
+                    raise ConfigError(f"{self.path} holds a run of another version of suite "
+                                      f"{new.get('suite')!r} (its file changed since); use a new --out")
                 raise ConfigError(f"{self.path} holds a run with another configuration ({k}: {old.get(k)!r} there, "
                                   f"{new.get(k)!r} now); use a new --out or the same options")
             return

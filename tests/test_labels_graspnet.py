@@ -86,16 +86,28 @@ def nms_pairs():
     return out
 
 
-def test_nms_at_exactly_30_degrees_follows_the_official_cplusplus():
-    fx = json.loads(FIXTURE.read_text())["nms_30deg_kept"]  # graspnms.nms_grasp: 1 or 2 kept per pair
-    kept, trace_rule = [], []
+def test_nms_at_exactly_30_degrees_is_one_rule_on_every_cpu():
+    """Pairs exactly 30 deg apart keep both grasps (the tie band), whatever the last bit of acos says;
+    the official C++ decides them by that bit (its recorded outputs on one CPU are a mix of 1 and 2)."""
+    fx = json.loads(FIXTURE.read_text())["nms_30deg_kept"]  # graspnms.nms_grasp on the CPU that recorded it
+    kept = []
     for R1, R2 in nms_pairs():
         c = GraspCandidates(np.stack([R1, R2]), np.zeros((2, 3)), [0.05] * 2, [0.02] * 2, [0.02] * 2, [1.0, 0.5])
         kept.append(len(M.grasp_nms(c, c.scores)))
-        trace_rule.append(1 + int(not np.sum(R1 * R2) > 1 + 2 * np.cos(np.deg2rad(30.0))))
-    assert kept == fx
-    # the pairs straddle the threshold both ways, and the trace test gets some wrong
-    assert 1 in kept and 2 in kept and trace_rule != fx
+    assert kept == [2] * len(kept)
+    assert 1 in fx and 2 in fx  # the C++ at the threshold: decided by rounding
+
+
+@pytest.mark.parametrize("off,kept", [(-1e-7, 1), (-2e-9, 1), (-1e-12, 2), (0.0, 2), (1e-12, 2), (1e-7, 2)])
+def test_nms_tie_band_around_30_degrees(off, kept):
+    """Off the band the C++'s strict rule holds: a pair a hair inside 30 deg is suppressed, outside kept."""
+    R1 = _rot([0.3, -0.5, 0.8], 0.7)
+    R2 = R1 @ _rot([0.0, 0.0, 1.0], np.deg2rad(30.0) + off)
+    c = GraspCandidates(np.stack([R1, R2]), np.zeros((2, 3)), [0.05] * 2, [0.02] * 2, [0.02] * 2, [1.0, 0.5])
+    assert len(M.grasp_nms(c, c.scores)) == kept
+    t = np.array([[0.0, 0.0, 0.0], [0.03 + off, 0.0, 0.0]])  # the same for the 3 cm translation threshold
+    c = GraspCandidates(np.stack([R1, R1]), t, [0.05] * 2, [0.02] * 2, [0.02] * 2, [1.0, 0.5])
+    assert len(M.grasp_nms(c, c.scores)) == (1 if off < -1e-11 else 2)
 
 
 def test_grasps_grouped_by_the_nearest_model_point():

@@ -8,7 +8,7 @@ import pytest
 from conftest import R_DOWN, pose, primitive_cell
 from grare_sim.planning.executor import Executor, PhysicsError
 from grare_sim.sim import robot
-from grare_sim.sim.cell import cell_spec
+from grare_sim.sim.cell import GRASP_BIN, cell_spec
 
 SLEEP = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
 
@@ -50,7 +50,7 @@ def test_lifting_a_sleeping_support_wakes_what_leans_on_it(ik_solver):
     ex = Executor(model, data)
     ex.hold(0.5)
     assert _asleep(model, data, body) and _asleep(model, data, plank)
-    top0 = data.xpos[plank][2]
+    top0, pos0 = data.xpos[plank][2], data.xpos[plank].copy()
     p = data.xpos[body].copy()
     pre = ik_solver.solve(pose(R_DOWN, p + [0, 0, 0.12]), ex.q, symmetric=True)
     R = ik_solver.fk(pre.q)[:3, :3]
@@ -62,7 +62,14 @@ def test_lifting_a_sleeping_support_wakes_what_leans_on_it(ik_solver):
     ex.move_polyline(lift)
     ex.hold(0.5)
     assert data.xpos[body][2] - p[2] > 0.19  # the box was lifted
-    assert data.xpos[plank][2] < top0 - 0.01  # and the plank fell flat
+    # and the plank fell: it left where the box held it and rests on the bin alone (flat on the floor, or
+    # on the floor and a wall: MuJoCo 4.2 topples it the other way), not hanging asleep in the air
+    assert np.linalg.norm(data.xpos[plank] - pos0) > 0.01 and data.xpos[plank][2] < top0 - 0.004
+    g = model.geom("plank_collision").id
+    corners = data.geom_xpos[g] + (np.array(np.meshgrid(*[[-1, 1]] * 3)).reshape(3, -1).T * model.geom_size[g]) \
+        @ data.geom_xmat[g].reshape(3, 3).T
+    assert abs(corners[:, 2].min() - GRASP_BIN[4]) < 0.002  # its lowest corner on the bin's floor
+    assert np.abs(data.qvel[model.jnt_dofadr[model.body_jntadr[plank]]:][:6]).max() < 1e-3
     assert sum(w.number for w in data.warning) == 0
 
 

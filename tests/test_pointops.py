@@ -124,7 +124,8 @@ def test_three_nn_interpolate_and_grouping():
         d = ((u[0] - known[:, 0]) ** 2 + (u[1] - known[:, 1]) ** 2) + (u[2] - known[:, 2]) ** 2
         order = sorted(range(len(known)), key=lambda k: (d[k], k))[:3]
         assert list(idx[0, j].numpy()) == order
-        assert np.array_equal(dist[0, j].numpy(), np.sqrt(d[order]).astype(np.float32))
+        # float32 sums: torch's vector kernels may round once less (FMA) than numpy, so 1 ulp apart
+        np.testing.assert_allclose(dist[0, j].numpy(), np.sqrt(d[order]).astype(np.float32), rtol=2.0**-22, atol=0)
     assert list(idx[0, 0, :2].numpy()) == [2, 5] and dist[0, 0, 0] == 0
     d2, i2 = P.three_nn(torch.from_numpy(unknown[:4])[None], torch.from_numpy(known[:2])[None])  # M < 3
     assert torch.isinf(d2[0, :, 2]).all() and (i2[0, :, 2] == 0).all()

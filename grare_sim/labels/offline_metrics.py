@@ -36,6 +36,12 @@ def _order(scores: np.ndarray) -> np.ndarray:
 # --------------------------------------------------------------------------
 # GraspNet AP
 # --------------------------------------------------------------------------
+#: Tie bands of the NMS thresholds: a pair this close to a threshold is at it, whatever the last bit says
+#: (float64 errors of the distance and the angle are ~1e-17 m and ~1e-15 rad).
+NMS_TIE_M = 1e-12
+NMS_TIE_RAD = 1e-9
+
+
 def grasp_nms(
     cands: GraspCandidates,
     scores: np.ndarray,
@@ -65,8 +71,9 @@ def grasp_nms(
     t = cands.translations[order]
     r = cands.rotations[order].reshape(-1, 3, 3)
     # graspnms's C++ (graspnms.cpp iou()): sqrt of the summed squares, trace of R_i R_j^T summed row by
-    # row, clamped to [-1, 3], acos(0.5 (trace - 1)); both compared strictly, so pairs exactly at
-    # 30 deg fall where the C++ puts them (a trace test differs in the last bit)
+    # row, clamped to [-1, 3], acos(0.5 (trace - 1)), both compared strictly. A pair within NMS_TIE_* of a
+    # threshold counts as at it (kept): there the C++ decides by the last bit of libm's acos, which
+    # differs between CPUs (glibc picks an FMA or a plain kernel at run time)
     rot_thresh = rot_thresh_deg / 180.0 * math.pi
     suppressed = np.zeros(len(order), dtype=bool)
     keep = []
@@ -76,14 +83,14 @@ def grasp_nms(
         keep.append(i)
         d = t[i] - t[i + 1 :]
         dist = np.sqrt((d[:, 0] ** 2 + d[:, 1] ** 2) + d[:, 2] ** 2)
-        near = np.flatnonzero((dist < trans_thresh) & ~suppressed[i + 1 :])
+        near = np.flatnonzero((dist < trans_thresh - NMS_TIE_M) & ~suppressed[i + 1 :])
         if len(near) == 0:
             continue
         rows = r[i + 1 :][near] * r[i][None]
         diag = (rows[:, :, 0] + rows[:, :, 1]) + rows[:, :, 2]
         trace = np.clip((diag[:, 0] + diag[:, 1]) + diag[:, 2], -1.0, 3.0)
         ang = np.array([math.acos(0.5 * (x - 1.0)) for x in trace.tolist()])  # libm's acos, as the C++
-        suppressed[i + 1 + near[ang < rot_thresh]] = True
+        suppressed[i + 1 + near[ang < rot_thresh - NMS_TIE_RAD]] = True
     return order[np.asarray(keep, dtype=np.int64)]
 
 

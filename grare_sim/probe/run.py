@@ -75,6 +75,7 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
 
     pkg = os.path.dirname(os.path.abspath(grare_sim.__file__))
     src = lambda sub: [os.path.join(pkg, sub, n) for n in os.listdir(os.path.join(pkg, sub)) if n.endswith(".py")]  # noqa: E731
+    from grare_sim.environment import environment
     from grare_sim.protocol.run import physics_fingerprint
 
     # the detector's module, the labels, the cell, the executor, the loop's grasp code and GraspProbe may
@@ -86,7 +87,7 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
             "labels_source": digest(src("labels")),
             "physics_source": physics_fingerprint()  # the cell, robot, loop (grasp code included), planners
             + "-" + hashlib.blake2b(inspect.getsource(GraspProbe).encode(), digest_size=8).hexdigest(),
-            "version": grare_sim.__version__}
+            "version": grare_sim.__version__, "environment": environment()}
 
 
 def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal", seed: int = 0, top_k: int = 10,

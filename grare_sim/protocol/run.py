@@ -52,6 +52,8 @@ class BenchConfig:
     version: str = field(default=grare_sim.__version__)
     physics: str = field(default_factory=lambda: physics_fingerprint())  # a run never mixes physics versions
     weights: dict = field(default_factory=dict)  # order -> fingerprint of its weights (run_bench fills it in)
+    suite_sha: str = ""  # the suite file's contents (run_bench fills it in): an edited suite is another run
+    environment: dict = field(default_factory=dict)  # packages, GL, SIMD, lock (run_bench fills it in)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -60,8 +62,9 @@ class BenchConfig:
             del d["detector_kwargs"]  # so runs recorded before the option keep their config hash
         if d["robot"] == DEFAULT_ROBOT:
             del d["robot"]  # likewise
-        if not d["weights"]:
-            del d["weights"]  # no order reads weights (or not yet filled in by run_bench)
+        for k in ("weights", "suite_sha", "environment"):
+            if not d[k]:
+                del d[k]  # no order reads weights, or not yet filled in by run_bench
         return d
 
     def validate(self) -> None:
@@ -170,6 +173,12 @@ def _preflight(cfg_dict: dict) -> str | None:
         _components(cfg)
     except GrareSimError as exc:
         return str(exc)
+    if cfg.environment:
+        from grare_sim.environment import differences, environment
+
+        diff = differences(cfg.environment, environment())
+        if diff:
+            return f"this process runs another environment than the run's ({', '.join(diff[:6])}; run's / here)"
     built = _weights(cfg)
     for order, want in cfg.weights.items():  # the checkpoint changed between the driver and this process
         if built.get(order) != want:
@@ -263,6 +272,12 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
         raise ConfigError(err)
     if not cfg.weights:
         cfg = replace(cfg, weights=_weights(cfg))  # a resumed run must score with the same weights
+    if not cfg.suite_sha or not cfg.environment:
+        from grare_sim.environment import environment
+        from grare_sim.sim.suites import suite_sha
+
+        cfg = replace(cfg, suite_sha=cfg.suite_sha or suite_sha(cfg.suite),
+                      environment=cfg.environment or environment())
     rd = RunDir(out)
     if (out / CONFIG_FILE).is_file() or rd.has_records():
         rd.check_or_write_config(cfg.to_dict())  # a mismatched run fails before workers start

@@ -133,6 +133,13 @@ def write_model_card(path, info: dict) -> Path:
     lines += ["", "## Reproduce", "", "```sh", g("command") or "(to be filled in)", "```", "",
               "## Deviations from the paper", ""]
     lines += [f"- {d}" for d in (g("deviations") or ["(none recorded)"])]
+    from grare_sim.environment import environment
+
+    lines += ["", "## Environment", "",
+              "What the weights were trained with, and what this card's figures were measured with "
+              "(`grare_sim.environment`):", "", "```json",
+              json.dumps({"training": g("environment") or "(not recorded)", "card": environment()}, indent=1,
+                         sort_keys=True), "```"]
     if g("config"):
         lines += ["", "## Config", "", "```json", json.dumps(g("config"), indent=1, sort_keys=True), "```"]
     path.parent.mkdir(parents=True, exist_ok=True)

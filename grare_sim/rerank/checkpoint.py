@@ -167,7 +167,8 @@ def card_info(path, **extra) -> dict:
             "best_epoch": meta.get("epoch"), "best_val_loss": meta.get("best_val_loss"),
             "best_val_total": meta.get("best_val_total"), "train_seconds": meta.get("train_seconds"),
             "parameters": meta.get("parameters"), "device": meta.get("device"), "command": meta.get("command"),
-            "deviations": meta.get("deviations"), "config": ckpt.get("config"), "test_ap": meta.get("test_ap")}
+            "deviations": meta.get("deviations"), "config": ckpt.get("config"), "test_ap": meta.get("test_ap"),
+            "environment": meta.get("environment")}
     info.update(extra)
     return info
 

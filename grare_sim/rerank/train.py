@@ -189,7 +189,7 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
         return {k: v / max(n, 1) for k, v in sums.items()}
 
     meta_base = {"recipe": asdict(rec), "seed": seed, "data_dir": str(data_dir), "dataset": ds.summary(),
-                 "device": str(dev), "parameters": n_params, **(meta or {})}
+                 "device": str(dev), "parameters": n_params, "environment": _environment(), **(meta or {})}
     history: list[dict] = []
     best, best_epoch, best_total, bad = math.inf, 0, math.inf, 0
     stopped_early = False
@@ -350,3 +350,9 @@ class _nullcontext:
 
     def __exit__(self, *exc):
         return False
+
+
+def _environment() -> dict:
+    from grare_sim.environment import environment
+
+    return environment()

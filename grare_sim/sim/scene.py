@@ -154,6 +154,8 @@ def _load_part(path):
 
 
 LAYOUT_REDRAWS = 8
+#: The code a settled pose depends on (the spec the objects are compiled into and the settling itself).
+SETTLE_CODE = ("grare_sim.sim.settle", "grare_sim.sim.scene:scene_spec", "grare_sim.sim.scene:_build_scene")
 
 
 def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool = False,
@@ -210,7 +212,12 @@ def _cache_key(recipe: SceneRecipe, assets, robot: RobotSpec = UR3_2F85) -> str:
     cell = hashlib.sha1(robot.cell_xml.read_bytes()).hexdigest()  # the bin's shape decides where objects rest
     # another robot may stand in the way of a settling pile (the default's key predates the spec)
     other = [] if robot == UR3_2F85 else [robot.name, hashlib.sha1(repr(robot).encode()).hexdigest()]
+    from grare_sim.environment import code_digest, versions
+
+    # the objects' own keys carry their geometry and how it was built; the settling code and the
+    # libraries it runs decide where they come to rest
     blob = json.dumps([SETTLE_VERSION, mujoco.__version__, recipe.suite, recipe.index, recipe.seed, recipe.mode,
-                       list(recipe.object_ids), [a.mass for a in assets], cell]
+                       list(recipe.object_ids), [a.mass for a in assets], cell,
+                       [a.cache_key for a in assets], code_digest(*SETTLE_CODE), versions("numpy", "scipy")]
                       + ([recipe.draw] if recipe.draw else []) + other)
     return f"{recipe.suite}-{recipe.index}-{recipe.seed}-" + hashlib.sha1(blob.encode()).hexdigest()[:12]

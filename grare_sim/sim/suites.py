@@ -84,12 +84,24 @@ def list_suites() -> list[str]:
     return sorted(p.stem for p in SUITES.glob("*.toml"))
 
 
+def suite_path(name: str) -> Path:
+    return Path(name) if name.endswith(".toml") else SUITES / f"{name}.toml"
+
+
+def suite_sha(name: str) -> str:
+    """First 16 hex digits of the SHA-256 of the suite file's bytes (what a run's scenes come from)."""
+    import hashlib
+
+    load_suite(name)  # an unknown suite is one line naming the valid ones
+    return hashlib.sha256(suite_path(name).read_bytes()).hexdigest()[:16]
+
+
 @lru_cache(maxsize=64)
 def load_suite(name: str) -> Suite:
     """Load envs/<name>.toml (or a path to a .toml file) and validate it."""
     if not isinstance(name, str) or not name:
         raise unknown("suite", name, list_suites())
-    path = Path(name) if name.endswith(".toml") else SUITES / f"{name}.toml"
+    path = suite_path(name)
     if not path.is_file():
         raise unknown("suite", name, list_suites())
     try:
