@@ -224,6 +224,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "pooled-FIRST-to-LAST beside the first run)")
     r.set_defaults(func=cmd_report)
 
+    d = sub.add_parser("doctor", help="is this machine the same instrument? rebuild each layer (objects, settling, "
+                       "rendering, detector, GraRe, loop) and compare it with the golden reference, and the "
+                       "installed packages with the lock")
+    from grare_sim import doctor
+
+    doctor.add_arguments(d)
+    d.set_defaults(func=doctor.run)
+
     v = sub.add_parser("view", help="open an episode's .rrd, or every order's episode of one scene of a run, "
                        "in the Rerun viewer")
     v.add_argument("target", help="a .rrd file written by bench --rerun, or a run directory (with --scene)")

@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # One-command install of grare-sim on a fresh Debian/Ubuntu machine without a display:
-# system libraries for headless MuJoCo rendering (EGL, with OSMesa as fallback), then
-# the package in editable mode with its pinned CPU PyTorch, the test extra and the Ray extra.
+# system libraries for headless MuJoCo rendering (EGL, with OSMesa as fallback), then every
+# Python dependency at the exact version and hash of requirements.lock (CPU PyTorch, the test
+# and Ray extras included), then the package itself in editable mode. The lock is made for
+# CPython 3.11 on Linux x86_64; elsewhere, or for a library install, use `pip install -e .`
+# (compatible ranges) and check what you got with `grare-sim doctor`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SUDO=""
@@ -12,7 +15,9 @@ if command -v apt-get >/dev/null; then
     libegl1 libgl1-mesa-dri libopengl0 libosmesa6 libglib2.0-0 >/dev/null
 fi
 PY=${PYTHON:-python3}
-# torch==2.13.0 is pinned in pyproject.toml; on a machine with pip's extra index for the CPU
-# build this avoids the multi-GB CUDA wheel.
-"$PY" -m pip install -q -e ".[dev,ray]"
+# torch==2.13.0+cpu comes from PyTorch's CPU index: where pip has no copy of it, run this script with
+# PIP_EXTRA_INDEX_URL=https://download.pytorch.org/whl/cpu
+"$PY" -m pip install -q --require-hashes --no-deps -r requirements.lock
+"$PY" -m pip install -q --no-deps -e .
 "$PY" -c "import grare_sim, mujoco, torch, mink, ompl, rerun, coacd, trimesh; print('grare-sim installed:', grare_sim.__version__, '| MUJOCO_GL =', __import__('os').environ['MUJOCO_GL'])"
+"$PY" -m grare_sim.cli doctor --lock-only
