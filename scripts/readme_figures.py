@@ -1,0 +1,124 @@
+"""README's figures, generated from the stored results under results/ (never typed).
+
+    python scripts/readme_figures.py          # rewrite the block between the figures markers in README.md
+    python scripts/readme_figures.py --check  # exit 1 when README.md's block differs from the results
+
+Inputs: ``results/bench/<name>/`` (a bench run directory's config.json, episodes.jsonl and
+attempts.jsonl, as ``grare-sim bench`` wrote them) and ``results/eval/<name>.json`` (``grare-sim eval
+--json``). Each table names the command that made its results and the lock they were made under.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results"
+README = ROOT / "README.md"
+BEGIN, END = "<!-- figures:begin (scripts/readme_figures.py) -->", "<!-- figures:end -->"
+
+#: (results/bench names, command) of the closed-loop tables, in README's order.
+BENCH = [
+    (["paper10-s0"], "grare-sim bench"),
+    ([f"paper10-s{s}" for s in range(601, 606)], "grare-sim bench --seed S  # S = 601 ... 605"),
+]
+EVAL = [("offline-s601", "grare-sim eval --suite test-seen,test-similar,test-novel --frames 30 --seed 601 "
+         "--orders detector,grare,oracle,random --json results/eval/offline-s601.json")]
+
+
+def _runs(names):
+    from grare_sim.protocol.run import load_records
+
+    return [load_records(RESULTS / "bench" / n) for n in names if (RESULTS / "bench" / n).is_dir()]
+
+
+def _interval(p: dict) -> str:
+    verdict = "significant" if p["significant"] else "n.s."
+    return f"{p['mean']:+.1f} [{p['low']:+.1f}, {p['high']:+.1f}] {verdict}"
+
+
+def _lock_of(configs) -> str:
+    locks = sorted({(c.get("environment") or {}).get("lock") or "?" for c in configs})
+    return ", ".join(locks)
+
+
+def bench_table(names, command) -> list[str]:
+    from grare_sim.report import summarize_run
+
+    runs = _runs(names)
+    if len(runs) != len(names):
+        return [f"(results/bench/{names[0]}... missing: run `{command}` and store the run directories)"]
+    cfg = dict(runs[0].config, seed=",".join(str(r.config["seed"]) for r in runs))
+    episodes = [e for r in runs for e in r.episodes]
+    s = summarize_run(cfg, episodes, errors=[e for r in runs for e in r.errors])
+    orders = cfg["orders"]
+    o = s["orders"]
+    n_err = sum(len(r.errors) for r in runs)
+    lines = [f"`{command}` ({cfg['suite']}, seed{'s' if len(runs) > 1 else ''} {cfg['seed']}, "
+             f"{len(episodes)} episodes, {n_err} errored; lock {_lock_of([r.config for r in runs])}):", "",
+             "| order | GSR % | CR % | MCF | LAT s |", "|---|---|---|---|---|"]
+    for name in orders:
+        x = o[name]
+        lines.append(f"| {name} | {x['GSR']:.1f} ({x['successes']} / {x['attempts']}) | {x['CR']:.0f} "
+                     f"({x['cleared']} / {x['episodes']}) | {x['MCF']} | {x['LAT']:.2f} |")
+    p = s["paired"]
+    for name in orders[1:]:
+        q = p[name]
+        lines += ["", f"Paired per scene-episode, {name} - {orders[0]} ({p['units']} units, 95 % bootstrap): "
+                  f"GSR {_interval(q['GSR'])}, CR {_interval(q['CR'])}, MCF {_interval(q['MCF'])}."]
+    return lines
+
+
+def eval_table(name, command) -> list[str]:
+    path = RESULTS / "eval" / f"{name}.json"
+    if not path.is_file():
+        return [f"(results/eval/{name}.json missing: run `{command}`)"]
+    data = json.loads(path.read_text())
+    orders = list(data["average"])
+    lines = [f"`{command}` (lock {(data.get('environment') or {}).get('lock', '?')}); AP in percent under the "
+             f"official evaluator's labels, AP[pad] under the 2F-85 pad labels:", "",
+             "| split | " + " | ".join(f"{o} AP / AP[pad]" for o in orders) + " |",
+             "|---|" + "---|" * len(orders)]
+    for res in data["suites"]:
+        ap = res["orders"]
+        lines.append(f"| {res['suite']} | " + " | ".join(f"{ap[o]['AP']:.1f} / {ap[o]['AP_pad']:.1f}"
+                                                         for o in orders) + " |")
+    lines.append("| Average | " + " | ".join(f"{data['average'][o]['AP']:.1f}" for o in orders) + " |")
+    for o, q in (data.get("paired_average") or {}).items():
+        if isinstance(q, dict) and "AP" in q:
+            lines += ["", f"Paired per scene, {o} - detector AP: {_interval(q['AP'])}."]
+    return lines
+
+
+def block() -> str:
+    parts = []
+    for names, command in BENCH:
+        parts += bench_table(names, command) + [""]
+    for name, command in EVAL:
+        parts += eval_table(name, command) + [""]
+    return "\n".join([BEGIN, ""] + parts + [END])
+
+
+def main(argv: list[str]) -> int:
+    text = README.read_text()
+    if BEGIN not in text or END not in text:
+        print(f"README.md lacks the markers {BEGIN!r} ... {END!r}", file=sys.stderr)
+        return 2
+    head, rest = text.split(BEGIN, 1)
+    tail = rest.split(END, 1)[1]
+    new = head + block() + tail
+    if "--check" in argv:
+        if new != text:
+            print("README.md's figures differ from results/: run python scripts/readme_figures.py", file=sys.stderr)
+            return 1
+        print("README.md's figures match results/")
+        return 0
+    README.write_text(new)
+    print("wrote README.md's figures from results/")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
