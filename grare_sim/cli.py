@@ -73,7 +73,8 @@ def cmd_bench(args) -> int:
                       scenes=_int_list(args.scenes, "--scenes") if args.scenes else (),
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
                       detector_kwargs=parse_detector_kwargs(args.detector_kwargs), checkpoint=args.checkpoint, lam=args.lam, masks=args.masks, rerun=args.rerun,
-                      max_cycles=args.max_cycles, **({"robot": args.robot} if args.robot else {}))
+                      max_cycles=args.max_cycles, protocol=args.protocol,
+                      **({"robot": args.robot} if args.robot else {}))
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
     run_bench(cfg, out, workers=args.workers, progress=not args.quiet,
               log=lambda m: print(m, file=sys.stderr), backend=args.backend, address=args.address)
@@ -102,6 +103,12 @@ def cmd_report(args) -> int:
                           + ", ".join(f"{p} ({r.config['detector']}, {r.config['suite']}, "
                                       f"{','.join(r.config['orders'])}, masks {run_masks(r.config)})"
                                       for p, r in zip(args.run, runs)))
+    from grare_sim.report import run_protocol
+
+    if len({run_protocol(r.config) for r in runs}) > 1:  # decisions on shared states are not episodes
+        raise ConfigError("report pools runs of one protocol; these differ: "
+                          + ", ".join(f"{p} ({run_protocol(r.config)})" for p, r in zip(args.run, runs))
+                          + "; report each protocol's runs apart")
     from grare_sim.environment import differences
 
     for p, r in zip(args.run[1:], runs[1:]):  # another machine's or install's run is another instrument
@@ -188,6 +195,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_common(b)
     b.add_argument("--orders", default="detector,grare",
                    help=f"comma list of {order_names} (default: detector,grare)")
+    b.add_argument("--protocol", default="episodes", choices=["episodes", "paired-state"],
+                   help="episodes (default, the paper's): each order runs its own episodes; paired-state: every "
+                   "order decides from the same saved state each cycle (one observation, one execution per "
+                   "distinct pick), the episode going on from one order's branch drawn at random")
     b.add_argument("--episodes-per-scene", type=int, default=1, help="episodes per scene and order (default 1)")
     b.add_argument("--scenes", default=None, help="comma list of 1-based scene indices (default: all)")
     b.add_argument("--workers", type=int, default=2, help="local worker processes, or the CPUs of a local Ray "

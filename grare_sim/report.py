@@ -9,6 +9,7 @@ import numpy as np
 import grare_sim
 from grare_sim.closed_loop_metrics import LATENCY_PARTS, cleared, executed, max_consecutive_failures, successes, summarize
 from grare_sim.orders.base import BASELINE
+from grare_sim.protocol.paired import EPISODES, PAIRED
 
 DIFFICULTIES = ("easy", "medium", "hard")
 
@@ -18,8 +19,13 @@ def summarize_run(cfg: dict, episodes: list, errors: list | None = None, skipped
 
     ``errors`` (episodes that raised) are counted per order; the paired
     statistics use only scene-episodes that finished under every order.
-    ``skipped`` counts records the reader left out, by reason.
+    ``skipped`` counts records the reader left out, by reason. A paired-state run's figures are
+    :func:`grare_sim.paired_stats.summarize_paired`'s.
     """
+    if cfg.get("protocol", EPISODES) == PAIRED:
+        from grare_sim.paired_stats import summarize_paired
+
+        return summarize_paired(cfg, episodes, errors, skipped)
     orders = list(cfg["orders"])
     errors = list(errors or [])
     out = {"version": grare_sim.__version__, "config": cfg, "orders": {}, "scenes": {},
@@ -130,8 +136,17 @@ def _stat(s: dict) -> str:
     return f"{s['mean']:.2f} [{s['min']:.2f}, {s['max']:.2f}]" if s["n"] else "-"
 
 
+def run_protocol(cfg: dict) -> str:
+    """The protocol that wrote a run (runs recorded before the paired-state protocol: episodes)."""
+    return str(cfg.get("protocol", EPISODES))
+
+
 def format_tables(summary: dict) -> str:
-    """The paper's Table real_robot and the supplement's tables, as text."""
+    """The paper's Table real_robot and the supplement's tables, as text (a paired-state run's own)."""
+    if summary.get("protocol") == PAIRED:
+        from grare_sim.paired_stats import format_paired_tables
+
+        return format_paired_tables(summary)
     cfg = summary["config"]
     orders = cfg["orders"]
     head = " / ".join(orders)
@@ -171,7 +186,21 @@ def format_tables(summary: dict) -> str:
             pd = (summary["orders"].get(o) or {}).get("per_difficulty", {}).get(d)
             cells.append(f"{pd['CR']:.0f} / {pd['GSR']:.0f}" if pd else "-")
         L.append(f"  {d:<8}" + "".join(f"{o}: {c:<12}" for o, c in zip(orders, cells)))
-    L += ["", "Rank of executed grasps under the detector order (promoted / same / demoted, mean rank D -> order)"]
+    L += format_shared_tables(summary)
+    L += ["", "Per scene (GSR % / CR %)"]
+    for idx, sc in summary["scenes"].items():
+        cells = []
+        for o in orders:
+            r = sc["orders"].get(o)
+            cells.append(f"{o} {r['GSR']:.0f}/{r['CR']:.0f}" if r else f"{o} -")
+        L.append(f"  scene {idx:>2} ({sc['difficulty']:<6}) " + "  ".join(cells))
+    return "\n".join(L)
+
+
+def format_shared_tables(summary: dict) -> list:
+    """Lines of the tables both protocols print per order: ranks, planning, latency, failure kinds."""
+    orders = summary["config"]["orders"]
+    L = ["", "Rank of executed grasps under the detector order (promoted / same / demoted, mean rank D -> order)"]
     for o in orders:
         s = summary["orders"].get(o)
         if s:
@@ -205,20 +234,14 @@ def format_tables(summary: dict) -> str:
             if s.get("empty_bin_views"):
                 line += f"; and {s['empty_bin_views']} closing views of an empty bin (the stopping rule's, not failures)"
             L.append(line)
-    L += ["", "Per scene (GSR % / CR %)"]
-    for idx, sc in summary["scenes"].items():
-        cells = []
-        for o in orders:
-            r = sc["orders"].get(o)
-            cells.append(f"{o} {r['GSR']:.0f}/{r['CR']:.0f}" if r else f"{o} -")
-        L.append(f"  scene {idx:>2} ({sc['difficulty']:<6}) " + "  ".join(cells))
-    return "\n".join(L)
+    return L
 
 
 def format_seed_table(runs: list) -> str:
     """One row per run (seed) and the mean +- sample SD over runs of GSR, CR, MCF and LAT."""
     orders = runs[0][0]["orders"]
-    keys = ("GSR", "CR", "MCF", "LAT")
+    # paired-state: the orders' decision GSR and LAT (CR and MCF are episode figures)
+    keys = ("GSR", "LAT") if run_protocol(runs[0][0]) == PAIRED else ("GSR", "CR", "MCF", "LAT")
     L = [f"{'seed':<8}" + "".join(f"{k + ' ' + o:>18}" for k in keys for o in orders)]
     vals = {(k, o): [] for k in keys for o in orders}
     for cfg, summ in runs:
@@ -240,7 +263,8 @@ def format_seed_table(runs: list) -> str:
 
 
 def write_plots(summary: dict, episodes: list, out: Path) -> list:
-    """PNG plots: completion matrix, executed-grasp rank D vs R, GSR / CR per difficulty."""
+    """PNG plots: completion matrix, executed-grasp rank D vs R, GSR / CR per difficulty (a paired-state
+    run: the rank plot only; the others show episodes' completion)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -249,6 +273,8 @@ def write_plots(summary: dict, episodes: list, out: Path) -> list:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)  # e.g. a new --plots folder for pooled runs
     orders = summary["config"]["orders"]
+    if summary.get("protocol") == PAIRED:
+        return [_rank_scatter(orders, episodes, out, plt)]
     scenes = sorted(summary["scenes"], key=int)
     files = []
     # completion matrix: rows = detector x order, columns = scenes, cell = objects placed / total
@@ -273,28 +299,7 @@ def write_plots(summary: dict, episodes: list, out: Path) -> list:
     files.append(out / "completion_matrix.png")
     fig.savefig(files[-1], dpi=120)
     plt.close(fig)
-    # executed-grasp rank under D vs under R
-    fig, ax = plt.subplots(figsize=(4.5, 4.5))
-    for o in orders:
-        if o == BASELINE:
-            continue
-        pts = np.array([(a["rank_detector"], a["rank_order"]) for e in episodes if e["order"] == o
-                        for a in executed(e["attempts"])])
-        if len(pts):
-            ok = np.array([a["outcome"] == "success" for e in episodes if e["order"] == o
-                           for a in executed(e["attempts"])])
-            ax.scatter(pts[ok, 0], pts[ok, 1], s=14, label=f"{o}: success", alpha=0.7)
-            ax.scatter(pts[~ok, 0], pts[~ok, 1], s=14, marker="x", label=f"{o}: failure", alpha=0.7)
-    lim = max(1, ax.get_xlim()[1], ax.get_ylim()[1])
-    ax.plot([0, lim], [0, lim], "k--", lw=0.8)
-    ax.set_xlabel("rank under the detector order")
-    ax.set_ylabel("rank under the evaluated order")
-    ax.set_title("Executed grasps")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    files.append(out / "rank_scatter.png")
-    fig.savefig(files[-1], dpi=120)
-    plt.close(fig)
+    files.append(_rank_scatter(orders, episodes, out, plt))
     # GSR / CR per difficulty
     fig, axes = plt.subplots(1, 2, figsize=(8, 3.2))
     width = 0.8 / max(1, len(orders))
@@ -317,3 +322,29 @@ def write_plots(summary: dict, episodes: list, out: Path) -> list:
 
     files += bench_figures(summary["config"], episodes, out)
     return files
+
+
+def _rank_scatter(orders: list, episodes: list, out: Path, plt) -> Path:
+    """Executed-grasp rank under D vs under the evaluated order."""
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    for o in orders:
+        if o == BASELINE:
+            continue
+        pts = np.array([(a["rank_detector"], a["rank_order"]) for e in episodes if e["order"] == o
+                        for a in executed(e["attempts"])])
+        if len(pts):
+            ok = np.array([a["outcome"] == "success" for e in episodes if e["order"] == o
+                           for a in executed(e["attempts"])])
+            ax.scatter(pts[ok, 0], pts[ok, 1], s=14, label=f"{o}: success", alpha=0.7)
+            ax.scatter(pts[~ok, 0], pts[~ok, 1], s=14, marker="x", label=f"{o}: failure", alpha=0.7)
+    lim = max(1, ax.get_xlim()[1], ax.get_ylim()[1])
+    ax.plot([0, lim], [0, lim], "k--", lw=0.8)
+    ax.set_xlabel("rank under the detector order")
+    ax.set_ylabel("rank under the evaluated order")
+    ax.set_title("Executed grasps")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = out / "rank_scatter.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

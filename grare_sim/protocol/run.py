@@ -23,6 +23,7 @@ from grare_sim.protocol.worker import (_WORKER_CACHE, _components, _detector_key
                                     _worker_init, run_episode, scene_seed)
 from grare_sim.errors import ConfigError
 from grare_sim.protocol import MAX_CYCLES
+from grare_sim.protocol.paired import EPISODES, PAIRED, PROTOCOLS, run_paired_episode
 from grare_sim.robots import DEFAULT_ROBOT
 from grare_sim.rundir import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RunDir, config_hash, dumps, \
     write_atomic
@@ -54,6 +55,8 @@ class BenchConfig:
     weights: dict = field(default_factory=dict)  # order -> fingerprint of its weights (run_bench fills it in)
     suite_sha: str = ""  # the suite file's contents (run_bench fills it in): an edited suite is another run
     environment: dict = field(default_factory=dict)  # packages, GL, SIMD, lock (run_bench fills it in)
+    protocol: str = EPISODES  # 'episodes' (the paper's) or 'paired-state' (grare_sim.protocol.paired)
+    protocol_code: str = ""  # paired-state: a hash of its module (run_bench fills it in), beside ``physics``
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -65,6 +68,10 @@ class BenchConfig:
         for k in ("weights", "suite_sha", "environment"):
             if not d[k]:
                 del d[k]  # no order reads weights, or not yet filled in by run_bench
+        if d["protocol"] == EPISODES:
+            del d["protocol"]  # so runs recorded before the paired-state protocol keep their config hash
+        if not d["protocol_code"]:
+            del d["protocol_code"]
         return d
 
     def validate(self) -> None:
@@ -82,6 +89,13 @@ class BenchConfig:
                 raise unknown("order", o, orders)
         if len(set(self.orders)) != len(self.orders):
             raise ConfigError(f"--orders lists an order twice: {','.join(self.orders)}")
+        if self.protocol not in PROTOCOLS:
+            raise unknown("protocol", self.protocol, PROTOCOLS)
+        if self.protocol == PAIRED and len(self.orders) < 2:
+            raise ConfigError(f"--protocol {PAIRED} compares orders on the same states: give at least two "
+                              f"--orders (e.g. detector,grare), got {','.join(self.orders)}")
+        if self.protocol == PAIRED and self.rerun:
+            raise ConfigError(f"--rerun records one order's episode: use it with --protocol {EPISODES}")
         if self.planner not in PLANNERS:
             raise unknown("planner", self.planner, PLANNERS)
         from grare_sim.robots import get_robot
@@ -139,13 +153,18 @@ def physics_fingerprint() -> str:
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    order: str
+    order: str  # PAIRED: every order of the run on one scene-episode (grare_sim.protocol.paired)
     scene_index: int
     episode: int
 
     @property
     def key(self) -> str:
         return f"{self.order}/s{self.scene_index}/e{self.episode}"
+
+    def record_keys(self, orders) -> list:
+        """Keys of the episode records the task writes (under PAIRED one per order)."""
+        names = orders if self.order == PAIRED else (self.order,)
+        return [f"{o}/s{self.scene_index}/e{self.episode}" for o in names]
 
 
 def comparable(episodes: list) -> list:
@@ -160,7 +179,8 @@ def comparable(episodes: list) -> list:
 
 def tasks_for(cfg: BenchConfig, num_scenes: int) -> list[EpisodeTask]:
     scenes = cfg.scenes or tuple(range(1, num_scenes + 1))
-    return [EpisodeTask(o, s, e) for s in scenes for e in range(cfg.episodes_per_scene) for o in cfg.orders]
+    orders = (PAIRED,) if cfg.protocol == PAIRED else cfg.orders
+    return [EpisodeTask(o, s, e) for s in scenes for e in range(cfg.episodes_per_scene) for o in orders]
 
 
 # --- the episode worker: grare_sim.protocol.worker --------------------------------
@@ -206,12 +226,20 @@ def _weights(cfg: BenchConfig) -> dict:
 def _run_task(args):
     cfg_dict, task, out_dir = args
     try:
+        if task.order == PAIRED:
+            return run_paired_episode(_config(cfg_dict), task, out_dir)
         return run_episode(_config(cfg_dict), task, out_dir)
     except Exception as exc:  # a crash in one episode is a recorded outcome, not the end of the run
         msg = " ".join(str(exc).split())[:300]
-        return {"key": task.key, "error": f"{type(exc).__name__}: {msg}", "order": task.order,
-                "scene": task.scene_index, "episode": task.episode,
-                "scene_seed": scene_seed(cfg_dict["seed"], task.scene_index, task.episode)}
+        err = {"key": task.key, "error": f"{type(exc).__name__}: {msg}", "order": task.order,
+               "scene": task.scene_index, "episode": task.episode,
+               "scene_seed": scene_seed(cfg_dict["seed"], task.scene_index, task.episode)}
+        if task.order != PAIRED:
+            return err
+        # the scene-episode failed under every order: one errored record per order, as its episodes
+        return {"key": task.key, "protocol": PAIRED, "error": err["error"],
+                "episodes": [dict(err, key=k, order=o, protocol=PAIRED)
+                             for o, k in zip(cfg_dict["orders"], task.record_keys(cfg_dict["orders"]))]}
 
 
 # --- results files --------------------------------------------------------------
@@ -272,6 +300,10 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
         raise ConfigError(err)
     if not cfg.weights:
         cfg = replace(cfg, weights=_weights(cfg))  # a resumed run must score with the same weights
+    if cfg.protocol == PAIRED and not cfg.protocol_code:
+        from grare_sim.protocol.paired import protocol_code
+
+        cfg = replace(cfg, protocol_code=protocol_code())  # a resumed run must branch and restore as it did
     if not cfg.suite_sha or not cfg.environment:
         from grare_sim.environment import environment
         from grare_sim.sim.suites import suite_sha
@@ -322,24 +354,29 @@ def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
             f"line(s) to {out / 'rejected.jsonl'}")
         recs = rd.read()
     finished = recs.keys
-    todo = [t for t in tasks_for(cfg, suite.num_scenes) if t.key not in finished]
+    todo = [t for t in tasks_for(cfg, suite.num_scenes) if not set(t.record_keys(cfg.orders)) <= finished]
     episodes = list(recs.episodes)
     errors = list(recs.errors)
-    bar = tqdm(total=len(todo) + len(finished), initial=len(finished), desc="bench", unit="ep",
+    tasks = len(tasks_for(cfg, suite.num_scenes))
+    bar = tqdm(total=tasks, initial=tasks - len(todo), desc="bench", unit="ep",
                disable=not progress, dynamic_ncols=True)
     args = [(cfg.to_dict(), t, str(out)) for t in todo]
 
     def record(result):
+        # a paired-state task's records: one per order (those a killed run already stored are kept)
+        parts = [e for e in result["episodes"] if e["key"] not in finished] if "episodes" in result else [result]
         if "error" in result:
-            rd.append(EPISODES_FILE, [result], h)
-            errors.append(result)
+            rd.append(EPISODES_FILE, parts, h)
+            errors.extend(parts)
             bar.write(f"episode {result['key']} failed: {result['error']}")
         else:
-            atts = [dict(a, episode_key=result["key"]) for a in result.pop("attempts")]
-            rd.append(ATTEMPTS_FILE, atts, h)
-            rd.append(EPISODES_FILE, [result], h)
-            result["attempts"] = atts
-            episodes.append(result)
+            atts = []
+            for e in parts:
+                e["attempts"] = [dict(a, episode_key=e["key"]) for a in e["attempts"]]
+                atts += e["attempts"]
+            rd.append(ATTEMPTS_FILE, atts, h)  # each file in one write: attempts first, as for one episode
+            rd.append(EPISODES_FILE, [{k: v for k, v in e.items() if k != "attempts"} for e in parts], h)
+            episodes.extend(parts)
         bar.update(1)
         bar.set_postfix_str(_running(episodes, result), refresh=True)
 
