@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 import grare_sim
-from grare_sim.errors import GrareSimError
+from grare_sim.errors import GrareSimError, StorageError
 from grare_sim.cli_options import add_common, add_detector_kwargs, add_masks
 from grare_sim.protocol import MAX_CYCLES
 
@@ -24,6 +25,7 @@ def cmd_scene(args) -> int:
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe
 
+    png = _png_path(args.png) if args.png is not None else None  # before the scene settles
     r = recipe(args.suite, args.index, args.seed)
     scene = build_scene(r, progress=True)
     info = scene.info
@@ -31,19 +33,47 @@ def cmd_scene(args) -> int:
           f"({', '.join(r.object_ids)})")
     print(f"settled in {info['settle_time']:.2f} s sim, max penetration {info['max_penetration'] * 1e3:.2f} mm, "
           f"outside bin: {info['outside_bin']}")
-    if args.png:
-        render_scene_png(scene, args.png)
-        print(f"wrote {args.png}")
+    if png is not None:
+        before = _stamp(png)
+        render_scene_png(scene, str(png))
+        if _stamp(png) in (None, before):
+            raise StorageError(f"--png {png} was not written (the image writer refused it)")
+        print(f"wrote {png}")
     return 0
+
+
+def _png_path(text: str):
+    import cv2
+
+    from grare_sim.errors import ConfigError
+    from grare_sim.out_paths import check_out_file
+
+    path = check_out_file(text, "--png")
+    if not cv2.haveImageWriter(str(path)):
+        raise ConfigError(f"--png {path}: no image writer for {path.suffix or 'a name without a suffix'!r}; "
+                          f"valid choices: .png, .jpg, .bmp, .tif, .webp")
+    return path
+
+
+def _stamp(path):
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_mtime_ns, st.st_size, st.st_ino)
 
 
 def _int_list(text: str, option: str) -> tuple:
     from grare_sim.errors import ConfigError
 
     try:
-        return tuple(int(x) for x in text.split(",") if x.strip())
+        out = tuple(int(x) for x in text.split(",") if x.strip())
     except ValueError:
-        raise ConfigError(f"{option} takes a comma list of integers (e.g. 1,2,5), got {text!r}") from None
+        out = ()
+    if not out or any(not x.strip() for x in text.split(",")):
+        raise ConfigError(f"{option} takes a comma list of integers (e.g. 1,2,5; leave it out for all), "
+                          f"got {text!r}")
+    return out
 
 
 def cmd_bench(args) -> int:
@@ -57,6 +87,9 @@ def cmd_bench(args) -> int:
     from grare_sim.report import format_tables, summarize_run, write_plots
     from grare_sim.rundir import dumps
 
+    if args.out is not None and not args.out.strip():
+        raise ConfigError("--out is empty; name a run directory (or leave the option out for "
+                          "runs/<detector>-<suite>-s<seed>)")
     if args.repair:
         if not args.out:
             raise ConfigError("--repair needs the run directory: --out runs/NAME")
@@ -70,12 +103,16 @@ def cmd_bench(args) -> int:
         raise ConfigError("--episodes-per-scene and --workers must be at least 1")
     cfg = BenchConfig(detector=args.detector, suite=args.suite, orders=tuple(parse_orders(args.orders)),
                       seed=args.seed, episodes_per_scene=args.episodes_per_scene,
-                      scenes=_int_list(args.scenes, "--scenes") if args.scenes else (),
+                      scenes=_int_list(args.scenes, "--scenes") if args.scenes is not None else (),
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
                       detector_kwargs=parse_detector_kwargs(args.detector_kwargs), checkpoint=args.checkpoint, lam=args.lam, masks=args.masks, rerun=args.rerun,
                       max_cycles=args.max_cycles, protocol=args.protocol,
                       **({"robot": args.robot} if args.robot else {}))
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
+    if args.json is not None:
+        from grare_sim.out_paths import check_out_file
+
+        check_out_file(args.json, "--json")  # before any episode runs, not after
     run_bench(cfg, out, workers=args.workers, progress=not args.quiet,
               log=lambda m: print(m, file=sys.stderr), backend=args.backend, address=args.address)
     recs = load_records(out)
@@ -83,8 +120,14 @@ def cmd_bench(args) -> int:
     print(format_tables(summary))
     files = write_plots(summary, recs.episodes, out) if recs.episodes else []
     print(f"results in {out}/ ({', '.join(f.name for f in files) or 'no plots: no episode finished'})")
-    if args.json:
-        Path(args.json).write_text(dumps(summary, indent=2))
+    if args.json is not None:
+        from grare_sim.rundir import write_atomic
+
+        try:
+            write_atomic(Path(args.json), dumps(summary, indent=2))
+        except StorageError as exc:
+            raise StorageError(f"{exc}; every episode is recorded in {out}: `grare-sim report {out}` "
+                               f"prints the tables") from None
         print(f"wrote {args.json}")
     return 0 if recs.episodes else 1
 
@@ -96,7 +139,15 @@ def cmd_report(args) -> int:
     from grare_sim.errors import ConfigError
     from grare_sim.report import format_seed_table, format_tables, run_masks, summarize_run, write_plots
 
+    _no_run_twice(args.run)
+    if args.plots is not None:
+        from grare_sim.out_paths import check_out_dir
+
+        check_out_dir(args.plots, "--plots")
     runs = [load_records(Path(r)) for r in args.run]
+    _same_run_once(args.run, runs)
+    for path, r in zip(args.run, runs):  # every record left out, by file and line (as bench and --repair)
+        _print_problems(Path(path), r)
     if len({(r.config["detector"], r.config["suite"], tuple(r.config["orders"]), run_masks(r.config))
             for r in runs}) > 1:
         raise ConfigError("report pools runs of one detector, suite, order list and mask provider; these differ: "
@@ -140,6 +191,41 @@ def cmd_report(args) -> int:
     return 0
 
 
+def _no_run_twice(paths: list) -> None:
+    from grare_sim.errors import ConfigError
+
+    seen: dict = {}
+    for p in paths:
+        real = Path(p).resolve()
+        if real in seen:
+            raise ConfigError(f"report got the run {p} twice (as {seen[real]} too): pooling it twice would count "
+                              f"its episodes twice; name each run once")
+        seen[real] = p
+
+
+def _same_run_once(paths: list, runs: list) -> None:
+    """Two directories holding one run (a copy): the same configuration hash, so the same episodes."""
+    from grare_sim.errors import ConfigError
+    from grare_sim.rundir import config_hash
+
+    seen: dict = {}
+    for p, r in zip(paths, runs):
+        h = config_hash(r.config)
+        if h in seen:
+            raise ConfigError(f"report got one run twice: {seen[h]} and {p} hold the same configuration (hash {h}, "
+                              f"seed {r.config['seed']}), so the same episodes; name each run once")
+        seen[h] = p
+
+
+def _print_problems(out: Path, recs, limit: int = 20) -> None:
+    dropped = recs.problems + recs.in_flight
+    for p in dropped[:limit]:
+        print(f"grare-sim: {out / p.file}:{p.line}: {p.reason}", file=sys.stderr)
+    if len(dropped) > limit:
+        print(f"grare-sim: ... {len(dropped) - limit} more records left out of {out} "
+              f"(`grare-sim bench --out {out} --repair` lists and moves them all)", file=sys.stderr)
+
+
 def cmd_view(args) -> int:
     from pathlib import Path
 
@@ -160,6 +246,11 @@ def cmd_view(args) -> int:
                           f"bench --rerun writes them under runs/NAME/rerun/")
     if args.scene is not None:
         raise ConfigError("--scene needs a run directory, not a .rrd file")
+    with open(target, "rb") as fh:
+        head = fh.read(4)
+    if not head.startswith(b"RRF"):  # Rerun's file header
+        raise ConfigError(f"{target} is not a Rerun recording (it starts with {head!r}, not RRF); pass a .rrd file "
+                          f"written by bench --rerun, or a run directory with --scene N")
     view(target)
     return 0
 

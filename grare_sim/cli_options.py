@@ -18,8 +18,9 @@ def add_common(p, detector=True, suite="paper10", seed=True):
 
 def add_detector_kwargs(p) -> None:
     p.add_argument("--detector-kwargs", default=None, metavar="K=V[,K=V]",
-                   help="the detector's own options, e.g. checkpoint=PATH for gn, sbg, eg (its published weights), "
-                   "threads=1, camera=kinect")
+                   help="the detector's own options, e.g. checkpoint=PATH (its published weights), threads=1 or "
+                   "camera=kinect for gn, sbg, eg; voxel_size=0.004 for antipodal (an unknown one is refused, "
+                   "naming the valid ones)")
 
 
 def add_masks(p) -> None:

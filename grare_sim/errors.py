@@ -50,3 +50,7 @@ class DataError(GrareSimError, ValueError):
 
 class PlanningError(GrareSimError, RuntimeError):
     """The cell cannot be planned in: a fixed pose of the protocol (observe, place) is unreachable."""
+
+
+class StorageError(GrareSimError):
+    """A result file cannot be written: no space left, a read-only or missing folder, a path that is a file."""

@@ -10,6 +10,7 @@ matching records, moving the rest to ``rejected.jsonl`` so nothing is lost.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import json
@@ -18,7 +19,8 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from grare_sim.errors import ConfigError
+from grare_sim.errors import ConfigError, GrareSimError, StorageError
+from grare_sim.record_fields import attempt_problem, bad_config, episode_problem
 
 CONFIG_FILE, ATTEMPTS_FILE, EPISODES_FILE, SUMMARY_FILE = "config.json", "attempts.jsonl", "episodes.jsonl", \
     "summary.json"
@@ -49,12 +51,23 @@ def dumps(obj, **kw) -> str:
 
 
 def write_atomic(path: Path, text: str) -> None:
+    """Write through a temporary file and a rename: a reader sees the old file or the new, whole one.
+    A failed write (no space left, say) leaves the old file and no temporary; one StorageError line."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    tmp.replace(path)
+    try:
+        with open(tmp, "w") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        tmp.replace(path)
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise StorageError(f"cannot write {path}: {_why(exc)}") from None
+
+
+def _why(exc: OSError) -> str:
+    return exc.strerror or type(exc).__name__
 
 
 @dataclass(frozen=True)
@@ -94,8 +107,9 @@ class Records:
         return out
 
 
-def _parse_lines(path: Path, cfg_hash: str, required: tuple) -> tuple[list, list]:
-    """(kept (line number, raw, record), problems) of one JSON-lines file."""
+def _parse_lines(path: Path, cfg_hash: str, required: tuple, check=None) -> tuple[list, list]:
+    """(kept (line number, raw, record), problems) of one JSON-lines file; ``check(rec)`` says why a
+    record's fields cannot be read (see :mod:`grare_sim.record_fields`), or None."""
     rows, problems = [], []
     if not path.is_file():
         return rows, problems
@@ -110,19 +124,54 @@ def _parse_lines(path: Path, cfg_hash: str, required: tuple) -> tuple[list, list
             continue
         try:
             rec = json.loads(text)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             why = "torn last line (a write cut short)" if torn_last and i == len(lines) else "damaged: not valid JSON"
             problems.append(Problem(path.name, i, why, text))
             continue
         if not isinstance(rec, dict) or any(k not in rec for k in required):
             problems.append(Problem(path.name, i, f"damaged: not a record (needs {', '.join(required)})", text))
             continue
-        if rec.get("run", cfg_hash) != cfg_hash:  # records of older versions carry no hash
+        if "run" not in rec:  # every line bench writes carries the hash: this one came from elsewhere
+            problems.append(Problem(path.name, i, f"foreign: no run hash (this run {cfg_hash}): not written by "
+                                                  f"this run", text))
+            continue
+        if rec["run"] != cfg_hash:
             problems.append(Problem(path.name, i, f"foreign: written under another configuration "
-                                                  f"(hash {rec['run']}, this run {cfg_hash})", text))
+                                                  f"(hash {_shown(rec['run'])}, this run {cfg_hash})", text))
+            continue
+        why = check(rec) if check else None
+        if why:
+            problems.append(Problem(path.name, i, f"damaged: {why}", text))
             continue
         rows.append((i, text, rec))
     return rows, problems
+
+
+def _shown(v) -> str:
+    text = repr(v) if not isinstance(v, str) else v
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _outside(cfg: dict, rec: dict) -> str | None:
+    """Why an episode record is not one of the run's episodes (order, scene, episode), or None."""
+    if rec["order"] not in cfg["orders"]:
+        return f"order {rec['order']!r} is not one of the run's ({', '.join(cfg['orders'])})"
+    per_scene = cfg.get("episodes_per_scene")
+    if isinstance(per_scene, int) and rec["episode"] >= per_scene:
+        return f"episode {rec['episode']} beyond the run's {per_scene} per scene"
+    scenes = cfg.get("scenes") or ()
+    if scenes and rec["scene"] not in scenes:
+        return f"scene {rec['scene']} is not one of the run's ({', '.join(map(str, scenes))})"
+    if not scenes:
+        try:
+            from grare_sim.sim.suites import load_suite
+
+            last = load_suite(cfg["suite"]).num_scenes
+        except GrareSimError:  # the suite file is gone: the range cannot be told
+            return None
+        if rec["scene"] > last:
+            return f"scene {rec['scene']} beyond suite {cfg['suite']!r}'s {last}"
+    return None
 
 
 class RunDir:
@@ -149,6 +198,9 @@ class RunDir:
         if not isinstance(cfg, dict) or not {"detector", "suite", "orders", "seed"} <= set(cfg):
             raise ConfigError(f"{p} is not a bench configuration (an object with detector, suite, orders, seed); "
                               f"restore it or use a new --out")
+        why = bad_config(cfg)
+        if why:
+            raise ConfigError(f"{p} is damaged ({why}); restore it or use a new --out")
         return cfg
 
     def has_records(self) -> bool:
@@ -180,8 +232,11 @@ class RunDir:
     # --- lock ------------------------------------------------------------------
     def lock(self) -> None:
         """Hold the directory exclusively until :meth:`unlock` or process exit (kill -9 included)."""
-        self.path.mkdir(parents=True, exist_ok=True)
-        fh = open(self.path / LOCK_FILE, "a+")
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            fh = open(self.path / LOCK_FILE, "a+")
+        except OSError as exc:
+            raise StorageError(f"cannot write the run directory {self.path}: {_why(exc)}; use another --out") from None
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -190,10 +245,15 @@ class RunDir:
             fh.close()
             raise ConfigError(f"{self.path} is in use by another grare-sim process (PID {holder}); wait for it "
                               f"to finish or use another --out") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(str(os.getpid()))
-        fh.flush()
+        try:
+            fh.seek(0)
+            fh.truncate()
+            fh.write(str(os.getpid()))
+            fh.flush()
+        except OSError as exc:  # the PID only names the holder; the flock is the lock
+            fh.close()
+            raise StorageError(f"cannot write {self.path / LOCK_FILE}: {_why(exc)}; free space and rerun "
+                               f"the same command (nothing was run yet)") from None
         self._lock_fh = fh
 
     def unlock(self) -> None:
@@ -205,12 +265,17 @@ class RunDir:
     def read(self) -> Records:
         cfg = self.read_config()
         h = config_hash(cfg)
-        ep_rows, problems = _parse_lines(self.path / EPISODES_FILE, h, ("key", "order", "scene", "episode"))
-        at_rows, at_problems = _parse_lines(self.path / ATTEMPTS_FILE, h, ("episode_key", "cycle"))
+        ep_rows, problems = _parse_lines(self.path / EPISODES_FILE, h, ("key", "order", "scene", "episode"),
+                                         episode_problem)
+        at_rows, at_problems = _parse_lines(self.path / ATTEMPTS_FILE, h, ("episode_key", "cycle"), attempt_problem)
         problems += at_problems
         first_ep: dict = {}
         for i, text, rec in ep_rows:
-            if rec["key"] in first_ep:
+            outside = _outside(cfg, rec)
+            if outside:
+                problems.append(Problem(EPISODES_FILE, i, f"foreign: episode {rec['key']} is not in this run's "
+                                                          f"configuration ({outside})", text))
+            elif rec["key"] in first_ep:
                 problems.append(Problem(EPISODES_FILE, i, f"duplicate: episode {rec['key']} already on line "
                                                           f"{first_ep[rec['key']][0]}", text))
             else:
@@ -233,7 +298,7 @@ class RunDir:
                              for j, t, _ in cycles.values()]
                 continue
             want = rec.get("cycles", len(cycles))
-            if sorted(cycles) != list(range(1, want + 1)):
+            if len(cycles) != want or sorted(cycles) != list(range(1, want + 1)):
                 problems.append(Problem(EPISODES_FILE, i, f"incomplete: episode {key} has {len(cycles)} of its "
                                                           f"{want} attempt lines; it runs again", text))
                 problems += [Problem(ATTEMPTS_FILE, j, f"incomplete: attempt of episode {key} (line {i})", t)
@@ -257,11 +322,15 @@ class RunDir:
         dropped = recs.problems + recs.in_flight
         if not dropped:
             return 0
-        with open(self.path / REJECTED_FILE, "a") as fh:
-            for p in dropped:
-                fh.write(json.dumps({"file": p.file, "line": p.line, "reason": p.reason, "text": p.text}) + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
+        try:
+            with open(self.path / REJECTED_FILE, "a") as fh:
+                for p in dropped:
+                    fh.write(json.dumps({"file": p.file, "line": p.line, "reason": p.reason, "text": p.text}) + "\n")
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:  # the record files are not rewritten until their dropped lines are kept here
+            raise StorageError(f"cannot write {self.path / REJECTED_FILE}: {_why(exc)}; the records are untouched: "
+                               f"free space and rerun the same command") from None
         for name, lines in recs.keep.items():
             if (self.path / name).is_file() or lines:
                 write_atomic(self.path / name, "".join(line + "\n" for line in lines))
@@ -270,13 +339,17 @@ class RunDir:
     def append(self, name: str, rows: list, cfg_hash: str) -> None:
         """Append whole records (one fsync'd write); a torn last line is first closed off."""
         path = self.path / name
-        torn = False
-        if path.is_file() and path.stat().st_size:
-            with open(path, "rb") as fh:
-                fh.seek(-1, os.SEEK_END)
-                torn = fh.read(1) != b"\n"
-        text = ("\n" if torn else "") + "".join(dumps(dict(r, run=cfg_hash)) + "\n" for r in rows)
-        with open(path, "a") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
+        text = "".join(dumps(dict(r, run=cfg_hash)) + "\n" for r in rows)
+        try:
+            if path.is_file() and path.stat().st_size:
+                with open(path, "rb") as fh:
+                    fh.seek(-1, os.SEEK_END)
+                    text = ("\n" if fh.read(1) != b"\n" else "") + text
+            with open(path, "a") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError as exc:
+            # a part-written line reads as torn and is set aside on resume; its episode runs again
+            raise StorageError(f"cannot write {path}: {_why(exc)}; nothing recorded before is lost: free space "
+                               f"and rerun the same command to resume (episodes not yet recorded run again)") from None

@@ -21,7 +21,8 @@ def _episode(key: str, cycles: int) -> dict:
 
 
 def _attempts(key: str, cycles: int) -> list:
-    return [{"episode_key": key, "cycle": c, "outcome": "success", "executed_slot": 0, "gap": float("nan")}
+    return [{"episode_key": key, "cycle": c, "outcome": "success", "executed_slot": 0, "rank_detector": 0,
+             "rank_order": 0, "timings": {"detect": 0.5, "order": 0.01}, "gap": float("nan")}
             for c in range(1, cycles + 1)]
 
 

@@ -118,6 +118,33 @@ def parse_detector_kwargs(text: str | None) -> dict:
     return out
 
 
+#: Detector options the commands set from their own flags, never through --detector-kwargs.
+COMMAND_OPTIONS = {"max_candidates": "--max-candidates", "seed": "--seed"}
+
+
+def check_detector_kwargs(name: str, kwargs: dict) -> None:
+    """One ConfigError line for an option ``--detector-kwargs`` cannot give detector ``name``, listing
+    the ones it can (the detector's own, less those set by :data:`COMMAND_OPTIONS`)."""
+    from ..registry import options
+
+    for key in kwargs:
+        if key in COMMAND_OPTIONS:
+            raise ConfigError(f"--detector-kwargs cannot set {key!r}: use {COMMAND_OPTIONS[key]}")
+    from ..registry import _signatures
+
+    factory = _registry().factory(name)
+    sigs = _signatures(factory)
+    # the first __init__ of a class's hierarchy to take no **kwargs decides; a factory that takes any
+    # keyword checks its own options when it is built
+    if not sigs or any(p.kind == p.VAR_KEYWORD for p in sigs[-1].parameters.values()):
+        return
+    own = [o for o in options(factory) if o not in COMMAND_OPTIONS]
+    for key in kwargs:
+        if key not in own:
+            valid = f"valid options: {', '.join(own)}" if own else "it takes none"
+            raise ConfigError(f"detector {name!r} has no option {key!r} for --detector-kwargs; {valid}")
+
+
 def _scalar(text: str):
     low = text.lower()
     if low in ("true", "false"):

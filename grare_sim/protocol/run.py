@@ -21,7 +21,7 @@ from pathlib import Path
 import grare_sim
 from grare_sim.protocol.worker import (_WORKER_CACHE, _components, _detector_key, _order_key, _pool_worker_init,  # noqa: F401
                                     _worker_init, run_episode, scene_seed)
-from grare_sim.errors import ConfigError
+from grare_sim.errors import ConfigError, StorageError
 from grare_sim.protocol import MAX_CYCLES
 from grare_sim.protocol.paired import EPISODES, PAIRED, PROTOCOLS, run_paired_episode
 from grare_sim.robots import DEFAULT_ROBOT
@@ -112,6 +112,11 @@ class BenchConfig:
                                 ("--max-cycles", self.max_cycles, 1, 1000)):
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
                 raise ConfigError(f"{name} must be an integer in {lo}-{hi}, got {v!r}")
+        if self.checkpoint is not None and (not isinstance(self.checkpoint, str) or not self.checkpoint.strip()):
+            raise ConfigError(f"--checkpoint is empty; name a GraRe checkpoint file, or leave the option out for "
+                              f"policies/grare-{self.detector}.pt")
+        if not isinstance(self.detector_kwargs, dict):
+            raise ConfigError(f"--detector-kwargs must be key=value items, got {self.detector_kwargs!r}")
         for k, v in self.detector_kwargs.items():
             if not isinstance(k, str) or not k.isidentifier():
                 raise ConfigError(f"--detector-kwargs key must be a name, got {k!r}")
@@ -257,6 +262,7 @@ def load_run(out: Path) -> tuple[dict, list]:
 def repair_run(out: Path) -> tuple:
     """Rewrite a run directory's records keeping only whole, unique, matching ones: (records, dropped)."""
     rd = RunDir(out)
+    rd.read_config()  # not a run directory: one line, and nothing made there
     rd.lock()
     try:
         recs = rd.read()
@@ -284,7 +290,9 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
 
     from grare_sim.sim.suites import load_suite
 
-    out = Path(out)
+    from grare_sim.out_paths import check_out_dir
+
+    out = check_out_dir(out)  # a path that cannot be written fails now, not after the episodes
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ConfigError(f"--workers must be an integer of at least 1, got {workers!r}")
     if backend not in BACKENDS:
@@ -294,6 +302,9 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     if address and backend != "ray":
         raise ConfigError("--address names a Ray cluster: use it with --backend ray")
     cfg.validate()
+    from grare_sim.detectors.base import check_detector_kwargs
+
+    check_detector_kwargs(cfg.detector, cfg.detector_kwargs)  # its message names only the options it may set
     suite = load_suite(cfg.suite)
     err = _preflight(cfg.to_dict())  # fail now, not in every worker (bad checkpoint, unknown detector)
     if err:
@@ -313,6 +324,8 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     rd = RunDir(out)
     if (out / CONFIG_FILE).is_file() or rd.has_records():
         rd.check_or_write_config(cfg.to_dict())  # a mismatched run fails before workers start
+    if backend == "local":
+        workers = _local_workers(cfg, rd, suite.num_scenes, workers, log)
     with contextlib.ExitStack() as stack:
         pool = None
         if backend == "ray":
@@ -330,12 +343,28 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
                 raise ConfigError(f"{err} in a worker process (a detector or order registered in a script's "
                                   f"`if __name__ == '__main__'` block is not seen there: register it in an "
                                   f"importable module or an entry point, or use --workers 1)")
-        rd.check_or_write_config(cfg.to_dict())
+        try:
+            rd.check_or_write_config(cfg.to_dict())
+        except OSError as exc:  # e.g. no space left for config.json: nothing has run
+            raise StorageError(f"cannot write the run directory {out}: {exc.strerror or exc}; nothing was run: "
+                               f"free space or use another --out") from None
         rd.lock()
         try:
             return _run_locked(cfg, rd, suite, pool, progress, log, tqdm)
         finally:
             rd.unlock()
+
+
+def _local_workers(cfg: BenchConfig, rd: RunDir, num_scenes: int, workers: int, log) -> int:
+    """``workers`` bounded by the episodes left to run and the CPU cores: a process more than either
+    only costs its start-up (the records are the same for any number of workers)."""
+    done = rd.read().keys if (rd.path / CONFIG_FILE).is_file() else set()
+    left = sum(t.key not in done for t in tasks_for(cfg, num_scenes))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    n = max(1, min(workers, left, cores))
+    if n < workers:
+        log(f"grare-sim: {n} worker process(es), not {workers}: {left} episode(s) to run on {cores} CPU core(s)")
+    return n
 
 
 def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
@@ -393,7 +422,11 @@ def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
 
     final = rd.read()
     summary = summarize_run(cfg.to_dict(), final.episodes, errors=final.errors, skipped=final.skipped())
-    write_atomic(out / SUMMARY_FILE, dumps(summary, indent=2))
+    try:
+        write_atomic(out / SUMMARY_FILE, dumps(summary, indent=2))
+    except StorageError as exc:
+        raise StorageError(f"{exc}; every episode is recorded: free space and run `grare-sim report {out}` "
+                           f"for the tables") from None
     return final.episodes  # as stored: what a later report reads
 
 
