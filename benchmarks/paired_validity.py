@@ -67,13 +67,14 @@ def table(out: Path) -> list[str]:
          f"per decision, resampling scene-episodes)", "",
          f"{'protocol':<14}{'order':<10}{'units':>6}{'wall s':>9}   {'difference [95 % interval]':<28}"
          f"{'width':>7}{'width at equal wall time':>26}"]
-    widths = {}
+    widths, found = {}, {}
     for o in orders:
         for p in PROTOCOLS:
             r = _interval(summ[p], p, o)
             if r is None or not r["n"]:
                 L.append(f"{p:<14}{o:<10}{units[p]:>6}{wall[p]:>9.0f}   no paired units")
                 continue
+            found[(p, o)] = r
             w = r["high"] - r["low"]
             scaled = w * math.sqrt(wall[p] / wall[EPISODES]) if wall[EPISODES] > 0 else float("nan")
             widths[(p, o)] = scaled
@@ -82,6 +83,11 @@ def table(out: Path) -> list[str]:
         if (EPISODES, o) in widths and (PAIRED, o) in widths and widths[(EPISODES, o)] > 0:
             L.append(f"{'':<14}{o:<10}paired-state / episodes width at equal wall time: "
                      f"{widths[(PAIRED, o)] / widths[(EPISODES, o)]:.2f} (target at most 0.33)")
+        if (EPISODES, o) in found and (PAIRED, o) in found:  # the two measure on different states past cycle 1
+            a, b = found[(EPISODES, o)], found[(PAIRED, o)]
+            overlap = a["low"] <= b["high"] and b["low"] <= a["high"]
+            L.append(f"{'':<14}{o:<10}estimates {a['mean']:+.2f} (episodes) and {b['mean']:+.2f} (paired-state): "
+                     f"intervals {'overlap' if overlap else 'do not overlap: the protocols disagree'}")
     # the first cycle of a scene-episode starts from the same state under both protocols
     first = {(e["order"], e["scene"], e["episode"]): e["attempts"][0] for e in recs[EPISODES].episodes
              if e["attempts"]}

@@ -237,3 +237,19 @@ def test_report_refuses_to_pool_the_two_protocols(paired_run, tmp_path, capsys):
     assert "report pools runs of one protocol" in err and f"({PAIRED})" in err and "(episodes)" in err
     assert main(["report", str(src)]) == 0  # one protocol's run reports
     assert "success difference" in capsys.readouterr().out
+
+
+def test_a_scene_episode_that_raises_is_recorded_under_every_order_and_counted(tmp_path, monkeypatch):
+    def boom(cfg, task, out_dir=None):
+        raise RuntimeError("the pile blew up")
+
+    monkeypatch.setattr(bench, "run_paired_episode", boom)
+    assert run_bench(CFG, tmp_path, workers=1, progress=False) == []
+    recs = load_records(tmp_path)
+    assert sorted(e["key"] for e in recs.errors) == ["detector/s1/e0", "grare/s1/e0", "random/s1/e0"]
+    assert all(e["protocol"] == PAIRED and "the pile blew up" in e["error"] for e in recs.errors)
+    text = format_tables(summarize_run(recs.config, recs.episodes, errors=recs.errors))
+    assert "Errored scene-episodes (counted, not in the figures above): 1" in text
+    assert "RuntimeError: the pile blew up" in text
+    monkeypatch.setattr(bench, "run_paired_episode", lambda *a: pytest.fail("an errored scene-episode ran again"))
+    run_bench(CFG, tmp_path, workers=1, progress=False)
