@@ -308,3 +308,51 @@ def _copy_once(run_a, base):
         cfg["seed"] = 1
         (other / CONFIG_FILE).write_text(json.dumps(cfg))
     return other
+
+
+# --- checkpoints ------------------------------------------------------------------------------------
+
+def test_checkpoint_that_is_a_folder_empty_or_non_finite_fails_before_any_episode(tmp_path):
+    import torch
+
+    from grare_sim.orders.grare import GraReOrder
+    from grare_sim.paths import POLICIES
+    from grare_sim.rerank.checkpoint import checkpoint_meta, load_checkpoint, save_checkpoint
+
+    with pytest.raises(CheckpointError, match="is a folder, not a file"):
+        load_checkpoint(tmp_path)
+    with pytest.raises(CheckpointError, match="checkpoint path is empty"):
+        GraReOrder(checkpoint="")
+    model, _ = load_checkpoint(POLICIES / "grare-antipodal.pt")
+    name, t = next((k, v) for k, v in model.state_dict().items() if v.is_floating_point())
+    with torch.no_grad():
+        t.view(-1)[0] = float("nan")
+    bad = save_checkpoint(tmp_path / "nan.pt", model, checkpoint_meta(POLICIES / "grare-antipodal.pt"))
+    with pytest.raises(CheckpointError, match=f"holds 1 non-finite value\\(s\\) in {name}"):
+        load_checkpoint(bad)
+    base = ["bench", "--suite", "smoke", "--orders", "detector,grare", "--max-cycles", "1", "--workers", "1"]
+    for ckpt, words in ((bad, "non-finite"), (tmp_path, "is a folder"), ("", "--checkpoint is empty")):
+        _one_line(*_cli(base + ["--checkpoint", ckpt, "--out", tmp_path / "run"])[::2], words)
+        assert not (tmp_path / "run").exists()
+
+
+def test_detector_kwargs_error_lists_only_the_options_it_can_set(tmp_path):
+    code, _, lines = _cli(["bench", "--suite", "smoke", "--detector-kwargs", "threads=1", "--out", tmp_path / "r"])
+    _one_line(code, lines, "detector 'antipodal' has no option 'threads'", "voxel_size")
+    listed = lines[0].split("valid options: ")[1].split(", ")
+    assert "max_candidates" not in listed and "seed" not in listed and "num_seeds" in listed
+    _one_line(*_cli(["bench", "--suite", "smoke", "--detector-kwargs", "seed=1", "--out", tmp_path / "r"])[::2],
+              "cannot set 'seed': use --seed")
+
+
+def test_scenes_given_but_empty_is_refused(tmp_path):
+    for text in (",", "", " , ", "1,,2"):
+        _one_line(*_cli(["bench", "--suite", "smoke", "--scenes", text, "--out", tmp_path / "r"])[::2],
+                  "--scenes takes a comma list of integers")
+    assert not (tmp_path / "r").exists()
+
+
+def test_view_of_a_file_that_is_not_a_recording_is_one_line(tmp_path):
+    text = tmp_path / "afile"
+    text.write_text("hello\n")
+    _one_line(*_cli(["view", text])[::2], "is not a Rerun recording")

@@ -68,7 +68,10 @@ class GraReOrder(BaseOrder):
 
         if masks not in MASK_PROVIDERS:  # before the checkpoint loads
             raise unknown("mask provider", masks, MASK_PROVIDERS)
-        self.path = checkpoint or default_checkpoint(detector)
+        if checkpoint is not None and not str(checkpoint).strip():  # not the default: that is left out
+            raise CheckpointError(f"the GraRe checkpoint path is empty; name a .pt file, or leave it out for "
+                                  f"policies/grare-{detector}.pt")
+        self.path = checkpoint if checkpoint is not None else default_checkpoint(detector)
         self.model, self.cfg = load_checkpoint(self.path, device=device)
         self.fingerprint = weights_fingerprint(self.model)
         self.lam = float(lam)

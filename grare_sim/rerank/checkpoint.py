@@ -78,6 +78,9 @@ def _read(path) -> dict:
     import torch
 
     path = Path(path)
+    if path.is_dir():
+        raise CheckpointError(f"GraRe checkpoint {path} is a folder, not a file; pass a .pt file written by "
+                              f"grare-sim train (e.g. {path / 'grare-antipodal.pt'})")
     if not path.is_file():
         raise CheckpointError(f"GraRe checkpoint {path} does not exist")
     with open(path, "rb") as fh:
@@ -120,12 +123,24 @@ def load_checkpoint(path, device: str = "cpu"):
         raise CheckpointError(f"GraRe checkpoint {path}: {_line(exc)}") from None
     except (GrareSimError, TypeError, ValueError, KeyError) as exc:  # config values the dataclass rejects
         raise CheckpointError(f"GraRe checkpoint {path} has an invalid config: {_line(exc)}") from None
+    _finite_weights(path, model)
     try:
         model = model.to(device)
     except Exception as exc:
         raise CheckpointError(f"GraRe checkpoint {path} cannot be moved to device {device!r}: {_line(exc)}") from None
     model.eval()
     return model, model.cfg
+
+
+def _finite_weights(path, model) -> None:
+    """Non-finite weights score every candidate NaN: refuse them at load, before any work starts."""
+    import torch
+
+    for name, t in model.state_dict().items():
+        if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+            n = int((~torch.isfinite(t)).sum())
+            raise CheckpointError(f"GraRe checkpoint {path} holds {n} non-finite value(s) in {name} (a diverged "
+                                  f"training run?); retrain it or pass another checkpoint")
 
 
 def checkpoint_meta(path) -> dict:
