@@ -35,7 +35,7 @@ def _runs(names):
 
 
 def _interval(p: dict) -> str:
-    verdict = "significant" if p["significant"] else "n.s."
+    verdict = "significant" if p["significant"] else "not significant"
     return f"{p['mean']:+.1f} [{p['low']:+.1f}, {p['high']:+.1f}] {verdict}"
 
 
@@ -67,7 +67,7 @@ def bench_table(names, command) -> list[str]:
     for name in orders[1:]:
         q = p[name]
         lines += ["", f"Paired per scene-episode, {name} - {orders[0]} ({p['units']} units, 95 % bootstrap): "
-                  f"GSR {_interval(q['GSR'])}, CR {_interval(q['CR'])}, MCF {_interval(q['MCF'])}."]
+                  f"GSR {_interval(q['GSR'])}, CR {_interval(q['CR'])}, MCF {_interval(q['MCF'])}"]
     return lines
 
 
@@ -88,7 +88,7 @@ def eval_table(name, command) -> list[str]:
     lines.append("| Average | " + " | ".join(f"{data['average'][o]['AP']:.1f}" for o in orders) + " |")
     for o, q in (data.get("paired_average") or {}).items():
         if isinstance(q, dict) and "AP" in q:
-            lines += ["", f"Paired per scene, {o} - detector AP: {_interval(q['AP'])}."]
+            lines += ["", f"Paired per scene, {o} - detector AP: {_interval(q['AP'])}"]
     return lines
 
 
