@@ -106,8 +106,11 @@ class BranchingLoop(PickLoop):
     """The closed loop with one change: a grasp already executed from the current saved state is
     not run again; its result (the physics when it ended, what it wrote into the record) is taken.
 
-    :meth:`decide` runs one order's cycle from a saved state; :attr:`executions` are the grasps
-    run in physics since the last :meth:`new_state`.
+    Only the execution step (``PickLoop._execute``) is wrapped, so :meth:`PickLoop.attempt` stays
+    the one place that says how a cycle picks and records its grasp. :meth:`decide` runs one
+    order's cycle from a saved state; :attr:`executions` are the grasps run in physics since the
+    last :meth:`new_state`. A decision that shares an execution carries its wall time
+    (``timings['execute_wall']``, s).
     """
 
     def __init__(self, *args, **kwargs):
@@ -119,7 +122,18 @@ class BranchingLoop(PickLoop):
         self.executions = {}
 
     def decide(self, order: str, start: CellState, obs, scores, order_seconds: float):
-        """``order``'s cycle from ``start``: its AttemptRecord and the state it leaves."""
+        """One order's cycle from a saved state.
+
+        Args:
+            order: the order's name (names the execution it leads).
+            start: the cycle's saved state, restored first.
+            obs: the cycle's observation.
+            scores: the order's score per candidate.
+            order_seconds: wall time of the order's scoring [s].
+
+        Returns:
+            (its AttemptRecord, the state it leaves: its branch).
+        """
         restore(self, start)
         self._order = order
         rec = self.attempt(obs, scores, order_seconds=order_seconds)
