@@ -16,11 +16,13 @@ GN_VOXEL = 0.008
 # GraspNet's SDFGen call: 100^3 grid, 5 cells of padding (graspnetAPI's dex-model generation)
 SDF_DIM = 100
 SDF_PADDING = 5
+#: Significant digits of the .sdf text file SDFGen writes (C++ ostream's default precision, 6).
+SDF_FILE_DIGITS = 6
 #: Outside the surface, values beyond this many cells are clamped (never read by a test).
 SDF_CLAMP_CELLS = 6.0
 #: Spacing of the dense surface samples that stand in for GraspNet's model vertices [m].
 MODEL_SPACING = 0.0015
-_VERSION = b"gn-model-1"
+_VERSION = b"gn-model-2"
 
 _MODEL_CACHE: "OrderedDict[bytes, GraspnetModel]" = OrderedDict()
 _MODEL_CACHE_MAX = 48
@@ -33,9 +35,9 @@ class GraspnetModel:
     Attributes:
         dense: (N, 3) dense surface samples (the ``nontextured.ply`` points) [m].
         points: (M, 3) ``dense`` voxelised at 8 mm [m].
-        sdf: (D, D, D) float64 signed distances [m] (float32 values).
-        origin: (3,) position of node (0, 0, 0) [m].
-        res: grid spacing [m].
+        sdf: (D, D, D) float64 signed distances [m], as read from SDFGen's text file.
+        origin: (3,) position of node (0, 0, 0) [m], as the file states it.
+        res: grid spacing [m], as the file states it.
     """
 
     dense: np.ndarray
@@ -138,30 +140,78 @@ def _part_sdf(pts, tri, nrm, off, clamp):
     return val
 
 
-def _build_sdf(parts):
+def file_value(x):
+    """A float32 as SDFGen's .sdf text file holds it (6 significant digits), read back as dex-net does."""
+    v = np.asarray(x, dtype=np.float32).astype(np.float64)
+    u, inv = np.unique(v, return_inverse=True)
+    r = np.array([float(f"{t:.{SDF_FILE_DIGITS}g}") for t in u.tolist()])
+    return r[inv].reshape(v.shape)
+
+
+def sdfgen_grid(vertices, dim: int = SDF_DIM, padding: int = SDF_PADDING):
+    """The grid dex-net's SDFGen (jeffmahler/SDFGen, main.cpp) lays around a mesh, in its float32 arithmetic.
+
+    dx = largest bbox extent / (dim - 2 padding); node (0, 0, 0) at the bbox centre - dim dx / 2: the
+    bbox centre is node dim/2, the largest extent spans nodes padding to dim - padding (so the last
+    cell of padding lies below the object, one fewer above).
+
+    Returns:
+        (axes, origin, res): axes (3, dim) float32 node coordinates as SDFGen computes them
+        (i * dx + origin); origin (3,) and res as its text file states them (6 significant digits).
+    """
+    v = np.asarray(vertices, dtype=np.float32)  # SDFGen reads the OBJ into floats
+    lo, hi = v.min(axis=0), v.max(axis=0)
+    span = hi - lo
+    dx = np.float32(span.max()) / np.float32(dim - 2 * padding)
+    origin = (lo + span / np.float32(2)) - (np.float32(dim) * dx) / np.float32(2)
+    axes = np.arange(dim, dtype=np.float32)[None, :] * dx + origin[:, None]
+    return axes, file_value(origin), float(file_value(dx))
+
+
+def _build_sdf(parts, shift=None):
+    """SDFGen's grid (moved by ``shift`` cells, for the noise floor) filled with the exact signed distance."""
     verts = np.concatenate([p[0] for p in parts])
-    lo, hi = verts.min(axis=0), verts.max(axis=0)
-    res = float((hi - lo).max()) / (SDF_DIM - 2 * SDF_PADDING)
-    origin = 0.5 * (lo + hi) - 0.5 * (SDF_DIM - 1) * res
+    axes, origin, res = sdfgen_grid(verts)
+    if shift is not None:
+        d = np.float32(res) * np.asarray(shift, dtype=np.float32)
+        axes = axes + d[:, None]
+        origin = file_value(origin + d.astype(np.float64))
+    axes = axes.astype(np.float64)
     clamp = SDF_CLAMP_CELLS * res
     data = np.full((SDF_DIM,) * 3, clamp)
     for pv, tri, nrm, off in parts:
         a = np.clip(np.floor((pv.min(axis=0) - clamp - origin) / res).astype(int), 0, SDF_DIM - 1)
         b = np.clip(np.ceil((pv.max(axis=0) + clamp - origin) / res).astype(int), 0, SDF_DIM - 1) + 1
         ii, jj, kk = np.meshgrid(*[np.arange(a[d], b[d]) for d in range(3)], indexing="ij")
-        ijk = np.stack([ii.ravel(), jj.ravel(), kk.ravel()], axis=1)
-        pts = origin + ijk * res
+        pts = np.stack([axes[0][ii.ravel()], axes[1][jj.ravel()], axes[2][kk.ravel()]], axis=1)
         val = np.empty(len(pts))
         step = max(1, 4_000_000 // max(len(tri), 1))
         for s in range(0, len(pts), step):
             val[s : s + step] = _part_sdf(pts[s : s + step], tri, nrm, off, clamp)
         sub = data[a[0] : b[0], a[1] : b[1], a[2] : b[2]]
         np.minimum(sub, val.reshape(sub.shape), out=sub)
-    return data.astype(np.float32).astype(np.float64), origin, res
+    return file_value(data), origin, res
 
 
-def _dense_points(parts, spacing=MODEL_SPACING):
-    """Surface samples of the union of the parts (samples inside another part dropped)."""
+def _face_samples(mesh, spacing, seed):
+    """Surface samples as :func:`grare_sim.labels.surface.sample_mesh_surface` lays them (faces by
+    cumulative area), positions inside the faces from ``seed`` instead of its fixed one."""
+    import math
+
+    areas = np.asarray(mesh.area_faces, dtype=np.float64)
+    total = float(areas.sum())
+    n = int(math.ceil(total / spacing**2)) if total > 0 else 0
+    u = (np.arange(n) + 0.5) * (total / max(n, 1))
+    face = np.minimum(np.searchsorted(np.cumsum(areas), u, side="right"), len(areas) - 1)
+    rng = np.random.default_rng(seed)
+    r1, r2 = np.sqrt(rng.random(n)), rng.random(n)
+    bary = np.stack([1.0 - r1, r1 * (1.0 - r2), r1 * r2], axis=1)
+    return np.einsum("nk,nkj->nj", bary, np.asarray(mesh.triangles, dtype=np.float64)[face])
+
+
+def _dense_points(parts, spacing=MODEL_SPACING, seed=None):
+    """Surface samples of the union of the parts (samples inside another part dropped); ``seed``
+    re-draws the positions inside the faces (None: the labels' fixed draw)."""
     import trimesh
 
     from grare_sim.labels.surface import sample_mesh_surface
@@ -169,8 +219,12 @@ def _dense_points(parts, spacing=MODEL_SPACING):
     out = []
     for i, (pv, tri, _, _) in enumerate(parts):
         m = trimesh.Trimesh(vertices=tri.reshape(-1, 3), faces=np.arange(len(tri) * 3).reshape(-1, 3), process=False)
-        p, _, on_face = sample_mesh_surface(m, spacing)
-        p = np.concatenate([p[on_face], pv])
+        if seed is None:
+            p, _, on_face = sample_mesh_surface(m, spacing)
+            p = p[on_face]
+        else:
+            p = _face_samples(m, spacing, seed)
+        p = np.concatenate([p, pv])
         keep = np.ones(len(p), dtype=bool)
         for j, (_, _, nrm, off) in enumerate(parts):
             if j != i:
@@ -179,15 +233,22 @@ def _dense_points(parts, spacing=MODEL_SPACING):
     return np.concatenate(out)
 
 
-def _mesh_key(mesh) -> bytes:
+def _mesh_key(mesh, shift=None, seed=None) -> bytes:
     v = np.ascontiguousarray(mesh.vertices, dtype=np.float64)
     f = np.ascontiguousarray(mesh.faces, dtype=np.int64)
-    return hashlib.blake2b(_VERSION + v.tobytes() + f.tobytes(), digest_size=16).digest()
+    variant = b"" if shift is None and seed is None else repr((None if shift is None else [float(x) for x in shift],
+                                                               seed)).encode()
+    return hashlib.blake2b(_VERSION + v.tobytes() + f.tobytes() + variant, digest_size=16).digest()
 
 
-def graspnet_model(mesh, *, disk_cache: bool = True) -> GraspnetModel:
-    """The evaluator's model of one object (object-frame mesh of convex parts), cached."""
-    key = _mesh_key(mesh)
+def graspnet_model(mesh, *, disk_cache: bool = True, shift=None, seed=None) -> GraspnetModel:
+    """The evaluator's model of one object (object-frame mesh of convex parts), cached.
+
+    Args:
+        shift: (3,) SDF grid moved by this many cells (the noise floor's perturbation; None: SDFGen's grid).
+        seed: dense samples re-drawn with this seed (None: the labels' fixed draw).
+    """
+    key = _mesh_key(mesh, shift, seed)
     hit = _MODEL_CACHE.get(key)
     if hit is not None:
         _MODEL_CACHE.move_to_end(key)
@@ -203,19 +264,18 @@ def graspnet_model(mesh, *, disk_cache: bool = True) -> GraspnetModel:
         if path.is_file():
             try:
                 z = np.load(path)
-                model = GraspnetModel(z["dense"], z["points"], z["sdf"].astype(np.float64), z["origin"],
-                                      float(z["res"]))
+                model = GraspnetModel(z["dense"], z["points"], z["sdf"], z["origin"], float(z["res"]))
             except Exception:  # a torn file: rebuild it
                 model = None
     if model is None:
         parts = _parts(mesh)
-        sdf, origin, res = _build_sdf(parts)
-        dense = _dense_points(parts)
+        sdf, origin, res = _build_sdf(parts, shift)
+        dense = _dense_points(parts, seed=seed)
         model = GraspnetModel(dense, voxel_down_sample(dense), sdf, origin, res)
         if path is not None:
             tmp = path.with_suffix(".tmp.npz")
-            np.savez_compressed(tmp, dense=model.dense, points=model.points, sdf=model.sdf.astype(np.float32),
-                                origin=model.origin, res=model.res)
+            np.savez_compressed(tmp, dense=model.dense, points=model.points, sdf=model.sdf, origin=model.origin,
+                                res=model.res)
             tmp.replace(path)
     _MODEL_CACHE[key] = model
     if len(_MODEL_CACHE) > _MODEL_CACHE_MAX:
