@@ -94,6 +94,16 @@ def test_orders_that_pick_the_same_grasp_share_one_execution(cell):
     assert c.executed_slot not in (a.executed_slot, -1) and len(loop.executions) == 2
 
 
+def test_a_pick_planned_otherwise_than_the_execution_it_would_share_is_refused(cell):
+    loop, obs, start, scores = cell
+    loop.new_state()
+    a, _ = loop.decide("a", start, obs, scores, 0.0)
+    path, line, lift = loop.executions[a.executed_slot].motion
+    loop.executions[a.executed_slot].motion = ([p + 1e-9 for p in path], line, lift)
+    with pytest.raises(RuntimeError, match="planned two ways from the same state"):
+        loop.decide("b", start, obs, scores, 0.0)
+
+
 def test_a_shared_execution_adds_its_counters_to_each_order_own():
     before, after = AttemptRecord(cycle=1, outcome="no_candidate", plans=2), AttemptRecord(cycle=1, outcome="x")
     after.plans, after.object, after.gap, after.lost_at = 3, 4, 0.02, "release"

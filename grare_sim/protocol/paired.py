@@ -77,6 +77,7 @@ class _Execution:
     changes: dict  # record field -> ('add', delta) for counters, ('set', value) otherwise
     outcome: str | None
     error: PhysicsError | None
+    motion: tuple  # (path, approach, lift) joint points [rad] it drove
     wall: float = 0.0  # s of wall clock the execution took (as its leader's record says)
 
 
@@ -95,6 +96,11 @@ def _changes(before, after) -> dict:
         else:
             out[f.name] = ("set", copy.deepcopy(a))
     return out
+
+
+def _same_motion(a: tuple, b: tuple) -> bool:
+    """Whether two (path, approach, lift) motions have the same joint points, bit for bit."""
+    return all(len(x) == len(y) and all(np.array_equal(p, q) for p, q in zip(x, y)) for x, y in zip(a, b))
 
 
 def _apply(rec, changes: dict) -> None:
@@ -146,6 +152,10 @@ class BranchingLoop(PickLoop):
 
     def _execute(self, path, line, lift, checker, planner, rec, width, tcp):
         done = self.executions.get(rec.executed_slot)
+        if done is not None and not _same_motion(done.motion, (path, line, lift)):
+            # planning is seeded per query, so this does not happen; if it did, sharing would be wrong
+            raise RuntimeError(f"candidate {rec.executed_slot} was planned two ways from the same state "
+                               f"(orders {done.leader} and {self._order}): the execution cannot be shared")
         if done is not None:  # the same grasp from the same state: the same execution
             restore_physics(self, done.after)
             _apply(rec, done.changes)
@@ -161,7 +171,7 @@ class BranchingLoop(PickLoop):
         ex = self.executor
         self.executions[rec.executed_slot] = _Execution(
             self._order, CellState(copy.copy(self.data), ex.sim_time, ex.steps, None), _changes(before, rec),
-            outcome, error)
+            outcome, error, copy.deepcopy((path, line, lift)))
         if error is not None:
             raise error
         return outcome
