@@ -356,3 +356,149 @@ def test_view_of_a_file_that_is_not_a_recording_is_one_line(tmp_path):
     text = tmp_path / "afile"
     text.write_text("hello\n")
     _one_line(*_cli(["view", text])[::2], "is not a Rerun recording")
+
+
+# --- the env ------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("kw,words", [
+    ({"max_candidates": 3.7}, "max_candidates must be an integer in 1-1024, got 3.7"),
+    ({"max_candidates": "abc"}, "got 'abc'"), ({"max_candidates": None}, "got None"),
+    ({"max_candidates": float("nan")}, "got nan"), ({"max_candidates": True}, "got True"),
+    ({"depth_noise": "no"}, "depth_noise must be True or False, got 'no'"),
+    ({"privileged_labels": 1}, "privileged_labels must be True or False"),
+    ({"scene_index": "1"}, "scene_index must be an integer in 1-2 (the scenes of suite 'smoke'), got '1'"),
+    ({"scene_index": 1.7}, "got 1.7"), ({"scene_index": 3}, "got 3"),
+    ({"scene_seed": -5}, "scene_seed must be an integer in 0-2147483647, got -5"), ({"scene_seed": 2**31}, "got"),
+    ({"detector_kwargs": [1]}, "detector_kwargs must be a dict"), ({"robot": 3}, "robot must be"),
+    ({"planner": ["rrtstar"]}, "unknown planner"), ({"suite": 5}, "unknown suite 5"),
+])
+def test_env_arguments_of_wrong_types_are_one_line(kw, words):
+    from grare_sim.gym_env.pick_env import GraRePickEnv
+
+    with pytest.raises(ConfigError) as e:
+        GraRePickEnv(**{"suite": "smoke", **kw})
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.fixture(scope="module")
+def env():
+    from grare_sim.gym_env.pick_env import GraRePickEnv
+
+    e = GraRePickEnv(suite="smoke", max_candidates=16)
+    yield e
+    e.close()
+
+
+@pytest.mark.parametrize("options,words", [
+    ({"scene_index": 1.7}, "scene_index must be an integer in 1-2"), ({"scene_index": "1"}, "got '1'"),
+    ({"scene_seed": -5}, "scene_seed must be an integer in 0-2147483647, got -5"),
+    ({"scene_seed": 1.0}, "got 1.0"), ({"scene": 1}, "unknown reset option 'scene'; valid choices"),
+    ([1], "reset options must be a dict"),
+])
+def test_reset_options_of_wrong_types_are_one_line_before_any_scene_is_built(env, options, words):
+    from grare_sim.errors import EnvStateError
+
+    with pytest.raises(ConfigError) as e:
+        env.reset(seed=0, options=options)
+    assert words in str(e.value) and "\n" not in str(e.value)
+    assert not env._scene_cache
+    with pytest.raises(EnvStateError, match="after a reset\\(\\) that failed"):
+        env.step(np.zeros(16, np.float32))
+
+
+def _suite_file(path, name):
+    path.write_text(f'name = "{name}"\nsplit = "seen"\nsources = ["proc"]\n[[groups]]\ndifficulty = "easy"\n'
+                    f'scenes = [1, 1]\ncount = [4, 4]\nmode = "pile"\n')
+    return str(path)
+
+
+def test_env_builds_the_scenes_of_its_suite_file_whatever_its_name(tmp_path):
+    """A suite file is read by its path: one named like a built-in suite does not turn into it, and one with
+    a name of its own resets. info["scene"] names the scene (its recipe), by design also without labels."""
+    import gymnasium as gym
+
+    from grare_sim.sim.suites import recipe
+
+    for name in ("smoke", "mine-unique"):
+        path = _suite_file(tmp_path / f"{name}.toml", name)
+        env = gym.make("GraRePick-v0", suite=path, max_candidates=16)
+        try:
+            _, info = env.reset(seed=0)
+        finally:
+            env.close()
+        scene = info["scene"]
+        assert scene["suite"] == name and len(scene["objects"]) == 4, scene  # smoke's scenes hold 3
+        assert scene["objects"] == list(recipe(path, 1, scene["seed"]).object_ids)  # public: from suite, index, seed
+        assert "remaining" not in info and "privileged_labels" not in info
+
+
+def test_checked_actions_leave_an_async_vector_env_usable_after_a_bad_action():
+    import gymnasium as gym
+
+    from grare_sim.errors import ActionError
+    from grare_sim.gym_env.vector import CheckedActions
+
+    envs = CheckedActions(gym.make_vec("GraRePick-v0", num_envs=2, vectorization_mode="async", suite="smoke",
+                                       scene_index=1, max_candidates=16))
+    try:
+        envs.reset(seed=[0, 1])
+        bad = np.zeros((2, 16), np.float32)
+        bad[1, 3] = np.nan
+        with pytest.raises(ActionError, match=r"^sub-env 1: action must be .* non-finite value\(s\), first nan at slot 3$"):
+            envs.step(bad)
+        with pytest.raises(ActionError, match=r"one row per sub-env; got shape \(16,\)"):
+            envs.step(np.zeros(16, np.float32))
+        _, rew, _, _, infos = envs.step(np.zeros((2, 16), np.float32))  # the workers are still there
+        assert rew.shape == (2,) and list(infos["cycle"]) == [1, 1]
+    finally:
+        envs.close()
+
+
+# Hypothesis: env arguments of any type build the env or fail in one project line; what is accepted
+# is taken as given (never rounded, never read as truthy).
+env_values = st.one_of(st.none(), st.booleans(), st.integers(-3, 2**32), st.floats(allow_nan=True),
+                       st.text(max_size=4), st.lists(st.integers(0, 3), max_size=2),
+                       st.dictionaries(st.text(max_size=3), st.integers(), max_size=1),
+                       st.sampled_from([np.int64(3), np.float32(2.0), np.bool_(True), "rrtstar", "smoke", "1"]))
+ENV_ARGS = ["max_candidates", "depth_noise", "privileged_labels", "scene_index", "scene_seed", "detector_kwargs",
+            "planner", "robot", "render_mode", "detector"]
+
+
+@settings(FUZZ, max_examples=150)
+@given(kw=st.dictionaries(st.sampled_from(ENV_ARGS), env_values, min_size=1, max_size=3))
+def test_fuzz_env_arguments_of_wrong_types(kw):
+    from grare_sim.gym_env.pick_env import GraRePickEnv
+
+    try:
+        env = GraRePickEnv(suite="smoke", **kw)
+    except GrareSimError as exc:
+        event("one-line error")
+        assert str(exc) and "\n" not in str(exc), kw
+        return
+    event("built")
+    for k, v in kw.items():
+        if k == "max_candidates":
+            assert env.n == v and not isinstance(v, (bool, float, np.floating))
+        elif k in ("depth_noise", "privileged_labels"):
+            assert isinstance(v, (bool, np.bool_))
+        elif k in ("scene_index", "scene_seed") and v is not None:
+            assert getattr(env, k) == v and not isinstance(v, (bool, float, str, np.floating))
+    env.close()
+
+
+@settings(FUZZ, max_examples=100)
+@given(options=st.one_of(env_values, st.dictionaries(st.sampled_from(["scene_index", "scene_seed", "other"]),
+                                                    env_values, min_size=1, max_size=2)))
+def test_fuzz_reset_options_of_wrong_types(env, options):
+    def valid(k, v):
+        ok = isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+        return v is None or (ok and (1 <= v <= 2 if k == "scene_index" else 0 <= v < 2**31))
+
+    if options is None or (isinstance(options, dict) and all(k != "other" and valid(k, v)
+                                                              for k, v in options.items())):
+        event("valid (not reset: that builds a scene)")
+        return
+    with pytest.raises(GrareSimError) as e:
+        env.reset(seed=0, options=options)
+    assert "\n" not in str(e.value)
+    assert not env._scene_cache

@@ -87,6 +87,8 @@ def make_detector(name: str, **kwargs) -> Detector:
         DetectorError: the factory cannot run (e.g. a missing optional extra),
             or it returned something that is not a :class:`Detector`.
     """
+    if not isinstance(name, str):  # a list or dict cannot be looked up (unhashable)
+        raise unknown("detector", name, available_detectors())
     det = _registry().make(name, **kwargs)
     if not isinstance(det, Detector):
         raise DetectorError(f"factory of detector {name!r} returned {type(det).__name__}, which has no name/detect()")

@@ -8,7 +8,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from grare_sim.errors import ActionError, ConfigError, EnvStateError
+from grare_sim.errors import ConfigError, EnvStateError
+from grare_sim.gym_env.checks import SEED_MAX, check_action, flag, whole
 from grare_sim.sim import forksafe  # noqa: F401  (fork hooks: vector envs fork their workers)
 
 IMAGE_SHAPE = (480, 640)
@@ -88,11 +89,25 @@ class GraRePickEnv(gym.Env):
     Vector envs:
         ``gym.make_vec("GraRePick-v0", num_envs=N, vectorization_mode="async")``
         works with the default fork context, also after envs rendered in the
-        parent (:mod:`grare_sim.sim.forksafe`).
+        parent (:mod:`grare_sim.sim.forksafe`). Gymnasium shuts a worker down
+        when its step raises; :class:`grare_sim.gym_env.vector.CheckedActions`
+        checks actions in the parent so a bad one leaves the vector env usable.
+
+    Arguments:
+        Taken as given, never rounded or read as truthy: ``max_candidates``,
+        ``scene_index`` and ``scene_seed`` (0 to 2**31 - 1, as bench's seeds)
+        are integers, ``depth_noise`` and ``privileged_labels`` bools; anything
+        else is one :class:`~grare_sim.errors.ConfigError` line, as are
+        ``reset()`` options other than ``scene_index`` and ``scene_seed``. A
+        suite file (``suite="mine.toml"``) is read by its path, whatever
+        ``name`` it declares.
 
     Info:
         ``attempt`` (the last :class:`AttemptRecord` as a dict), ``scene``,
-        ``cycle`` and ``end_reason``. Ground truth only when asked for with
+        ``cycle`` and ``end_reason``. ``scene`` names the scene: suite, index,
+        seed, difficulty and the object ids its recipe draws (what
+        ``grare_sim.sim.suites.recipe(suite, index, seed)`` gives anyone, so
+        not hidden). Ground truth only when asked for with
         ``privileged_labels=True`` (for the oracle order, training and
         scoring; off by default, so a policy sees only the observation):
         ``privileged_labels``, the ground-truth labels of the current
@@ -109,20 +124,30 @@ class GraRePickEnv(gym.Env):
         from grare_sim.planning.motion import PLANNERS
         from grare_sim.sim.suites import load_suite
 
-        if planner not in PLANNERS:
+        if not isinstance(planner, str) or planner not in PLANNERS:
             from grare_sim.errors import unknown
 
             raise unknown("planner", planner, PLANNERS)
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"unknown render_mode {render_mode!r}; valid choices: rgb_array, None")
-        if not 1 <= int(max_candidates) <= 1024:
-            raise ConfigError(f"max_candidates must be in 1-1024, got {max_candidates}")
+        max_candidates = whole("max_candidates", max_candidates, 1, 1024)
+        depth_noise = flag("depth_noise", depth_noise)
+        privileged_labels = flag("privileged_labels", privileged_labels)
+        if detector_kwargs is not None and not isinstance(detector_kwargs, Mapping):
+            raise ConfigError(f"detector_kwargs must be a dict of the detector's options or None, "
+                              f"got {detector_kwargs!r}")
+        if robot is not None and not isinstance(robot, str):
+            raise ConfigError(f"robot must be a registered robot's name or None, got {robot!r}")
         from grare_sim.robots import get_robot
 
         self.robot = get_robot(robot)  # an unknown robot is one line naming the registered ones
         self.suite = load_suite(suite)
-        if scene_index is not None and not 1 <= scene_index <= self.suite.num_scenes:
-            raise ConfigError(f"suite {suite!r} has no scene {scene_index}; valid: 1-{self.suite.num_scenes}")
+        self._suite_arg = suite  # a suite file is read again by its path, never looked up by its name
+        if scene_index is not None:
+            scene_index = whole("scene_index", scene_index, 1, self.suite.num_scenes,
+                                f" (the scenes of suite {self.suite.name!r})")
+        if scene_seed is not None:
+            scene_seed = whole("scene_seed", scene_seed, 0, SEED_MAX)
         self.detector_name = detector
         self.detector = make_detector(detector, **(detector_kwargs or {}))
         self.scene_index, self.scene_seed = scene_index, scene_seed
@@ -156,8 +181,8 @@ class GraRePickEnv(gym.Env):
         from grare_sim.sim.scene import build_scene
         from grare_sim.sim.suites import recipe
 
-        options = options or {}
         self._stale = "step() called after a reset() that failed"  # until this one succeeds
+        options = self._check_options(options)
         index = options.get("scene_index", self.scene_index)
         if index is None:
             index = int(self.np_random.integers(1, self.suite.num_scenes + 1))
@@ -167,7 +192,7 @@ class GraRePickEnv(gym.Env):
         loop_seed = int(self.np_random.integers(0, 2**31 - 1))
         key = (int(index), int(scene_seed))
         if key not in self._scene_cache:
-            self._scene_cache = {key: build_scene(recipe(self.suite.name, int(index), int(scene_seed)),
+            self._scene_cache = {key: build_scene(recipe(self._suite_arg, int(index), int(scene_seed)),
                                                   robot=self.robot)}
         if self.loop is not None:
             self.loop.close()
@@ -176,6 +201,23 @@ class GraRePickEnv(gym.Env):
         self.obs_internal = self._observe()
         self._stale = None
         return self._obs(), self._info(None)
+
+    def _check_options(self, options) -> dict:
+        """reset()'s options, checked: the same kinds and ranges as the constructor's arguments."""
+        if options is None:
+            return {}
+        if not isinstance(options, Mapping):
+            raise ConfigError(f"reset options must be a dict (scene_index, scene_seed) or None, got {options!r}")
+        extra = sorted(map(str, set(options) - {"scene_index", "scene_seed"}))
+        if extra:
+            raise ConfigError(f"unknown reset option {extra[0]!r}; valid choices: scene_index, scene_seed")
+        out = {}
+        if options.get("scene_index") is not None:
+            out["scene_index"] = whole("scene_index", options["scene_index"], 1, self.suite.num_scenes,
+                                       f" (the scenes of suite {self.suite.name!r})")
+        if options.get("scene_seed") is not None:
+            out["scene_seed"] = whole("scene_seed", options["scene_seed"], 0, SEED_MAX)
+        return out
 
     def _max_cycles(self) -> int:
         """The loop's own cycle limit.
@@ -229,28 +271,7 @@ class GraRePickEnv(gym.Env):
     # --- helpers ------------------------------------------------------------
     def _check_action(self, action) -> np.ndarray:
         """The action as float64 scores, or ActionError before any state changes."""
-        want = f"an int or float array of shape ({self.n},) with finite values in [-1, 1]"
-        try:
-            a = np.asarray(action)
-        except Exception as exc:  # ragged nested lists and the like
-            raise ActionError(f"action must be {want}; got an unreadable {type(action).__name__} "
-                              f"({type(exc).__name__})") from None
-        if a.dtype.kind not in "iuf":  # bool, complex, object and strings carry no score
-            raise ActionError(f"action must be {want}; got dtype {a.dtype}")
-        if a.shape != (self.n,):
-            raise ActionError(f"action must be {want}; got shape {a.shape}")
-        scores = a.astype(np.float64)  # float64 keeps every given order (float32 could tie)
-        bad = ~np.isfinite(scores)
-        if bad.any():
-            i = int(np.flatnonzero(bad)[0])
-            raise ActionError(f"action must be {want}; got {int(bad.sum())} non-finite value(s), "
-                              f"first {float(scores[i])} at slot {i}")
-        out = np.abs(scores) > 1.0
-        if out.any():
-            i = int(np.flatnonzero(out)[0])
-            raise ActionError(f"action must be {want}; got {int(out.sum())} value(s) outside [-1, 1], "
-                              f"first {float(scores[i])} at slot {i}")
-        return scores
+        return check_action(action, self.n)
 
     def _observe(self):
         """Observe, keeping the detector's first ``max_candidates`` rows (labels alike)."""
