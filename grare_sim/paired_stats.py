@@ -188,6 +188,10 @@ def in_words(order: str, res: dict) -> str:
     return f"no difference decided: the {pct} % interval includes 0"
 
 
+def _n(n: int, what: str) -> str:
+    return f"{n} {what}" + ("" if n == 1 else "s")
+
+
 def _pct(n: int, d: int) -> str:
     return f"{100 * n / d:.0f} % ({n} of {d})" if d else "-"
 
@@ -201,7 +205,7 @@ def format_paired_tables(summary: dict) -> str:
     L = [f"grare-sim bench --protocol paired-state: detector {cfg['detector']}, suite {cfg['suite']}, seed "
          f"{cfg['seed']}, {cfg['episodes_per_scene']} episode(s) per scene, planner {cfg['planner']}, "
          f"GraRe masks {cfg.get('masks', 'truth')}; orders {' / '.join(orders)}",
-         f"Every order decides from the same saved state each cycle; {summary['units']} scene-episodes, "
+         f"Every order decides from the same saved state each cycle; {_n(summary['units'], 'scene-episode')}, "
          f"{cost['observations']} observations, {cost['decisions']} decisions, {cost['executions']} executions "
          f"in physics (orders that picked the same grasp shared one), {cost['wall_seconds']:.0f} s of worker "
          f"wall time",
@@ -227,14 +231,14 @@ def format_paired_tables(summary: dict) -> str:
     if p:
         some = next(iter(p.values()))["success"]
         L += ["", f"Paired against the detector order, decision by decision (bootstrap over "
-                  f"{some['units']} scene-episodes, each one's decisions kept together, {some['resamples']:,} "
+                  f"{_n(some['units'], 'scene-episode')}, each one's decisions kept together, {some['resamples']:,} "
                   f"resamples)"]
         for o, c in p.items():
             r = c["success"]
             if r["n"]:
                 L.append(f"  {o:<10} success difference {r['mean']:+.2f} pts [{r['low']:+.2f}, {r['high']:+.2f}] "
-                         f"({int(round(r['level'] * 100))} % CI over {r['n']} decisions in {r['units']} "
-                         f"scene-episodes; {100 * r['positive']:.0f} % better, {100 * r['negative']:.0f} % worse)")
+                         f"({int(round(r['level'] * 100))} % CI over {_n(r['n'], 'decision')} in "
+                         f"{_n(r['units'], 'scene-episode')}; {100 * r['positive']:.0f} % better, {100 * r['negative']:.0f} % worse)")
             L.append(f"  {'':<10} {in_words(o, r)}")
             L.append(f"  {'':<10} same grasp as the detector order on {_pct(c['agree'], c['either'])} of the "
                      f"decisions where either executed one; only {o} executed {c['only_order_executed']}, only "
