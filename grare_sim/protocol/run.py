@@ -343,11 +343,16 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
                 raise ConfigError(f"{err} in a worker process (a detector or order registered in a script's "
                                   f"`if __name__ == '__main__'` block is not seen there: register it in an "
                                   f"importable module or an entry point, or use --workers 1)")
+        existed = out.exists()
         try:
             rd.check_or_write_config(cfg.to_dict())
-        except OSError as exc:  # e.g. no space left for config.json: nothing has run
-            raise StorageError(f"cannot write the run directory {out}: {exc.strerror or exc}; nothing was run: "
-                               f"free space or use another --out") from None
+        except (OSError, StorageError) as exc:  # e.g. no space left for config.json: nothing has run
+            if not existed:
+                with contextlib.suppress(OSError):
+                    out.rmdir()  # only if empty: what this call made
+            why = exc if isinstance(exc, StorageError) else \
+                f"cannot write the run directory {out}: {exc.strerror or exc}"
+            raise StorageError(f"{why}; nothing was run: free space or use another --out") from None
         rd.lock()
         try:
             return _run_locked(cfg, rd, suite, pool, progress, log, tqdm)
