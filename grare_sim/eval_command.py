@@ -20,6 +20,8 @@ def add_parser(sub, order_names: str) -> None:
     e.add_argument("--labels", choices=("graspnet", "pad"), default="graspnet",
                    help="label mode of the oracle, DS@K and top-K: graspnet (the official evaluator's, default) "
                    "or pad (the 2F-85's pads); AP is always graspnet and AP[pad] pad")
+    e.add_argument("--noise-variants", type=int, default=None,
+                   help="perturbed relabellings per frame behind the AP's noise floor (default 6; 0: none)")
     e.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")
     add_detector_kwargs(e)
     e.add_argument("--json", default=None, help="write the figures to this JSON file")
@@ -58,6 +60,8 @@ def _check_eval_args(args) -> None:
     from grare_sim.errors import ConfigError
     from grare_sim.sim.suites import list_suites, load_suite
 
+    if getattr(args, "noise_variants", None) is not None and not 0 <= args.noise_variants <= 64:
+        raise ConfigError(f"--noise-variants must be in 0-64, got {args.noise_variants}")
     if args.frames < 1:
         raise ConfigError(f"--frames must be at least 1 (frames evaluated per suite), got {args.frames}")
     if args.max_candidates is not None and not 1 <= args.max_candidates <= 1024:
@@ -102,7 +106,8 @@ def cmd_eval(args) -> int:
 
     results = []
     for suite in [s.strip() for s in args.suite.split(",") if s.strip()]:
-        res = evaluate_suite(suite, det, orders, args.frames, args.seed, progress=not args.quiet, labels=args.labels)
+        res = evaluate_suite(suite, det, orders, args.frames, args.seed, progress=not args.quiet, labels=args.labels,
+                             noise_variants=getattr(args, "noise_variants", None))
         print(format_table(res))
         results.append(res)
     payload = {"version": grare_sim.__version__, "detector": args.detector, "seed": args.seed,
@@ -114,7 +119,8 @@ def cmd_eval(args) -> int:
         payload["checkpoints"] = {n: str(orders[n].path) for n in weights if getattr(orders[n], "path", None)}
     if len(results) > 1:
         payload["average"] = average_over_splits(results)
-        print("Average AP: " + ", ".join(f"{n} {v['AP']:.2f}" for n, v in payload["average"].items()))
+        print("Average AP: " + ", ".join(f"{n} {v['AP']:.2f}" + (f" +-{v['AP_floor']:.2f}" if "AP_floor" in v else "")
+                                         for n, v in payload["average"].items()))
         from grare_sim.evaluate import format_paired, paired_offline
 
         payload["paired_average"] = paired_offline(results, seed=args.seed)

@@ -32,8 +32,12 @@ def upper_bound(orders) -> str | None:
     return next((n for n, p in orders.items() if getattr(p, "upper_bound", False)), None)
 
 
+#: A frame whose AP moves by more than this under the noise floor's perturbations is flagged unstable [points].
+UNSTABLE_POINTS = 10.0
+
+
 def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, progress: bool = True,
-                   labels: str = DEFAULT_LABELS) -> dict:
+                   labels: str = DEFAULT_LABELS, noise_variants: int | None = None) -> dict:
     """Per-order figures over ``frames`` frames of ``suite``.
 
     ``AP`` (and AP@mu) uses the ``graspnet`` labels (the official evaluator's), ``AP[pad]`` the 2F-85
@@ -42,6 +46,8 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
     Args:
         orders: name -> ordering policy (``score(frame, cands, labels)``).
         labels: label mode of the oracle and the success metrics (``graspnet`` or ``pad``).
+        noise_variants: perturbed relabellings per frame for the AP's noise floor
+            (:mod:`grare_sim.labels.graspnet_noise`; None: its default, 0: none).
     """
     from tqdm import tqdm
 
@@ -49,12 +55,16 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
 
     from grare_sim.labels import check_label_mode
 
+    from grare_sim.labels import graspnet_noise as N
+
     check_label_mode(labels)
+    variants = N.perturbations(N.NOISE_VARIANTS if noise_variants is None else noise_variants, seed)
     src = FrameSource(suite, seed, detector, label_modes=("graspnet", "pad"))
     slots = sorted(frame_slots(src.suite.num_scenes, frames))
     prec = {o: [] for o in orders}
     frame_ap = {o: [] for o in orders}
     prec_pad = {o: [] for o in orders}
+    ap_variants = {o: [] for o in orders}  # per frame: the AP under each perturbation
     frame_ap_pad = {o: [] for o in orders}
     t_label_pad = []
     ranked_success = {o: [] for o in orders}
@@ -68,6 +78,8 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
         t_label_pad.append(lf.timings["label_pad"])
         t_detect.append(lf.timings["detect"])
         chosen = lf.label_modes[labels]
+        noisy = N.perturbed_labels(lf.candidates, src.scene, src._data, lf.frame.T_world_cam, variants) \
+            if variants and len(lf.candidates) else []
         for name, policy in orders.items():
             t = time.perf_counter()
             s = order_scores(name, policy, lf, chosen) if len(lf.candidates) else np.zeros(0)
@@ -79,6 +91,8 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
             res = M.graspnet_ap_frame(lf.candidates, s, lf.label_modes["graspnet"])
             prec[name].append(res["precision"])
             frame_ap[name].append(res["AP"])
+            ap_variants[name].append([M.graspnet_ap_frame(lf.candidates, s, lab)["AP"] for lab in noisy]
+                                     if noisy else [res["AP"]] * len(variants))
             res = M.graspnet_ap_frame(lf.candidates, s, lf.label_modes["pad"], object_points=lf.object_points)
             prec_pad[name].append(res["precision"])
             frame_ap_pad[name].append(res["AP"])
@@ -90,7 +104,10 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
            "detect_seconds_per_frame": float(np.mean(t_detect)),
            "labels": labels, "label_modes": {"AP": "graspnet", "AP[pad]": "pad", "oracle": labels,
                                              "DS@K": labels, "TopK": labels, "top1_vs_detector": labels},
-           "frame_scenes": [int(index) for index, _ in slots], "orders": {}}
+           "frame_scenes": [int(index) for index, _ in slots], "orders": {},
+           "noise_floor": {"variants": variants, "unstable_points": UNSTABLE_POINTS,
+                           "perturbations": "SDF grid shifted by up to half a cell per axis, surface re-sampled "
+                                            "with another seed, poses rounded to float32"}}
     masks = sorted({p.masks for p in orders.values() if getattr(p, "masks", None)})
     if masks:
         out["masks"] = ",".join(masks)  # GraRe's object masks: own or truth
@@ -113,6 +130,7 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
         row["TopK"] = [M.topk_frame_success(fr, k) for k in CURVE_KS]
         row["AP_frames"] = [float(a) for a in frame_ap[name]]
         row["AP[pad]_frames"] = [float(a) for a in frame_ap_pad[name]]
+        row.update(noise_floor(frame_ap[name], ap_variants[name]))
         row["DS1_frames"] = [float(M.discounted_success_at_k(f, 1)) for f in fr]
         row["Top1_frames"] = [float(bool(f[0])) if len(f) else 0.0 for f in fr]
         out["orders"][name] = row
@@ -137,10 +155,53 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
 PAIRED_METRICS = (("AP", "AP_frames", 1.0), ("DS@1", "DS1_frames", 1.0), ("Top1", "Top1_frames", 100.0))
 
 
+def noise_floor(frame_ap, variant_ap) -> dict:
+    """An order's AP noise floor from its per-frame AP and per-frame AP under each perturbation."""
+    from grare_sim.labels.graspnet_noise import spread
+
+    per = [spread([a, *v]) for a, v in zip(frame_ap, variant_ap)]
+    suite = [float(np.mean(frame_ap))] + ([float(np.mean(col)) for col in np.asarray(variant_ap).T]
+                                          if len(variant_ap) and len(variant_ap[0]) else [])
+    return {"AP_floor": spread(suite),  # spread of the suite's AP itself
+            "AP_floor_frames": per, "AP_variants_frames": [[float(x) for x in v] for v in variant_ap],
+            "AP_floor_frame_mean": float(np.mean(per)) if per else 0.0,
+            "unstable_frames": int(sum(p > UNSTABLE_POINTS for p in per))}
+
+
+def paired_with_floor(units, resamples: int = 10_000, seed: int = 0, level: float = 0.95) -> dict:
+    """Paired bootstrap over units whose difference is known only up to the noise floor.
+
+    ``units``: (n, V + 1) per-unit differences, column 0 unperturbed, the others under each
+    perturbation. Each resample draws units with replacement and, per unit, one of its columns, so
+    the interval widens by what the evaluator's inputs leave open. Adds ``floor`` (mean per-unit
+    spread of the difference) and ``beyond_floor`` (share of units whose unperturbed difference
+    exceeds its spread).
+    """
+    from grare_sim.stats import paired_bootstrap
+
+    d = np.asarray(units, dtype=np.float64)
+    out = paired_bootstrap(d[:, 0] if d.size else [], resamples=resamples, seed=seed, level=level)
+    if d.ndim != 2 or d.shape[1] < 2 or len(d) == 0:
+        return out
+    rng = np.random.default_rng(seed)
+    n = len(d)
+    rows = rng.integers(0, n, size=(int(resamples), n))
+    cols = rng.integers(0, d.shape[1], size=(int(resamples), n))
+    means = d[rows, cols].mean(axis=1)
+    alpha = (1.0 - float(level)) / 2.0
+    low, high = np.quantile(means, [alpha, 1.0 - alpha])
+    spread = d.max(axis=1) - d.min(axis=1)
+    if np.ptp(d) == 0:
+        low = high = float(d[0, 0])
+    return dict(out, low=float(low), high=float(high), significant=bool(low > 0 or high < 0),
+                floor=float(spread.mean()), beyond_floor=float(np.mean(np.abs(d[:, 0]) > spread)))
+
+
 def paired_offline(results: list, seed: int = 0) -> dict:
     """Each order against the detector order, paired by scene (frames of a scene averaged first, as the
     paper's scene bootstrap): the difference of AP, DS@1 and top-1 success with its 95 % interval.
-    Several suites pool their scenes."""
+    The AP's interval accounts for its noise floor (:func:`paired_with_floor`). Several suites pool
+    their scenes."""
     from grare_sim.stats import paired_bootstrap
 
     first = results[0]["orders"]
@@ -157,11 +218,18 @@ def paired_offline(results: list, seed: int = 0) -> dict:
                 det, row = r["orders"][BASELINE].get(key), r["orders"][name].get(key)
                 if det is None or row is None:
                     continue
+                var_d, var_o = (r["orders"][n].get("AP_variants_frames") for n in (BASELINE, name))
+                if key == "AP_frames" and var_d and var_o and len(var_d[0]):  # columns: unperturbed, variants
+                    det = [[a, *v] for a, v in zip(det, var_d)]
+                    row = [[a, *v] for a, v in zip(row, var_o)]
                 by: dict = {}
                 for sc, a, b in zip(r["frame_scenes"], det, row):
-                    by.setdefault(sc, []).append(scale * (b - a))
-                diffs += [float(np.mean(v)) for v in by.values()]
-            out[name][metric] = paired_bootstrap(diffs, seed=seed)
+                    by.setdefault(sc, []).append(scale * (np.asarray(b, float) - np.asarray(a, float)))
+                diffs += [np.mean(v, axis=0) for v in by.values()]
+            if diffs and np.ndim(diffs[0]) == 1:
+                out[name][metric] = paired_with_floor(np.stack(diffs), seed=seed)
+            else:
+                out[name][metric] = paired_bootstrap([float(x) for x in diffs], seed=seed)
             out["units"] = len(diffs)
     return out
 
@@ -175,24 +243,36 @@ def format_paired(paired: dict, where: str) -> list:
     for name, ms in paired.items():
         if isinstance(ms, dict):
             for metric, _, _ in PAIRED_METRICS:
-                lines.append(f"  {name:<12}{metric:<6}{format_interval(ms[metric], ' pts')}")
+                res = ms[metric]
+                floor = (f"; noise floor {res['floor']:.2f} pts per scene, exceeded by {100 * res['beyond_floor']:.0f} %"
+                         " of the scenes") if "floor" in res else ""
+                lines.append(f"  {name:<12}{metric:<6}{format_interval(res, ' pts')}{floor}")
     return lines
 
 
 def format_table(result: dict) -> str:
     cols = ["AP", "AP[pad]", "AP@0.4", "AP@0.8", "DS@1", "DS@5", "DS@10", "DS@50", "Top1", "Top50"]
-    head = f"{'order':<12}" + "".join(f"{c:>8}" for c in cols) + f"{'gap%':>8}{'F->S':>7}{'S->F':>7}"
+    floor = any("AP_floor" in row for row in result["orders"].values())
+    head = (f"{'order':<12}" + "".join(f"{c:>8}" for c in cols[:1]) + (f"{'+-floor':>8}{'unst':>5}" if floor else "")
+            + "".join(f"{c:>8}" for c in cols[1:]) + f"{'gap%':>8}{'F->S':>7}{'S->F':>7}")
     lines = [f"suite {result['suite']}: {result['frames']} frames, {result['candidates_per_frame']:.0f} candidates"
              f"/frame, label {result['label_seconds_per_frame'] * 1e3:.0f} ms/frame (pad"
              f" {result.get('label_pad_seconds_per_frame', 0) * 1e3:.0f}),"
              f" detect {result['detect_seconds_per_frame'] * 1e3:.0f} ms/frame",
              f"AP: graspnet labels (official evaluator), AP[pad]: 2F-85 pad labels;"
              f" oracle, DS@K, top-K and F->S / S->F: {result.get('labels', 'pad')} labels"
-             + (f"; GraRe masks: {result['masks']}" if result.get("masks") else ""), head, "-" * len(head)]
+             + (f"; GraRe masks: {result['masks']}" if result.get("masks") else "")]
+    if floor:
+        nv = len(result.get("noise_floor", {}).get("variants", []))
+        lines.append(f"+-floor: spread of AP over {nv} perturbed relabellings (SDF grid offset, surface re-sampled,"
+                     f" float32 poses); unst: frames whose AP moves by more than {UNSTABLE_POINTS:g} points")
+    lines += [head, "-" * len(head)]
     for name, row in result["orders"].items():
         gap = row.get("gap_closed")
         tr = row.get("top1_vs_detector", {})
-        lines.append(f"{name:<12}" + "".join(f"{row[c]:8.2f}" for c in cols)
+        lines.append(f"{name:<12}" + f"{row['AP']:8.2f}"
+                     + (f"{row.get('AP_floor', float('nan')):8.2f}{row.get('unstable_frames', 0):5d}" if floor else "")
+                     + "".join(f"{row[c]:8.2f}" for c in cols[1:])
                      + (f"{gap:8.1f}" if gap is not None else f"{'':>8}")
                      + (f"{tr['failure_to_success']:7.1f}{tr['success_to_failure']:7.1f}" if tr else ""))
     times = [f"{name} {row['order_seconds_per_frame'] * 1e3:.1f}"
@@ -206,8 +286,16 @@ def format_table(result: dict) -> str:
 
 def average_over_splits(results: list) -> dict:
     """Average AP over the suites evaluated (the paper's "Average" over Seen / Similar / Novel)."""
-    names = results[0]["orders"].keys()
-    return {n: {"AP": float(np.mean([r["orders"][n]["AP"] for r in results]))} for n in names}
+    from grare_sim.labels.graspnet_noise import spread
+
+    out = {}
+    for n in results[0]["orders"]:
+        rows = [r["orders"][n] for r in results]
+        out[n] = {"AP": float(np.mean([row["AP"] for row in rows]))}
+        if all(row.get("AP_variants_frames") for row in rows):  # the Average under each perturbation
+            per = [[row["AP"]] + list(np.mean(row["AP_variants_frames"], axis=0)) for row in rows]
+            out[n]["AP_floor"] = spread(np.mean(per, axis=0))
+    return out
 
 
 def ap_by_split(results: list, average: dict | None = None) -> dict:

@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from grare_sim.labels.graspnet_contacts import force_closure_mu
+from grare_sim.labels.graspnet_contacts import ZC_MIN_A, force_closure_mu
 from grare_sim.labels.graspnet_model import graspnet_model
 
 # graspnetAPI 1.2.11, eval_utils.collision_detection / graspnet_eval.eval_scene
@@ -164,8 +164,9 @@ def _collision_empty(rot, trans, widths, depths, model, workspace):
     return coll, empty
 
 
-def label_graspnet(cands, gscene: GraspnetScene):
-    """The evaluator's label of every candidate (camera frame).
+def label_graspnet(cands, gscene: GraspnetScene, min_a: float = ZC_MIN_A):
+    """The evaluator's label of every candidate (camera frame); ``min_a``: dex-net's degenerate-quadratic
+    threshold (:func:`grare_sim.labels.graspnet_contacts.force_closure_mu`).
 
     Returns:
         GraspLabels: ``mu`` (dex-net's minimal force-closure mu, inf for none),
@@ -199,6 +200,6 @@ def label_graspnet(cands, gscene: GraspnetScene):
         centre = rot[todo][:, :, 0] * depths[todo, None] + trans[todo]
         centre = transform_points(centre, np.linalg.inv(pose))
         axis = np.matmul(pose[:3, :3].T[None], rot[todo])[:, :, 1]
-        mu[todo] = force_closure_mu(model, centre, axis, widths[todo])
+        mu[todo] = force_closure_mu(model, centre, axis, widths[todo], min_a)
     mu = np.where(collision | empty, np.inf, mu)
     return GraspLabels(mu=mu, collision=collision, empty=empty, object_id=gscene.object_ids[assigned])

@@ -15,9 +15,11 @@ from grare_sim.labels.offline_metrics import MU_LEVELS
 SAMPLES_PER_GRID = 2
 NORMAL_DELTA = 1.5
 ZC_EPS = 1.0
+#: find_zero_crossing_quadratic rejects a crossing whose fitted quadratic has |a| below this [m per cell^2]
+ZC_MIN_A = 1e-10
 
 
-def _zero_crossing(x1, y1, x2, y2, x3, y3):
+def _zero_crossing(x1, y1, x2, y2, x3, y3, min_a=ZC_MIN_A):
     """Sdf3D.find_zero_crossing_quadratic for n triples; (n, 3) crossing and (n,) found."""
     n = len(x1)
     v = x2 - x1
@@ -36,7 +38,7 @@ def _zero_crossing(x1, y1, x2, y2, x3, y3):
     if ok.any():
         w[ok] = np.linalg.solve(X[ok], np.stack([y1, y2, y3], axis=1)[ok][..., None])[..., 0]
     a, b, c = w[:, 0], w[:, 1], w[:, 2]
-    ok &= np.isfinite(w).all(axis=1) & (np.abs(a) >= 1e-10)
+    ok &= np.isfinite(w).all(axis=1) & (np.abs(a) >= min_a) & (a != 0)  # a = 0: no quadratic at all
     t_zc = np.full(n, np.nan)
     if ok.any():
         # numpy.roots: eigenvalues of the companion matrix, in its order; the last root in [0, 10] wins
@@ -56,7 +58,8 @@ def _zero_crossing(x1, y1, x2, y2, x3, y3):
     return x1 + t_zc[:, None] * v, ok
 
 
-def _find_contacts(model: GraspnetModel, start: np.ndarray, direction: np.ndarray, half: np.ndarray, num: np.ndarray):
+def _find_contacts(model: GraspnetModel, start: np.ndarray, direction: np.ndarray, half: np.ndarray, num: np.ndarray,
+                   min_a: float = ZC_MIN_A):
     """find_contact along each jaw's line of action; contact points (grid coords) and found flags."""
     n = len(start)
     nmax = int(num.max()) if n else 0
@@ -76,7 +79,7 @@ def _find_contacts(model: GraspnetModel, start: np.ndarray, direction: np.ndarra
     i0 = np.where(ji == 0, 0, np.where(last, ji - 2, ji - 1))
     g = lambda k: grid[li, k]  # noqa: E731
     s = lambda k: S[li, k]  # noqa: E731
-    zc, ok = _zero_crossing(g(i0), s(i0), g(i0 + 1), s(i0 + 1), g(i0 + 2), s(i0 + 2))
+    zc, ok = _zero_crossing(g(i0), s(i0), g(i0 + 1), s(i0 + 1), g(i0 + 2), s(i0 + 2), min_a)
     after = np.minimum(ji + 1, nmax - 1)
     ok &= last | ~(np.abs(S[li, after]) < np.abs(S[li, ji]))
     found = np.zeros(n, dtype=bool)
@@ -119,11 +122,14 @@ def _surface_normals(model: GraspnetModel, coords: np.ndarray):
     return out
 
 
-def force_closure_mu(model: GraspnetModel, centers: np.ndarray, axes: np.ndarray, widths: np.ndarray) -> np.ndarray:
+def force_closure_mu(model: GraspnetModel, centers: np.ndarray, axes: np.ndarray, widths: np.ndarray,
+                     min_a: float = ZC_MIN_A) -> np.ndarray:
     """dex-net's minimal force-closure mu of parallel-jaw point grasps on one object (object frame).
 
     Args:
         centers: (n, 3) jaw centres ``t + depth x`` [m]; axes: (n, 3) closing axes; widths: (n,) [m].
+        min_a: dex-net's degenerate-quadratic threshold (0 turns the rule off, to count what it decides;
+            an exactly zero a is still no crossing).
 
     Returns:
         (n,) the smallest of MU_LEVELS passing the antipodal test, inf where none or no contacts.
@@ -136,8 +142,8 @@ def force_closure_mu(model: GraspnetModel, centers: np.ndarray, axes: np.ndarray
     half = widths / 2.0
     num = np.maximum((2 * ((1.0 / model.res) * widths) / 2).astype(np.int64), 3)  # samples_per_grid = 2
     g1, g2 = centers - half[:, None] * axes, centers + half[:, None] * axes
-    p1, f1 = _find_contacts(model, g1, axes, half - 0.0 / 2, num)
-    p2, f2 = _find_contacts(model, g2, -axes, half - 0.0 / 2, num)
+    p1, f1 = _find_contacts(model, g1, axes, half - 0.0 / 2, num, min_a)
+    p2, f2 = _find_contacts(model, g2, -axes, half - 0.0 / 2, num, min_a)
     both = np.flatnonzero(f1 & f2)
     if len(both) == 0:
         return mu
