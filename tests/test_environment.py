@@ -154,3 +154,27 @@ def test_eval_json_and_model_card_carry_the_environment(tmp_path):
         assert main(["eval", "--suite", "smoke", "--frames", "1", "--orders", "detector", "--quiet",
                      "--json", str(out)]) == 0
     assert json.loads(out.read_text())["environment"] == E.environment()
+
+
+def test_a_redrawn_scene_comes_from_the_same_suite_file(tmp_path, monkeypatch):
+    """A packed draw that no layout places is redrawn from the file it came from, not the built-in suite
+    that shares its name."""
+    from grare_sim.sim import scene as S
+    from grare_sim.sim.suites import recipe
+
+    suite = tmp_path / "mine.toml"
+    suite.write_text('name = "smoke"\nsplit = "seen"\nsources = ["proc"]\n[[groups]]\ndifficulty = "easy"\n'
+                     'scenes = [1, 1]\ncount = [2, 2]\nmode = "packed"\n')
+    first = recipe(str(suite), 1, 5)
+    assert first.source == str(suite) and recipe("smoke", 1, 5).source == ""
+    calls = []
+
+    def once(r, **kw):
+        calls.append(r)
+        if len(calls) == 1:
+            raise S._NoPackedLayout()
+        return r
+
+    monkeypatch.setattr(S, "_build_scene", once)
+    got = S.build_scene(first)
+    assert got.draw == 1 and got.source == str(suite) and all(o.startswith("proc/") for o in got.object_ids)

@@ -174,7 +174,8 @@ def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool =
         try:
             return _build_scene(recipe, use_cache=use_cache, progress=progress, robot=robot)
         except _NoPackedLayout:
-            recipe = draw_recipe(recipe.suite, recipe.index, recipe.seed, skip=recipe.draw + 1)
+            # from the same file: a suite file may carry a built-in suite's name, or one of its own
+            recipe = draw_recipe(recipe.source or recipe.suite, recipe.index, recipe.seed, skip=recipe.draw + 1)
     raise ConfigError(f"scene {recipe.suite}/{recipe.index} seed {recipe.seed}: no side-by-side layout in "
                       f"{LAYOUT_REDRAWS} draws; use mode 'pile' or fewer objects")
 

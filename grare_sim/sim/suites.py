@@ -78,6 +78,7 @@ class SceneRecipe:
     split: str
     object_ids: tuple[str, ...]
     draw: int = 0  # feasible draws skipped before this one (a packed layout that could not be placed)
+    source: str = ""  # the suite file's path when it was drawn from one ("" for a built-in suite by name)
 
 
 def list_suites() -> list[str]:
@@ -289,6 +290,7 @@ def recipe(suite_name: str, index: int, seed: int = 0, *, skip: int = 0) -> Scen
     return SceneRecipe(
         suite=suite.name, index=int(index), seed=int(seed), difficulty=group.difficulty, mode=mode,
         split=suite.split, object_ids=tuple(chosen), draw=int(skip),
+        source=suite_name if suite_name != suite.name else "",
     )
 
 
