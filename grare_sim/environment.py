@@ -24,6 +24,7 @@ RESULT_PACKAGES = ("mujoco", "numpy", "scipy", "trimesh", "manifold3d", "coacd",
 LOCK_FILE = ROOT / "requirements.lock"
 
 
+@functools.lru_cache(maxsize=None)  # read once a process: a cache key asks for it on every object lookup
 def version(dist: str) -> str | None:
     try:
         return metadata.version(dist)
