@@ -198,7 +198,7 @@ def _pct(n: int, d: int) -> str:
 
 def format_paired_tables(summary: dict) -> str:
     """The paired-state run's tables, as text."""
-    from grare_sim.report import format_shared_tables
+    from grare_sim.report_tables import format_shared_tables
 
     cfg, orders = summary["config"], summary["config"]["orders"]
     cost, fb = summary["cost"], summary["followed"]

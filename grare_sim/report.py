@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 
 import grare_sim
-from grare_sim.closed_loop_metrics import LATENCY_PARTS, cleared, executed, max_consecutive_failures, successes, summarize
+from grare_sim.closed_loop_metrics import cleared, executed, max_consecutive_failures, successes, summarize
 from grare_sim.orders.base import BASELINE
 from grare_sim.protocol.paired import EPISODES, PAIRED
+from grare_sim.report_tables import format_shared_tables
 
 DIFFICULTIES = ("easy", "medium", "hard")
 
@@ -132,10 +133,6 @@ def format_paired(summary: dict) -> list:
     return L
 
 
-def _stat(s: dict) -> str:
-    return f"{s['mean']:.2f} [{s['min']:.2f}, {s['max']:.2f}]" if s["n"] else "-"
-
-
 def run_protocol(cfg: dict) -> str:
     """The protocol that wrote a run (runs recorded before the paired-state protocol: episodes)."""
     return str(cfg.get("protocol", EPISODES))
@@ -195,46 +192,6 @@ def format_tables(summary: dict) -> str:
             cells.append(f"{o} {r['GSR']:.0f}/{r['CR']:.0f}" if r else f"{o} -")
         L.append(f"  scene {idx:>2} ({sc['difficulty']:<6}) " + "  ".join(cells))
     return "\n".join(L)
-
-
-def format_shared_tables(summary: dict) -> list:
-    """Lines of the tables both protocols print per order: ranks, planning, latency, failure kinds."""
-    orders = summary["config"]["orders"]
-    L = ["", "Rank of executed grasps under the detector order (promoted / same / demoted, mean rank D -> order)"]
-    for o in orders:
-        s = summary["orders"].get(o)
-        if s:
-            r = s["rank_shift"]
-            L.append(f"  {o:<10} {r['promoted']} / {r['same']} / {r['demoted']}, "
-                     f"{r['mean_rank_detector']:.1f} -> {r['mean_rank_order']:.1f}")
-    L += ["", "Planning trace (plans, failed plans, retries over seeds)"]
-    for o in orders:
-        s = summary["orders"].get(o)
-        if s:
-            p = s["planning"]
-            L.append(f"  {o:<10} {p['plans']} plans, {p['failed_plans']} failed, {p['retries']} retries")
-    L += ["", "Latency per executed attempt, s: mean [min, max]"]
-    for o in orders:
-        s = summary["orders"].get(o)
-        if s:
-            parts = [p for p in LATENCY_PARTS if p in s["latency"]]
-            if "segment" in s["latency"]:  # inside "order"
-                parts.insert(parts.index("order") + 1 if "order" in parts else len(parts), "segment")
-            L.append(f"  {o:<10} " + ", ".join(f"{p.replace('_wall', '')} {_stat(s['latency'][p])}"
-                                                for p in parts))
-    L += ["", "Failure kinds"]
-    for o in orders:
-        s = summary["orders"].get(o)
-        if s:
-            f = s["failures"]
-            line = f"  {o:<10} " + (", ".join(f"{k} {v}" for k, v in sorted(f.items())) or "none")
-            lost = s.get("slips_lost_at") or {}
-            if lost:
-                line += " (slips lost at " + ", ".join(f"{k} {v}" for k, v in sorted(lost.items())) + ")"
-            if s.get("empty_bin_views"):
-                line += f"; and {s['empty_bin_views']} closing views of an empty bin (the stopping rule's, not failures)"
-            L.append(line)
-    return L
 
 
 def format_seed_table(runs: list) -> str:

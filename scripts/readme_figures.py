@@ -24,7 +24,7 @@ BENCH = [
     (["paper10-s0"], "grare-sim bench"),
     ([f"paper10-s{s}" for s in range(601, 606)], "grare-sim bench --seed S  # S = 601 ... 605"),
 ]
-EVAL = [("offline-s601", "grare-sim eval --suite test-seen,test-similar,test-novel --frames 30 --seed 601 "
+EVAL = [("offline-s601", "grare-sim eval --suite test-seen,test-similar,test-novel --frames 20 --seed 601 "
          "--orders detector,grare,oracle,random --json results/eval/offline-s601.json")]
 
 
@@ -83,7 +83,7 @@ def eval_table(name, command) -> list[str]:
              "|---|" + "---|" * len(orders)]
     for res in data["suites"]:
         ap = res["orders"]
-        lines.append(f"| {res['suite']} | " + " | ".join(f"{ap[o]['AP']:.1f} / {ap[o]['AP_pad']:.1f}"
+        lines.append(f"| {res['suite']} | " + " | ".join(f"{ap[o]['AP']:.1f} / {ap[o]['AP[pad]']:.1f}"
                                                          for o in orders) + " |")
     lines.append("| Average | " + " | ".join(f"{data['average'][o]['AP']:.1f}" for o in orders) + " |")
     for o, q in (data.get("paired_average") or {}).items():

@@ -12,148 +12,20 @@ episodes in flight, and resuming repairs what a kill or a damaged disk left.
 from __future__ import annotations
 
 import contextlib
-import math
 import os
-import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import grare_sim
 from grare_sim.protocol.worker import (_WORKER_CACHE, _components, _detector_key, _order_key, _pool_worker_init,  # noqa: F401
                                     _worker_init, run_episode, scene_seed)
 from grare_sim.errors import ConfigError, StorageError
-from grare_sim.protocol import MAX_CYCLES
-from grare_sim.protocol.paired import EPISODES, PAIRED, PROTOCOLS, run_paired_episode
-from grare_sim.robots import DEFAULT_ROBOT
+from grare_sim.protocol.config import BenchConfig, physics_fingerprint  # noqa: F401  (the bench's public names)
+from grare_sim.protocol.paired import PAIRED, run_paired_episode
 from grare_sim.rundir import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RunDir, config_hash, dumps, \
     write_atomic
 
 __all__ = ["BenchConfig", "run_bench", "load_run", "load_records", "repair_run", "CONFIG_FILE", "ATTEMPTS_FILE",
            "EPISODES_FILE", "SUMMARY_FILE"]
-
-
-@dataclass(frozen=True, kw_only=True)
-class BenchConfig:
-    detector: str = "antipodal"
-    suite: str = "paper10"
-    orders: tuple = ("detector", "grare")
-    seed: int = 0
-    episodes_per_scene: int = 1
-    scenes: tuple = ()  # 1-based indices; empty = all scenes of the suite
-    planner: str = "rrtstar"
-    depth_noise: bool = True
-    max_candidates: int = 300
-    detector_kwargs: dict = field(default_factory=dict)  # the detector's own options (e.g. checkpoint=PATH)
-    checkpoint: str | None = None
-    lam: float = 1.0
-    masks: str = "own"  # GraRe's object masks: the RGB-D segmenter (own) or the simulator's (truth, an upper bound)
-    rerun: bool = False
-    max_cycles: int = MAX_CYCLES  # paper's stopping rule; smaller only for quick checks
-    robot: str = DEFAULT_ROBOT  # a registered robot spec (grare_sim.robots)
-    version: str = field(default=grare_sim.__version__)
-    physics: str = field(default_factory=lambda: physics_fingerprint())  # a run never mixes physics versions
-    weights: dict = field(default_factory=dict)  # order -> fingerprint of its weights (run_bench fills it in)
-    suite_sha: str = ""  # the suite file's contents (run_bench fills it in): an edited suite is another run
-    environment: dict = field(default_factory=dict)  # packages, GL, SIMD, lock (run_bench fills it in)
-    protocol: str = EPISODES  # 'episodes' (the paper's) or 'paired-state' (grare_sim.protocol.paired)
-    protocol_code: str = ""  # paired-state: a hash of its module (run_bench fills it in), beside ``physics``
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["orders"], d["scenes"] = list(self.orders), list(self.scenes)
-        if not d["detector_kwargs"]:
-            del d["detector_kwargs"]  # so runs recorded before the option keep their config hash
-        if d["robot"] == DEFAULT_ROBOT:
-            del d["robot"]  # likewise
-        for k in ("weights", "suite_sha", "environment"):
-            if not d[k]:
-                del d[k]  # no order reads weights, or not yet filled in by run_bench
-        if d["protocol"] == EPISODES:
-            del d["protocol"]  # so runs recorded before the paired-state protocol keep their config hash
-        if not d["protocol_code"]:
-            del d["protocol_code"]
-        return d
-
-    def validate(self) -> None:
-        """Every option checked before any file is written (one line each)."""
-        from grare_sim.errors import unknown
-        from grare_sim.orders import available_orders
-        from grare_sim.planning.motion import PLANNERS
-        from grare_sim.sim.suites import load_suite
-
-        orders = available_orders()
-        if not self.orders:
-            raise ConfigError(f"--orders is empty; valid choices: {', '.join(orders)}")
-        for o in self.orders:
-            if o not in orders:
-                raise unknown("order", o, orders)
-        if len(set(self.orders)) != len(self.orders):
-            raise ConfigError(f"--orders lists an order twice: {','.join(self.orders)}")
-        if self.protocol not in PROTOCOLS:
-            raise unknown("protocol", self.protocol, PROTOCOLS)
-        if self.protocol == PAIRED and len(self.orders) < 2:
-            raise ConfigError(f"--protocol {PAIRED} compares orders on the same states: give at least two "
-                              f"--orders (e.g. detector,grare), got {','.join(self.orders)}")
-        if self.protocol == PAIRED and self.rerun:
-            raise ConfigError(f"--rerun records one order's episode: use it with --protocol {EPISODES}")
-        if self.planner not in PLANNERS:
-            raise unknown("planner", self.planner, PLANNERS)
-        from grare_sim.robots import get_robot
-
-        get_robot(self.robot)  # an unknown robot is one line naming the registered ones
-        from grare_sim.perception import MASK_PROVIDERS
-
-        if self.masks not in MASK_PROVIDERS:
-            raise unknown("mask provider", self.masks, MASK_PROVIDERS)
-        if not (isinstance(self.lam, (int, float)) and math.isfinite(self.lam) and 0.0 <= self.lam <= 1.0):
-            raise ConfigError(f"--lam must be a number in [0, 1] (the fusion weight), got {self.lam!r}")
-        for name, v, lo, hi in (("--episodes-per-scene", self.episodes_per_scene, 1, 1000),
-                                ("--max-candidates", self.max_candidates, 1, 1024),
-                                ("--max-cycles", self.max_cycles, 1, 1000)):
-            if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-                raise ConfigError(f"{name} must be an integer in {lo}-{hi}, got {v!r}")
-        if self.checkpoint is not None and (not isinstance(self.checkpoint, str) or not self.checkpoint.strip()):
-            raise ConfigError(f"--checkpoint is empty; name a GraRe checkpoint file, or leave the option out for "
-                              f"policies/grare-{self.detector}.pt")
-        if not isinstance(self.detector_kwargs, dict):
-            raise ConfigError(f"--detector-kwargs must be key=value items, got {self.detector_kwargs!r}")
-        for k, v in self.detector_kwargs.items():
-            if not isinstance(k, str) or not k.isidentifier():
-                raise ConfigError(f"--detector-kwargs key must be a name, got {k!r}")
-            if k in ("max_candidates", "seed"):
-                raise ConfigError(f"--detector-kwargs cannot set {k!r}: use --{k.replace('_', '-')}")
-            if v is not None and not isinstance(v, (str, int, float, bool)):
-                raise ConfigError(f"--detector-kwargs {k}= must be a number, true/false, none or text, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed < 2**31:
-            raise ConfigError(f"--seed must be an integer in 0-{2**31 - 1}, got {self.seed!r}")
-        suite = load_suite(self.suite)
-        if len(set(self.scenes)) != len(self.scenes):
-            raise ConfigError(f"--scenes lists a scene twice: {','.join(map(str, self.scenes))}")
-        for sc in self.scenes:
-            if isinstance(sc, bool) or not isinstance(sc, int) or not 1 <= sc <= suite.num_scenes:
-                raise ConfigError(f"suite {self.suite!r} has no scene {sc!r}; valid scene indices: "
-                                  f"1-{suite.num_scenes}")
-
-
-def physics_fingerprint() -> str:
-    """Hash of what decides an episode's outcome: the cell and robot models, the loop, its planners and
-    executor, MuJoCo's version."""
-    import hashlib
-
-    import mujoco
-
-    from grare_sim.paths import ROOT
-
-    h = hashlib.sha1(mujoco.__version__.encode())
-    files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
-    # the loop, the robot spec and the planners decide outcomes as much as the executor does
-    pkg = Path(__file__).parent
-    files += [pkg / "__init__.py", pkg / "worker.py", pkg.parent / "sim" / "cell.py"]
-    for sub in ("loop", "robots", "planning"):
-        files += sorted((pkg.parent / sub).glob("*.py"))
-    for f in files:
-        h.update(f.read_bytes())
-    return h.hexdigest()[:12]
 
 
 @dataclass(frozen=True)
