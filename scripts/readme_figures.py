@@ -63,6 +63,13 @@ def bench_table(names, command) -> list[str]:
         x = o[name]
         lines.append(f"| {name} | {x['GSR']:.1f} ({x['successes']} / {x['attempts']}) | {x['CR']:.0f} "
                      f"({x['cleared']} / {x['episodes']}) | {x['MCF']} | {x['LAT']:.2f} |")
+    if len(runs) > 1:
+        lines += ["", "| seed | " + " | ".join(f"GSR % {n}" for n in orders) + " | "
+                  + " | ".join(f"CR % {n}" for n in orders) + " |", "|---|" + "---|" * (2 * len(orders))]
+        for r in runs:
+            x = summarize_run(r.config, r.episodes, errors=r.errors)["orders"]
+            lines.append(f"| {r.config['seed']} | " + " | ".join(f"{x[n]['GSR']:.1f}" for n in orders) + " | "
+                         + " | ".join(f"{x[n]['CR']:.0f}" for n in orders) + " |")
     p = s["paired"]
     for name in orders[1:]:
         q = p[name]
