@@ -152,9 +152,18 @@ def test_a_pooled_report_writes_its_plots_beside_the_runs_not_into_the_current_d
 
     from grare_sim.cli import main
 
+    import json
+
+    from grare_sim.rundir import config_hash
+
     runs = [tmp_path / "runs" / n for n in ("s1", "s2")]
-    for r in runs:
+    for seed, r in enumerate(runs):
         shutil.copytree(bench_run, r, ignore=shutil.ignore_patterns("*.png", ".lock"))
+        cfg = dict(json.loads((r / "config.json").read_text()), seed=seed)  # a second seed: report refuses one twice
+        (r / "config.json").write_text(json.dumps(cfg))
+        for name in ("attempts.jsonl", "episodes.jsonl"):
+            lines = [dict(json.loads(x), run=config_hash(cfg)) for x in (r / name).read_text().splitlines()]
+            (r / name).write_text("".join(json.dumps(x) + "\n" for x in lines))
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     monkeypatch.chdir(cwd)
