@@ -24,8 +24,8 @@ BENCH = [
     (["paper10-s0"], "grare-sim bench"),
     ([f"paper10-s{s}" for s in range(601, 606)], "grare-sim bench --seed S  # S = 601 ... 605"),
 ]
-EVAL = [("offline-s601", "grare-sim eval --suite test-seen,test-similar,test-novel --frames 20 --seed 601 "
-         "--orders detector,grare,oracle,random --json results/eval/offline-s601.json")]
+#: (results/eval name, command) of the offline tables (none stored yet in this environment).
+EVAL: list = []
 
 
 def _runs(names):
