@@ -246,6 +246,10 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    if args.json:
+        from grare_sim.out_paths import check_out_file
+
+        check_out_file(args.json, "--json")  # before a minute of measuring, not after
     reference = read_reference() if REFERENCE.is_file() else {}
     if args.lock_only:
         lines = report_lines(reference, None)
@@ -264,7 +268,9 @@ def run(args) -> int:
            if same else "a layer differs: figures from this machine are not comparable with README's; the first "
            "layer that differs is where to look") + f" ({time.perf_counter() - t0:.0f} s)")
     if args.json:
-        Path(args.json).write_text(json.dumps({"measured": measured, "verdicts": verdicts}, indent=1))
+        from grare_sim.rundir import write_atomic
+
+        write_atomic(Path(args.json), json.dumps({"measured": measured, "verdicts": verdicts}, indent=1))
     return 0 if same else 1
 
 

@@ -70,3 +70,12 @@ def test_doctor_reports_each_layer_and_the_lock(measured, monkeypatch, capsys, t
         assert f"\n{layer:<10} same" in text
     assert text.startswith("lock       ") and "every layer is the same" in text
     assert set(json.loads(out.read_text())["verdicts"]) == set(doctor.LAYERS)
+
+
+def test_doctor_checks_its_json_path_before_measuring(monkeypatch, capsys):
+    from grare_sim.cli import main
+
+    monkeypatch.setattr(doctor, "measure", lambda progress=None: pytest.fail("measured before the check"))
+    assert main(["doctor", "--json", "/nonexistent/dir/x.json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "does not exist" in err
