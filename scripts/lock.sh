@@ -5,5 +5,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m pip install -q pip-tools
-python3 -m piptools compile -q --generate-hashes --allow-unsafe --strip-extras --extra dev --extra ray \
+python3 -m piptools compile -q --generate-hashes --allow-unsafe --strip-extras --extra dev --extra docs --extra ray \
   --no-emit-index-url --no-emit-find-links --upgrade -o requirements.lock pyproject.toml
