@@ -341,6 +341,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "(one per order) open side by side")
     v.add_argument("--episode", type=int, default=0, help="run directory: which episode of the scene (default 0)")
     v.set_defaults(func=cmd_view)
+
+    from grare_sim import weights_command
+
+    weights_command.add_parser(sub)
     return p
 
 

@@ -1,10 +1,14 @@
-"""Published weights of the ported detectors: where the file is, and the strict state-dict conversion.
+"""Published weights of the ported detectors: where the file is, its official link, its recorded checksum,
+and the strict state-dict conversion.
 
-See :mod:`grare_sim.detectors.upstream` (the adapter) for the rules.
+See :mod:`grare_sim.detectors.upstream` (the adapter) for the rules and
+:mod:`grare_sim.detectors.weights_store` for downloading and installing the files.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,6 +21,23 @@ from ..paths import cache_dir
 
 #: Sub-folder of the user cache holding the published weight files.
 WEIGHTS_SUBDIR = "weights"
+#: File in the weights folder recording each installed file's size and SHA-256.
+MANIFEST = "manifest.json"
+
+_DRIVE = "https://drive.google.com/file/d/{}/view?usp=sharing"
+#: detector -> variant -> the official download link (a GitHub release asset or a Google Drive file), as the
+#: upstream README gives it.
+OFFICIAL_URLS: Mapping[str, Mapping[str, str]] = {
+    "eg": {"realsense": "https://github.com/iSEE-Laboratory/EconomicGrasp/releases/download/v1/"
+                        "economicgrasp_realsense.tar",
+           "kinect": "https://github.com/iSEE-Laboratory/EconomicGrasp/releases/download/v1/economicgrasp_kinect.tar"},
+    "gn": {"realsense": _DRIVE.format("1hd0G8LN6tRpi4742XOTEisbTXNZ-1jmk"),
+           "kinect": _DRIVE.format("1vK-d0yxwyJwXHYWOtH1bDMoe--uZ2oLX")},
+}
+#: detector -> the page to fetch the files from by hand (no per-file link is published).
+BY_HAND: Mapping[str, str] = {
+    "sbg": "https://drive.google.com/drive/folders/1Y2o0uAbhS6-yZhPkKMAAnL0tCpbiJfk0",
+}
 
 
 @dataclass(frozen=True)
@@ -40,13 +61,78 @@ def weights_dir(detector: str | None = None) -> Path:
     return base / detector if detector else base
 
 
+def official_url(detector: str, variant: str) -> str | None:
+    """The official download link of one published file (None: fetched by hand, see :data:`BY_HAND`)."""
+    return OFFICIAL_URLS.get(detector, {}).get(variant)
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    """Hex SHA-256 of a file, read in 1 MiB blocks."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def manifest_path() -> Path:
+    """``<weights folder>/manifest.json``."""
+    return weights_dir() / MANIFEST
+
+
+def read_manifest() -> dict:
+    """``"<detector>/<file>" -> {"size", "sha256", "source", ...}`` ({} when nothing is recorded yet).
+
+    Raises:
+        CheckpointError: the manifest is not a JSON object.
+    """
+    path = manifest_path()
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return {}
+    except (OSError, ValueError) as exc:
+        raise CheckpointError(f"weights manifest {path} is unreadable ({type(exc).__name__}); delete it and "
+                              f"import or fetch the weights again to re-record their checksums") from exc
+    if not isinstance(data, dict) or not all(isinstance(v, dict) for v in data.values()):
+        raise CheckpointError(f"weights manifest {path} is not a JSON object of records; delete it and import or "
+                              f"fetch the weights again to re-record their checksums")
+    return data
+
+
+def check_recorded(path: str | os.PathLike, detector: str, fname: str, what: str = "load") -> dict | None:
+    """Compare ``path`` with the size and SHA-256 recorded for ``<detector>/<fname>``; the record, or None.
+
+    Raises:
+        CheckpointError: the size or the SHA-256 differs (one line naming both and the way out).
+    """
+    rec = read_manifest().get(f"{detector}/{fname}")
+    if rec is None:
+        return None
+    size = os.path.getsize(path)
+    if size != rec.get("size"):
+        got, want = f"{size} bytes", f"{rec.get('size')} bytes"
+    else:
+        got, want = sha256_file(path), rec.get("sha256")
+        if got == want:
+            return rec
+        got, want = f"SHA-256 {got}", f"SHA-256 {want}"
+    raise CheckpointError(f"refusing to {what} {path}: it is {got}, but {detector}/{fname} was recorded as {want} "
+                          f"in {manifest_path()}; fetch or import the right file, or pass --force to "
+                          f"grare-sim weights fetch/import to record a new one")
+
+
 def resolve_checkpoint(weights: PublishedWeights, checkpoint: str | os.PathLike | None = None,
                        variant: str = "realsense") -> Path:
     """The checkpoint file to load: ``checkpoint`` if given, else ``weights_dir(detector) / file``.
 
+    A file of the weights folder is checked against the size and SHA-256
+    recorded when it was installed (``grare-sim weights fetch|import``).
+
     Raises:
         ConfigError: unknown ``variant`` (lists the valid ones).
-        DetectorError: the file does not exist (one line: file, page, where to put it).
+        DetectorError: the file does not exist (one line: file, page, the fetch and import commands).
+        CheckpointError: the installed file differs from its record.
     """
     if variant not in weights.files:
         raise ConfigError(f"unknown {weights.detector} weights variant {variant!r}; valid choices: "
@@ -60,8 +146,14 @@ def resolve_checkpoint(weights: PublishedWeights, checkpoint: str | os.PathLike 
         return path
     path = weights_dir(weights.detector) / fname
     if not path.is_file():
-        raise DetectorError(f"detector {weights.detector!r} needs its published weights {fname} (from "
-                            f"{weights.page}); put it at {path} or pass --detector-kwargs checkpoint=PATH")
+        det = weights.detector
+        opt = "" if variant == "realsense" else f" --variant {variant}"
+        how = (f"run grare-sim weights fetch {det}{opt}, or download it by hand and" if official_url(det, variant)
+               else f"download it by hand from {BY_HAND.get(det, weights.page)} and")
+        raise DetectorError(f"detector {det!r} needs its published weights {fname} (from {weights.page}); {how} "
+                            f"run grare-sim weights import FILE --detector {det}{opt}, or put it at {path}, or "
+                            f"pass --detector-kwargs checkpoint=PATH")
+    check_recorded(path, weights.detector, fname)
     return path
 
 
