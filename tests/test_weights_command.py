@@ -156,6 +156,20 @@ def test_fetch_verifies_installs_and_records(files, serve, cache):
     assert S.fetch("gn", progress=False) == path and len(srv.requests) == n  # installed: nothing downloaded
 
 
+def test_the_command_shows_progress_on_stderr_and_the_result_on_stdout(files, serve, cache, capsys):
+    body = files["good"].read_bytes()
+    serve({"/gn/checkpoint-kn.tar": ("application/octet-stream", body)})
+    assert cli.main(["weights", "fetch", "gn", "--variant", "kinect"]) == 0
+    cap = capsys.readouterr()
+    dest = cache / "weights" / "gn" / "checkpoint-kn.tar"
+    assert re.search(r"checkpoint-kn\.tar: +\d+%\|", cap.err)  # tqdm's bar
+    assert cap.out.strip() == (f"gn kinect: installed {dest} ({len(body) / 1e6:.1f} MB, sha256 "
+                               f"{hashlib.sha256(body).hexdigest()})")
+    assert cli.main(["weights", "fetch", "gn", "--variant", "kinect", "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert cap.err == "" and "already installed" in cap.out
+
+
 def test_a_cut_download_resumes_from_the_part_file(files, serve, cache):
     body = files["good"].read_bytes()
     srv = serve(_gn(body), mode="drop", drops=1)

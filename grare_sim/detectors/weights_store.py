@@ -178,13 +178,20 @@ def _total(resp, start: int) -> int | None:
     return int(length) + start if length and length.isdigit() else None
 
 
+def _user_agent() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return f"grare-sim/{version('grare-sim')}"
+    except PackageNotFoundError:
+        return "grare-sim"
+
+
 def _get_once(url: str, part: Path, progress: bool, timeout: float, by_hand: str) -> None:
     from tqdm import tqdm
 
-    import grare_sim
-
     start = part.stat().st_size if part.exists() else 0
-    headers = {"User-Agent": f"grare-sim/{grare_sim.__version__}"}
+    headers = {"User-Agent": _user_agent()}
     if start:
         headers["Range"] = f"bytes={start}-"
     try:
