@@ -17,7 +17,8 @@ import time
 from pathlib import Path
 
 import grare_sim  # noqa: F401  (sets MUJOCO_GL)
-from grare_sim.protocol.run import BenchConfig, comparable, run_bench
+from grare_sim.bench.config import BenchConfig
+from grare_sim.bench.run import comparable, run_bench
 
 
 def main() -> None:

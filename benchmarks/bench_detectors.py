@@ -40,6 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from grare_sim.detectors import make_detector, synthetic_tabletop_frame, validate_candidates  # noqa: E402
 from grare_sim.detectors.cgn import cgn_available  # noqa: E402
 from grare_sim.types import RGBDFrame  # noqa: E402
+from grare_sim.robots import ur3
 
 
 def load_frame(path: str) -> RGBDFrame:
@@ -63,8 +64,8 @@ def save_frames(out_dir: str, scenes) -> None:
     import os
 
     os.environ.setdefault("MUJOCO_GL", "egl")
-    from grare_sim.protocol.run import scene_seed
-    from grare_sim.loop import PickLoop
+    from grare_sim.bench.worker import scene_seed
+    from grare_sim.loop.pick_loop import PickLoop
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe
 
@@ -91,7 +92,6 @@ def reach_table() -> None:
     from grare_sim.robots import robotiq_2f85 as G
     from grare_sim.planning.ik import IKSolver
     from grare_sim.sim import cell as cellmod
-    from grare_sim.sim import robot
 
     ik = IKSolver()
     x0, x1, y0, y1, floor = cellmod.GRASP_BIN
@@ -112,7 +112,7 @@ def reach_table() -> None:
                     T = np.eye(4)
                     T[:3, :3] = np.stack([a, yy, np.cross(a, yy)], axis=1)
                     T[:3, 3] = np.asarray(p) - G.PREGRASP_OFFSET * a
-                    if ik.solve(T, robot.OBSERVE_Q, symmetric=True).success:
+                    if ik.solve(T, ur3.OBSERVE_Q, symmetric=True).success:
                         ok += 1
                         break
             row.append(f"{ok}/{len(grid)}")

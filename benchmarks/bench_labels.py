@@ -21,7 +21,8 @@ import time
 import numpy as np
 import trimesh
 
-from grare_sim.labels import graspnet_ap_frame, label_grasps
+from grare_sim.labels import label_grasps
+from grare_sim.metrics.offline import graspnet_ap_frame
 from grare_sim.types import GraspCandidates, SceneGeometry
 
 

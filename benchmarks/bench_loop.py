@@ -35,7 +35,7 @@ import grare_sim  # noqa: F401
 import mujoco
 from grare_sim.loop import execution as transfer_mod
 from grare_sim.loop.pick_loop import PickLoop
-from grare_sim.protocol.run import scene_seed
+from grare_sim.bench.worker import scene_seed
 from grare_sim.detectors.base import make_detector
 from grare_sim.orders import make_order
 from grare_sim.paths import ASSETS

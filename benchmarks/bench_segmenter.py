@@ -39,7 +39,10 @@ from grare_sim.detectors import make_detector
 from grare_sim.labelled_frames import FrameSource, frame_slots
 from grare_sim.perception.segmenter import GeometricMaskProvider
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.features import SegmentationMaskProvider, project_points, vote_object_ids, voxel_downsample
+from grare_sim.geometry.pointcloud import project_points, vote_object_ids
+from grare_sim.geometry.pointcloud import voxel_grid as voxel_downsample
+from grare_sim.perception.masks import SegmentationMaskProvider
+from grare_sim.robots import ur3
 
 
 def frame_inputs(frame, cands, cfg):
@@ -156,7 +159,7 @@ def bin_check(views: int) -> dict:
             data.qpos[:] = scene.qpos0
             adr = m.jnt_qposadr[m.body_jntadr[scene.body_ids[0]]]
             data.qpos[adr:adr + 3] = [2.0, 2.0, 0.5]  # the mug far off the cell: an empty tray
-            q = robot.OBSERVE_Q + (rng.uniform(-1, 1, 6) * VIEW_JITTER if v else 0.0)
+            q = ur3.OBSERVE_Q + (rng.uniform(-1, 1, 6) * VIEW_JITTER if v else 0.0)
             for j, qj in zip(robot.ARM_JOINTS, q):
                 data.qpos[m.joint(j).qposadr[0]] = qj
             mujoco.mj_forward(m, data)

@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from grare_sim.detectors import available_detectors, make_detector, synthetic_tabletop_frame  # noqa: E402
-from grare_sim.detectors import upstream as U  # noqa: E402
+from grare_sim.detectors import upstream_weights as UW  # noqa: E402
 
 DETECTORS = ("gn", "sbg", "eg")
 #: GN / SBG objectness logits (row 1: object).
@@ -62,7 +62,7 @@ def _checkpoint(name: str, given: dict, random: bool, tmp: Path) -> str | None:
         mod = __import__(f"grare_sim.detectors.{name}", fromlist=["WEIGHTS"])
         weights = getattr(mod, "WEIGHTS", None)
         if weights is not None:
-            path = U.weights_dir(name) / next(iter(weights.files.values()))
+            path = UW.weights_dir(name) / next(iter(weights.files.values()))
             if path.is_file():
                 return str(path)
     layout = ROOT / "tests" / "fixtures" / name / "layout.json"
@@ -71,7 +71,7 @@ def _checkpoint(name: str, given: dict, random: bool, tmp: Path) -> str | None:
     import torch
 
     shapes = {k: tuple(v) for k, v in json.loads(layout.read_text()).items()}
-    state = U.random_state_dict(shapes, 0)
+    state = UW.random_state_dict(shapes, 0)
     if OBJECTNESS_BIAS in state:  # every seed an object: the decode and the NMS at their largest
         state[OBJECTNESS_BIAS][1] += 100.0
     path = tmp / f"{name}-random.tar"

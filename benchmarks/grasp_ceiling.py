@@ -20,9 +20,9 @@ import numpy as np
 import grare_sim  # noqa: F401
 from grare_sim.detectors.base import make_detector
 from grare_sim.labels.labeler import label_grasps
-from grare_sim.loop import PickLoop
+from grare_sim.loop.pick_loop import PickLoop
 from grare_sim.orders import make_order
-from grare_sim.protocol.run import scene_seed
+from grare_sim.bench.worker import scene_seed
 from grare_sim.robots import robotiq_2f85 as G
 from grare_sim.sim.scene import build_scene
 from grare_sim.sim.suites import recipe

@@ -232,7 +232,7 @@ def pick_frames(split: str, frames: int):
 @contextlib.contextmanager
 def strict_nms():
     """Our NMS without its tie band (the C++'s strict comparisons on this CPU's last bit)."""
-    from grare_sim.labels import offline_metrics as M
+    from grare_sim import grasps as M
 
     saved = M.NMS_TIE_M, M.NMS_TIE_RAD
     M.NMS_TIE_M = M.NMS_TIE_RAD = 0.0
@@ -265,7 +265,7 @@ def export(split: str, slots, seed: int, work: Path, noise_variants: int) -> dic
     from grare_sim.detectors import make_detector
     from grare_sim.labelled_frames import FrameSource
     from grare_sim.labels import graspnet_noise as N
-    from grare_sim.labels import offline_metrics as M
+    from grare_sim.metrics import offline as M
     from grare_sim.labels import graspnet as G
     from grare_sim.labels.graspnet import label_graspnet, scene_from_sim
     from grare_sim.labels.labeler import label_grasps

@@ -14,7 +14,7 @@ import argparse
 import sys
 
 from grare_sim.errors import GrareSimError
-from grare_sim.report import paired_stats
+from grare_sim.bench.report import paired_stats
 from grare_sim.rundir import RunDir
 
 

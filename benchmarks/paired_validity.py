@@ -24,7 +24,7 @@ import sys
 from pathlib import Path
 
 from grare_sim.errors import GrareSimError
-from grare_sim.protocol.paired import EPISODES, PAIRED, PROTOCOLS
+from grare_sim.loop.episode import EPISODES, PAIRED, PROTOCOLS
 
 WALL_CLOCK = ("timings", "episode_key", "run", "protocol", "followed", "execution", "executions")
 
@@ -52,8 +52,8 @@ def _interval(summary: dict, protocol: str, order: str) -> dict | None:
 
 def table(out: Path) -> list[str]:
     """The validity table's lines from the run directories under ``out``."""
-    from grare_sim.protocol.run import load_records
-    from grare_sim.report import summarize_run
+    from grare_sim.rundir import load_records
+    from grare_sim.bench.report import summarize_run
 
     recs = {p: load_records(out / p) for p in PROTOCOLS}
     cfg = recs[EPISODES].config
@@ -116,7 +116,8 @@ def main(argv=None) -> int:
     try:
         if not args.table_only:
             from grare_sim.orders.base import parse_orders
-            from grare_sim.protocol.run import BenchConfig, run_bench
+            from grare_sim.bench.config import BenchConfig
+            from grare_sim.bench.run import run_bench
 
             kw = {"max_cycles": args.max_cycles} if args.max_cycles is not None else {}
             scenes = tuple(int(s) for s in args.scenes.split(",")) if args.scenes else ()

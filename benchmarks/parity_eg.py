@@ -43,6 +43,7 @@ largest value, and PASS when the difference is within 1e-5 of the scale.
 """
 
 from __future__ import annotations
+from grare_sim.robots import ur3
 
 import argparse
 import sys
@@ -81,6 +82,8 @@ def make_frames(out: str, suite: str, indices, seed: int) -> None:
     import mujoco
 
     from grare_sim.detectors import upstream as U
+
+    from grare_sim.detectors import upstream_io as UI
     from grare_sim.labelled_frames import FrameSource
     from grare_sim.sim import robot
 
@@ -90,11 +93,11 @@ def make_frames(out: str, suite: str, indices, seed: int) -> None:
         src._load(i)  # the scene and camera of FrameSource.get, without detection or labels
         scene, data = src._scene, src._data
         data.qpos[:] = scene.qpos0
-        for j, qj in zip(robot.ARM_JOINTS, robot.OBSERVE_Q):
+        for j, qj in zip(robot.ARM_JOINTS, ur3.OBSERVE_Q):
             data.qpos[scene.model.joint(j).qposadr[0]] = qj
         mujoco.mj_forward(scene.model, data)
         frame = src._camera.render(data, rng=np.random.default_rng([seed, i]))
-        cloud = U.upstream_cloud(frame, U.sampling_rng(0, frame), 20000)
+        cloud = UI.upstream_cloud(frame, U.sampling_rng(0, frame), 20000)
         clouds[f"{suite}_{i}"] = cloud
         print(f"{suite} scene {i}: {len(cloud)} points, z {cloud[:, 2].min():.3f}..{cloud[:, 2].max():.3f} m")
     src.close()

@@ -1,7 +1,7 @@
 """Soak benchmark (issue #17): memory, file descriptors and lost work over many resets and episodes.
 
 Phase 1 resets ``GraRePick-v0`` over random paper10 scenes and steps each once
-(detector order); phase 2 runs bench episodes (``grare_sim.protocol.run.run_bench``,
+(detector order); phase 2 runs bench episodes (``grare_sim.bench.run.run_bench``,
 one in-process worker) into a temporary run directory. Each phase prints RSS
 and open descriptors over time; it passes when the median RSS of its last
 quarter is within 10 % of the median over the first quarter after warm-up,
@@ -145,7 +145,9 @@ def read_episode_lines(path) -> list[dict]:
 def bench_phase(episodes: int, max_cycles: int, seed: int, suite: str, orders: tuple, keep: bool) -> dict:
     from pathlib import Path
 
-    from grare_sim.protocol.run import BenchConfig, run_bench, tasks_for
+    from grare_sim.bench.config import BenchConfig
+
+    from grare_sim.bench.run import run_bench, tasks_for
     from grare_sim.sim.suites import load_suite
 
     num_scenes = load_suite(suite).num_scenes

@@ -16,7 +16,7 @@ from __future__ import annotations
 import ctypes.util
 import os
 
-__version__ = "0.1.0"
+from grare_sim.version import __version__
 
 
 def _select_gl_backend() -> None:
@@ -44,7 +44,7 @@ def _register_envs() -> None:
         import gymnasium
     except ImportError:  # gymnasium is a dependency; tolerate its absence at import time
         return
-    from grare_sim.protocol import MAX_CYCLES
+    from grare_sim.loop.episode import MAX_CYCLES
 
     if "GraRePick-v0" not in gymnasium.registry:
         gymnasium.register(id="GraRePick-v0", entry_point="grare_sim.gym_env.pick_env:GraRePickEnv",
@@ -60,9 +60,10 @@ ENV_ID = "GraRePick-v0"
 # public name -> module it lives in (loaded on first attribute access)
 _PUBLIC = {
     # the episode loop and the closed-loop protocol
-    "PickLoop": "grare_sim.loop", "Episode": "grare_sim.loop", "Observation": "grare_sim.loop",
-    "AttemptRecord": "grare_sim.loop", "MAX_CYCLES": "grare_sim.protocol",
-    "BenchConfig": "grare_sim.protocol.run", "run_bench": "grare_sim.protocol.run",
+    "PickLoop": "grare_sim.loop.pick_loop", "Episode": "grare_sim.loop.episode",
+    "Observation": "grare_sim.loop.records", "AttemptRecord": "grare_sim.loop.records",
+    "MAX_CYCLES": "grare_sim.loop.episode",
+    "BenchConfig": "grare_sim.bench.config", "run_bench": "grare_sim.bench.run",
     # detectors and ordering policies (registries with entry points)
     "make_detector": "grare_sim.detectors", "available_detectors": "grare_sim.detectors",
     "register_detector": ("grare_sim.detectors", "register"), "Detector": "grare_sim.detectors",

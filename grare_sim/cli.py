@@ -6,10 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
-import grare_sim
+from grare_sim.version import __version__
 from grare_sim.errors import GrareSimError, StorageError
 from grare_sim.cli_options import add_common, add_detector_kwargs, add_masks
-from grare_sim.protocol import MAX_CYCLES
+from grare_sim.loop.episode import MAX_CYCLES
 
 
 def cmd_assets(args) -> int:
@@ -77,14 +77,15 @@ def _int_list(text: str, option: str) -> tuple:
 
 
 def cmd_bench(args) -> int:
-    import json
     from pathlib import Path
 
-    from grare_sim.protocol.run import BenchConfig, load_records, repair_run, run_bench
+    from grare_sim.bench.config import BenchConfig
+    from grare_sim.bench.run import repair_run, run_bench
+    from grare_sim.rundir import load_records
     from grare_sim.detectors.base import parse_detector_kwargs
     from grare_sim.errors import ConfigError
     from grare_sim.orders.base import parse_orders
-    from grare_sim.report import format_tables, summarize_run, write_plots
+    from grare_sim.bench.report import format_tables, summarize_run, write_plots
     from grare_sim.rundir import dumps
 
     if args.out is not None and not args.out.strip():
@@ -135,9 +136,9 @@ def cmd_bench(args) -> int:
 def cmd_report(args) -> int:
     from pathlib import Path
 
-    from grare_sim.protocol.run import load_records
+    from grare_sim.rundir import load_records
     from grare_sim.errors import ConfigError
-    from grare_sim.report import format_seed_table, format_tables, run_masks, summarize_run, write_plots
+    from grare_sim.bench.report import format_seed_table, format_tables, run_masks, summarize_run, write_plots
 
     _no_run_twice(args.run)
     if args.plots is not None:
@@ -154,7 +155,7 @@ def cmd_report(args) -> int:
                           + ", ".join(f"{p} ({r.config['detector']}, {r.config['suite']}, "
                                       f"{','.join(r.config['orders'])}, masks {run_masks(r.config)})"
                                       for p, r in zip(args.run, runs)))
-    from grare_sim.report import run_protocol
+    from grare_sim.bench.report import run_protocol
 
     if len({run_protocol(r.config) for r in runs}) > 1:  # decisions on shared states are not episodes
         raise ConfigError("report pools runs of one protocol; these differ: "
@@ -258,7 +259,7 @@ def cmd_view(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="grare-sim", description="GraRe grasp re-ranking benchmark in MuJoCo "
                                 "(UR3 + Robotiq 2F-85 + D435 bin picking).")
-    p.add_argument("--version", action="version", version=f"grare-sim {grare_sim.__version__}")
+    p.add_argument("--version", action="version", version=f"grare-sim {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     from grare_sim.rerank import commands as rerank_commands
     from grare_sim import eval_command

@@ -7,7 +7,8 @@ from grare_sim.perception import DEFAULT_MASKS, MASK_PROVIDERS
 
 def add_common(p, detector=True, suite="paper10", seed=True):
     if detector:
-        p.add_argument("--detector", default="antipodal", help="frozen grasp detector: antipodal (built in, default), gn, sbg, eg (the paper's, with "
+        p.add_argument("--detector", default="antipodal",
+                       help="frozen grasp detector: antipodal (built in, default), gn, sbg, eg (the paper's, with "
                        "their published weights), cgn (optional) or one registered through the grare_sim.detectors "
                        "entry points")
     if suite is not None:

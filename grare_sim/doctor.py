@@ -22,6 +22,7 @@ import os
 import tempfile
 import time
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
@@ -60,7 +61,7 @@ def _objects() -> dict:
     out = {}
     for oid in OBJECTS:
         a = objects.get_object(oid)
-        parts = [trimesh.load(p, force="mesh", process=False) for p in a.collision_paths]
+        parts = [cast(trimesh.Trimesh, trimesh.load(p, force="mesh", process=False)) for p in a.collision_paths]
         out[oid] = {"parts": len(parts), "faces": [len(p.faces) for p in parts],
                     "mass": float(a.mass), "extents": _floats(a.extents),
                     "part_volumes": [float(p.volume) for p in parts],
@@ -71,9 +72,9 @@ def _objects() -> dict:
 def _observation(progress):
     """(scene, first observation, GraRe order) of the reference scene's first cycle."""
     from grare_sim.detectors.base import make_detector
-    from grare_sim.loop import PickLoop
+    from grare_sim.loop.pick_loop import PickLoop
     from grare_sim.orders import make_order
-    from grare_sim.protocol.worker import scene_seed
+    from grare_sim.bench.worker import scene_seed
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe
 
@@ -89,8 +90,9 @@ def _observation(progress):
 
 
 def _episodes() -> dict:
-    from grare_sim.protocol.run import BenchConfig, EpisodeTask
-    from grare_sim.protocol.worker import run_episode
+    from grare_sim.bench.config import BenchConfig
+    from grare_sim.bench.run import EpisodeTask
+    from grare_sim.bench.worker import run_episode
 
     cfg = BenchConfig(suite=SUITE, scenes=(SCENE,), orders=ORDERS, seed=SEED, max_cycles=MAX_CYCLES)
     out = {}
@@ -183,7 +185,7 @@ def _all_bytes(d) -> list:
 
 def compare(reference: dict, measured: dict) -> dict:
     """layer -> (verdict, first difference or None): verdict 'same, bit for bit', 'same' or 'differs'."""
-    out = {}
+    out: dict[str, tuple[str, str | None]] = {}
     for layer in LAYERS:
         ref, got = reference.get("layers", {}).get(layer), measured.get(layer)
         if ref is None or got is None:

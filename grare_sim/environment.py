@@ -15,8 +15,12 @@ import platform
 import re
 from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING, cast
 
 from grare_sim.paths import ROOT
+
+if TYPE_CHECKING:
+    from importlib.machinery import ModuleSpec
 
 #: Distributions whose version can change a figure (physics, meshes, geometry, IK, planning, images, models).
 RESULT_PACKAGES = ("mujoco", "numpy", "scipy", "trimesh", "manifold3d", "coacd", "mink", "daqp", "qpsolvers",
@@ -24,7 +28,7 @@ RESULT_PACKAGES = ("mujoco", "numpy", "scipy", "trimesh", "manifold3d", "coacd",
 LOCK_FILE = ROOT / "requirements.lock"
 
 
-@functools.lru_cache(maxsize=None)  # read once a process: a cache key asks for it on every object lookup
+@functools.cache  # read once a process: a cache key asks for it on every object lookup
 def version(dist: str) -> str | None:
     try:
         return metadata.version(dist)
@@ -112,7 +116,7 @@ def lock_mismatches(path: Path = LOCK_FILE) -> list[str]:
     return out
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def code_digest(*names: str) -> str:
     """Hash of the code of ``names`` (``package.module`` or ``package.module:function``), comments and
     docstrings left out.
@@ -129,7 +133,7 @@ def code_digest(*names: str) -> str:
     for name in names:
         mod, _, func = name.partition(":")
         src = inspect.getsource(getattr(importlib.import_module(mod), func)) if func else \
-            Path(importlib.util.find_spec(mod).origin).read_text()
+            Path(cast(str, cast("ModuleSpec", importlib.util.find_spec(mod)).origin)).read_text()  # named modules exist
         tree = ast.parse(textwrap.dedent(src))
         for node in ast.walk(tree):
             body = getattr(node, "body", None)

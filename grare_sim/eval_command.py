@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import grare_sim
+from grare_sim.version import __version__
 from grare_sim.cli_options import add_common, add_detector_kwargs, add_masks
 
 
@@ -110,7 +110,7 @@ def cmd_eval(args) -> int:
                              noise_variants=getattr(args, "noise_variants", None))
         print(format_table(res))
         results.append(res)
-    payload = {"version": grare_sim.__version__, "detector": args.detector, "seed": args.seed,
+    payload = {"version": __version__, "detector": args.detector, "seed": args.seed,
                "detector_kwargs": _detector_kwargs(args), "lambda": args.lam, "labels": args.labels,
                "masks": args.masks, "suites": results, "environment": environment()}
     weights = {n: str(p.fingerprint) for n, p in orders.items() if "@" not in n and getattr(p, "fingerprint", None)}

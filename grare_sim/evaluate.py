@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from grare_sim.labels import offline_metrics as M
+from grare_sim.metrics import offline as M
 from grare_sim.orders.base import BASELINE
 
 DS_KS = (1, 5, 10, 50)
@@ -36,6 +36,32 @@ def upper_bound(orders) -> str | None:
 UNSTABLE_POINTS = 10.0
 
 
+def _order_row(prec, prec_pad, fr, order_time, segment_time, frame_ap, frame_ap_pad, ap_variants) -> dict:
+    """One order's figures from its per-frame precisions, ranked successes, timings and APs."""
+    summ = M.ap_summary(prec)
+    summ_pad = M.ap_summary(prec_pad)
+    row = {"AP": summ["AP"], "AP[pad]": summ_pad["AP"], "AP@0.4": summ["AP@0.4"], "AP@0.8": summ["AP@0.8"],
+           "AP@mu": {k: v for k, v in summ.items() if k.startswith("AP@")},
+           "AP[pad]@mu": {k: v for k, v in summ_pad.items() if k.startswith("AP@")},
+           "order_seconds_per_frame": float(np.mean(order_time))}
+    if segment_time:
+        row["segment_seconds_per_frame"] = float(np.mean(segment_time))
+    for k in DS_KS:
+        row[f"DS@{k}"] = float(np.mean([M.discounted_success_at_k(f, k) for f in fr]))
+    for k in TOPK:
+        row[f"Top{k}"] = M.topk_frame_success(fr, k)
+    # per-K curves and per-frame AP (paired with frame_scenes) for the figures and paired statistics
+    row["DS@K"] = [float(np.mean([M.discounted_success_at_k(f, k) for f in fr])) for k in CURVE_KS]
+    row["TopK"] = [M.topk_frame_success(fr, k) for k in CURVE_KS]
+    row["AP_frames"] = [float(a) for a in frame_ap]
+    row["AP[pad]_frames"] = [float(a) for a in frame_ap_pad]
+    row.update(noise_floor(frame_ap, ap_variants))
+    row["DS1_frames"] = [float(M.discounted_success_at_k(f, 1)) for f in fr]
+    row["Top1_frames"] = [float(bool(f[0])) if len(f) else 0.0 for f in fr]
+    row["_top1"] = np.array([bool(f[0]) if len(f) else False for f in fr])
+    return row
+
+
 def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, progress: bool = True,
                    labels: str = DEFAULT_LABELS, noise_variants: int | None = None) -> dict:
     """Per-order figures over ``frames`` frames of ``suite``.
@@ -52,9 +78,7 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
     from tqdm import tqdm
 
     from grare_sim.labelled_frames import FrameSource, frame_slots
-
     from grare_sim.labels import check_label_mode
-
     from grare_sim.labels import graspnet_noise as N
 
     check_label_mode(labels)
@@ -112,29 +136,8 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
     if masks:
         out["masks"] = ",".join(masks)  # GraRe's object masks: own or truth
     for name in orders:
-        summ = M.ap_summary(prec[name])
-        summ_pad = M.ap_summary(prec_pad[name])
-        fr = ranked_success[name]
-        row = {"AP": summ["AP"], "AP[pad]": summ_pad["AP"], "AP@0.4": summ["AP@0.4"], "AP@0.8": summ["AP@0.8"],
-               "AP@mu": {k: v for k, v in summ.items() if k.startswith("AP@")},
-               "AP[pad]@mu": {k: v for k, v in summ_pad.items() if k.startswith("AP@")},
-               "order_seconds_per_frame": float(np.mean(order_time[name]))}
-        if segment_time[name]:
-            row["segment_seconds_per_frame"] = float(np.mean(segment_time[name]))
-        for k in DS_KS:
-            row[f"DS@{k}"] = float(np.mean([M.discounted_success_at_k(f, k) for f in fr]))
-        for k in TOPK:
-            row[f"Top{k}"] = M.topk_frame_success(fr, k)
-        # per-K curves and per-frame AP (paired with frame_scenes) for the figures and paired statistics
-        row["DS@K"] = [float(np.mean([M.discounted_success_at_k(f, k) for f in fr])) for k in CURVE_KS]
-        row["TopK"] = [M.topk_frame_success(fr, k) for k in CURVE_KS]
-        row["AP_frames"] = [float(a) for a in frame_ap[name]]
-        row["AP[pad]_frames"] = [float(a) for a in frame_ap_pad[name]]
-        row.update(noise_floor(frame_ap[name], ap_variants[name]))
-        row["DS1_frames"] = [float(M.discounted_success_at_k(f, 1)) for f in fr]
-        row["Top1_frames"] = [float(bool(f[0])) if len(f) else 0.0 for f in fr]
-        out["orders"][name] = row
-        out["orders"][name]["_top1"] = np.array([bool(f[0]) if len(f) else False for f in fr])
+        out["orders"][name] = _order_row(prec[name], prec_pad[name], ranked_success[name], order_time[name],
+                                         segment_time[name], frame_ap[name], frame_ap_pad[name], ap_variants[name])
     base = out["orders"].get(BASELINE)
     for name, row in out["orders"].items():
         if base is not None and name != BASELINE:
@@ -177,7 +180,7 @@ def paired_with_floor(units, resamples: int = 10_000, seed: int = 0, level: floa
     spread of the difference) and ``beyond_floor`` (share of units whose unperturbed difference
     exceeds its spread).
     """
-    from grare_sim.stats import paired_bootstrap
+    from grare_sim.metrics.stats import paired_bootstrap
 
     d = np.asarray(units, dtype=np.float64)
     out = paired_bootstrap(d[:, 0] if d.size else [], resamples=resamples, seed=seed, level=level)
@@ -202,7 +205,7 @@ def paired_offline(results: list, seed: int = 0) -> dict:
     paper's scene bootstrap): the difference of AP, DS@1 and top-1 success with its 95 % interval.
     The AP's interval accounts for its noise floor (:func:`paired_with_floor`). Several suites pool
     their scenes."""
-    from grare_sim.stats import paired_bootstrap
+    from grare_sim.metrics.stats import paired_bootstrap
 
     first = results[0]["orders"]
     if BASELINE not in first:
@@ -235,7 +238,7 @@ def paired_offline(results: list, seed: int = 0) -> dict:
 
 
 def format_paired(paired: dict, where: str) -> list:
-    from grare_sim.stats import format_interval
+    from grare_sim.metrics.stats import format_interval
 
     if not paired or not paired.get("units"):
         return []
@@ -244,8 +247,8 @@ def format_paired(paired: dict, where: str) -> list:
         if isinstance(ms, dict):
             for metric, _, _ in PAIRED_METRICS:
                 res = ms[metric]
-                floor = (f"; noise floor {res['floor']:.2f} pts per scene, exceeded by {100 * res['beyond_floor']:.0f} %"
-                         " of the scenes") if "floor" in res else ""
+                floor = (f"; noise floor {res['floor']:.2f} pts per scene, exceeded by "
+                         f"{100 * res['beyond_floor']:.0f} % of the scenes") if "floor" in res else ""
                 lines.append(f"  {name:<12}{metric:<6}{format_interval(res, ' pts')}{floor}")
     return lines
 
@@ -275,8 +278,9 @@ def format_table(result: dict) -> str:
                      + "".join(f"{row[c]:8.2f}" for c in cols[1:])
                      + (f"{gap:8.1f}" if gap is not None else f"{'':>8}")
                      + (f"{tr['failure_to_success']:7.1f}{tr['success_to_failure']:7.1f}" if tr else ""))
+    seg = "segment_seconds_per_frame"
     times = [f"{name} {row['order_seconds_per_frame'] * 1e3:.1f}"
-             + (f" (segment {row['segment_seconds_per_frame'] * 1e3:.1f})" if "segment_seconds_per_frame" in row else "")
+             + (f" (segment {row[seg] * 1e3:.1f})" if seg in row else "")
              for name, row in result["orders"].items() if "order_seconds_per_frame" in row]
     if times:
         lines.append("order time [ms/frame, wall], segmentation included: " + ", ".join(times))

@@ -11,11 +11,16 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from grare_sim.robots import get_robot
 from grare_sim.sim import cell as cellmod
+
+if TYPE_CHECKING:
+    from grare_sim.sim.camera import WristCamera
+    from grare_sim.sim.scene import Scene
 
 # Per-joint view jitter [rad]: a few cm / degrees of camera motion at the observe pose.
 VIEW_JITTER = np.array([0.06, 0.05, 0.05, 0.08, 0.08, 0.4])
@@ -34,7 +39,7 @@ class LabelledFrame:
     object_points: tuple  # ((N, 3) points in the camera frame, (N,) object index)
     class_index: np.ndarray  # (n_objects,) object-library class of each scene object
     timings: dict
-    label_modes: dict = None  # mode ("pad", "graspnet") -> GraspLabels; ``labels`` is the first mode's
+    label_modes: dict | None = None  # mode ("pad", "graspnet") -> GraspLabels; ``labels`` is the first mode's
 
 
 def frame_slots(num_scenes: int, frames: int) -> list[tuple[int, int]]:
@@ -65,9 +70,9 @@ class FrameSource:
         self.seed = int(seed)
         self.detector = detector
         self.depth_noise = depth_noise
-        self._scene = None
-        self._camera = None
-        self._data = None
+        self._scene: Scene | None = None
+        self._camera: WristCamera | None = None
+        self._data: Any = None  # mujoco.MjData of the current scene
 
     def _load(self, index: int):
         from grare_sim.sim.camera import DepthNoise, WristCamera
@@ -97,6 +102,7 @@ class FrameSource:
 
         self._load(index)
         scene, data = self._scene, self._data
+        assert scene is not None and self._camera is not None  # _load built them
         rng = np.random.default_rng([self.seed, index, view, 17])
         q = self.spec.observe_q + (rng.uniform(-1, 1, 6) * VIEW_JITTER if view > 0 else 0.0)
         model = scene.model

@@ -14,7 +14,7 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import inspect
-from typing import Callable
+from collections.abc import Callable
 
 from grare_sim.errors import ConfigError, GrareSimError, unknown
 
@@ -127,7 +127,9 @@ def _signatures(factory) -> list[inspect.Signature]:
         except Exception:
             return []
     if inspect.isclass(target):
-        funcs = [c.__init__ for c in inspect.getmro(target) if "__init__" in vars(c) and c is not object]
+        # __init__ read off each class (not an instance), as the signatures want
+        funcs = [c.__init__ for c in inspect.getmro(target)  # type: ignore[misc]
+                 if "__init__" in vars(c) and c is not object]
         if not funcs:
             return [inspect.Signature()]  # object's __init__: no keywords at all
     else:

@@ -17,7 +17,9 @@ import json
 import math
 import os
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from pathlib import Path
+from typing import TextIO
 
 from grare_sim.errors import ConfigError, GrareSimError, StorageError
 from grare_sim.record_fields import attempt_problem, bad_config, episode_problem
@@ -107,9 +109,13 @@ class Records:
         return out
 
 
-def _parse_lines(path: Path, cfg_hash: str, required: tuple, check=None) -> tuple[list, list]:
+def _parse_lines(path: Path, cfg_hash: str, required: tuple,
+                 check: Callable[[dict], str | None] | None = None) -> tuple[list, list]:
     """(kept (line number, raw, record), problems) of one JSON-lines file; ``check(rec)`` says why a
     record's fields cannot be read (see :mod:`grare_sim.record_fields`), or None."""
+    rows: list[tuple[int, str, dict]]
+    problems: list[Problem]
+    why: str | None
     rows, problems = [], []
     if not path.is_file():
         return rows, problems
@@ -179,7 +185,7 @@ class RunDir:
 
     def __init__(self, path: Path):
         self.path = Path(path)
-        self._lock_fh = None
+        self._lock_fh: TextIO | None = None
 
     # --- config --------------------------------------------------------------
     def read_config(self) -> dict:
@@ -353,3 +359,14 @@ class RunDir:
             # a part-written line reads as torn and is set aside on resume; its episode runs again
             raise StorageError(f"cannot write {path}: {_why(exc)}; nothing recorded before is lost: free space "
                                f"and rerun the same command to resume (episodes not yet recorded run again)") from None
+
+
+def load_records(out: Path):
+    """The checked records of a run directory (:class:`Records`); never writes."""
+    return RunDir(out).read()
+
+
+def load_run(out: Path) -> tuple[dict, list]:
+    """(config dict, finished episodes with their attempts) of a run directory."""
+    recs = load_records(out)
+    return recs.config, recs.episodes

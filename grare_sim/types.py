@@ -66,11 +66,11 @@ class GraspCandidates:
         return len(self.rotations)
 
     @classmethod
-    def empty(cls) -> "GraspCandidates":
+    def empty(cls) -> GraspCandidates:
         z = np.zeros(0)
         return cls(np.zeros((0, 3, 3)), np.zeros((0, 3)), z, z, z, z)
 
-    def subset(self, idx) -> "GraspCandidates":
+    def subset(self, idx) -> GraspCandidates:
         """Rows ``idx`` (indices or boolean mask); the detector ranks are re-packed."""
         idx = np.asarray(idx)
         if idx.dtype == bool:
@@ -100,7 +100,7 @@ class GraspCandidates:
         return out
 
     @classmethod
-    def from_graspnet_array(cls, arr: np.ndarray) -> "GraspCandidates":
+    def from_graspnet_array(cls, arr: np.ndarray) -> GraspCandidates:
         arr = np.asarray(arr, dtype=np.float64)
         if arr.ndim != 2 or arr.shape[1] != GRASPNET_COLUMNS:
             raise InputError(f"GraspGroup array must be (K, 17), got {arr.shape}")

@@ -29,7 +29,7 @@ EVAL: list = []
 
 
 def _runs(names):
-    from grare_sim.protocol.run import load_records
+    from grare_sim.rundir import load_records
 
     return [load_records(RESULTS / "bench" / n) for n in names if (RESULTS / "bench" / n).is_dir()]
 
@@ -45,7 +45,7 @@ def _lock_of(configs) -> str:
 
 
 def bench_table(names, command) -> list[str]:
-    from grare_sim.report import summarize_run
+    from grare_sim.bench.report import summarize_run
 
     runs = _runs(names)
     if len(runs) != len(names):

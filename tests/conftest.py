@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from grare_sim.sim import robot
 from grare_sim.sim.cell import GRASP_BIN, cell_spec
+from grare_sim.robots import ur3
 
 # Top-down grasp frame in the world: approach -z, closing +y, height = approach x closing.
 R_DOWN = np.stack([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]], axis=1)
@@ -32,8 +33,8 @@ def primitive_cell(kind: str = "box", size=(0.025, 0.025, 0.025), pos=None, dens
     model = spec.compile()
     data = mujoco.MjData(model)
     qa = [model.joint(j).qposadr[0] for j in robot.ARM_JOINTS]
-    data.qpos[qa] = robot.OBSERVE_Q
-    for name, q in zip(robot.ARM_ACTUATORS, robot.OBSERVE_Q):
+    data.qpos[qa] = ur3.OBSERVE_Q
+    for name, q in zip(robot.ARM_ACTUATORS, ur3.OBSERVE_Q):
         data.ctrl[model.actuator(name).id] = q
     mujoco.mj_forward(model, data)
     geoms = {model.geom("target_visual").id: 0, model.geom("target_collision").id: 0}

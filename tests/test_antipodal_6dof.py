@@ -24,7 +24,7 @@ def _rot_x(deg: float) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def loop():
-    from grare_sim.loop import PickLoop
+    from grare_sim.loop.pick_loop import PickLoop
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe
 

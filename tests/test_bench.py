@@ -5,10 +5,12 @@ import json
 import pytest
 
 import grare_sim  # noqa: F401
-from grare_sim.protocol import run as bench
-from grare_sim.protocol.run import BenchConfig, load_run, run_bench
+from grare_sim.bench import run as bench
+from grare_sim.bench.config import BenchConfig
+from grare_sim.bench.run import run_bench
+from grare_sim.rundir import load_records, load_run
 from grare_sim.errors import ConfigError
-from grare_sim.report import format_tables, summarize_run
+from grare_sim.bench.report import format_tables, summarize_run
 
 CFG = BenchConfig(suite="smoke", orders=("detector", "random"), scenes=(1,), max_cycles=2, max_candidates=100)
 
@@ -85,7 +87,7 @@ def test_rerun_recording_of_a_small_episode(tmp_path):
 
 
 def test_seed_table_pools_runs(one_worker_run):
-    from grare_sim.report import format_seed_table
+    from grare_sim.bench.report import format_seed_table
 
     out, _ = one_worker_run
     cfg, eps = load_run(out)
@@ -98,7 +100,7 @@ def test_seed_table_pools_runs(one_worker_run):
 def test_plots_go_to_a_new_folder(one_worker_run, tmp_path):
     from pathlib import Path
 
-    from grare_sim.report import write_plots
+    from grare_sim.bench.report import write_plots
 
     src, _ = one_worker_run
     cfg, eps = load_run(src)
@@ -134,7 +136,7 @@ def test_damaged_middle_line_is_repaired_on_resume_and_records_equal_an_uninterr
     assert f"attempts.jsonl:1: damaged" in out and "repaired" in out
     assert calls == [key]
     assert _strip(resumed) == _strip(eps)
-    recs = bench.load_records(tmp_path)
+    recs = load_records(tmp_path)
     assert not recs.problems and not recs.in_flight
 
 
@@ -148,7 +150,7 @@ def test_kill_9_at_a_random_point_then_resume_equals_an_uninterrupted_run(one_wo
     import numpy as np
 
     src, eps = one_worker_run
-    script = (f"from grare_sim.protocol.run import BenchConfig, run_bench\n"
+    script = (f"from grare_sim.bench.run import BenchConfig, run_bench\n"
               f"cfg = BenchConfig(**{{**{CFG.to_dict()!r}, 'orders': {CFG.orders!r}, 'scenes': {CFG.scenes!r}}})\n"
               f"run_bench(cfg, {str(tmp_path)!r}, workers=1, progress=False)\n")
     proc = subprocess.Popen([sys.executable, "-c", script])
@@ -158,7 +160,7 @@ def test_kill_9_at_a_random_point_then_resume_equals_an_uninterrupted_run(one_wo
     proc.wait()
     resumed = run_bench(CFG, tmp_path, workers=1, progress=False, log=lambda m: None)
     assert _strip(resumed) == _strip(eps)
-    assert not bench.load_records(tmp_path).problems
+    assert not load_records(tmp_path).problems
 
 
 def test_deleted_config_is_refused_and_nothing_is_relabelled(one_worker_run, tmp_path):
@@ -173,7 +175,7 @@ def test_deleted_config_is_refused_and_nothing_is_relabelled(one_worker_run, tmp
 
 
 def test_an_errored_episode_is_counted_and_excluded_from_pairing(one_worker_run, tmp_path, monkeypatch):
-    from grare_sim.report import format_tables, summarize_run
+    from grare_sim.bench.report import format_tables, summarize_run
 
     src, eps = one_worker_run
     real = bench.run_episode
@@ -185,7 +187,7 @@ def test_an_errored_episode_is_counted_and_excluded_from_pairing(one_worker_run,
 
     monkeypatch.setattr(bench, "run_episode", failing)
     run_bench(CFG, tmp_path, workers=1, progress=False)
-    recs = bench.load_records(tmp_path)
+    recs = load_records(tmp_path)
     assert [e["key"] for e in recs.errors] == ["random/s1/e0"] and len(recs.episodes) == 1
     s = summarize_run(recs.config, recs.episodes, errors=recs.errors)
     assert s["errors"] == {"detector": 0, "random": 1}
@@ -198,10 +200,10 @@ def test_an_errored_episode_is_counted_and_excluded_from_pairing(one_worker_run,
 
 
 def test_paired_statistics_in_the_table(one_worker_run):
-    from grare_sim.report import format_tables, summarize_run
+    from grare_sim.bench.report import format_tables, summarize_run
 
     out, _ = one_worker_run
-    recs = bench.load_records(out)
+    recs = load_records(out)
     s = summarize_run(recs.config, recs.episodes)
     p = s["paired"]
     assert p["units"] == 1 and p["excluded"] == 0

@@ -33,7 +33,8 @@ def _alive(pid: int) -> bool:
 
 def test_workers_die_with_a_killed_parent(tmp_path):
     script = textwrap.dedent(f"""
-        from grare_sim.protocol.run import BenchConfig, run_bench
+        from grare_sim.bench.config import BenchConfig
+        from grare_sim.bench.run import run_bench
         cfg = BenchConfig(suite="smoke", orders=("detector", "random"), max_cycles=3, max_candidates=100)
         run_bench(cfg, {str(tmp_path)!r}, workers=2, progress=False)
     """)
@@ -63,7 +64,8 @@ def test_detector_registered_in_main_is_reported_before_work(tmp_path):
     script = tmp_path / "mine.py"
     script.write_text(textwrap.dedent(f"""
         import sys
-        from grare_sim.protocol.run import BenchConfig, run_bench
+        from grare_sim.bench.config import BenchConfig
+        from grare_sim.bench.run import run_bench
         from grare_sim.detectors import register
         from grare_sim.detectors.base import make_detector
         from grare_sim.errors import GrareSimError

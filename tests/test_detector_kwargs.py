@@ -2,7 +2,9 @@
 
 import pytest
 
-from grare_sim.protocol.run import BenchConfig, _config
+from grare_sim.bench.config import BenchConfig
+
+from grare_sim.bench.run import _config
 from grare_sim.detectors.base import make_detector, parse_detector_kwargs
 from grare_sim.errors import ConfigError
 from grare_sim.rundir import config_hash

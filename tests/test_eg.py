@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from grare_sim.detectors import eg as EG
-from grare_sim.detectors import upstream as U
+from grare_sim.detectors import upstream_weights as UW
 from grare_sim.detectors.base import make_detector, validate_candidates
 from grare_sim.errors import CheckpointError, DetectorError
 from grare_sim.nets import economicgrasp as N
@@ -91,9 +91,9 @@ def test_checkpoint_that_does_not_match_fails_in_one_line(tmp_path):
 def _eg_weights_dir() -> Path:
     """Where the adapter looks for EG's published files (``weights/`` or ``weights/eg/``)."""
     try:
-        return U.weights_dir(EG.WEIGHTS.detector)
+        return UW.weights_dir(EG.WEIGHTS.detector)
     except TypeError:  # the adapter's folder takes no detector name
-        return U.weights_dir()
+        return UW.weights_dir()
 
 
 def test_missing_weights_name_the_file_the_page_and_the_folder(tmp_path, monkeypatch):

@@ -138,7 +138,7 @@ def test_max_episode_steps_is_the_cycle_limit():
     import gymnasium as gym
 
     from grare_sim.gym_env.pick_env import GraRePickEnv
-    from grare_sim.protocol import MAX_CYCLES
+    from grare_sim.loop.episode import MAX_CYCLES
 
     assert gym.spec("GraRePick-v0").max_episode_steps == MAX_CYCLES == 30
     for steps, want in ((None, MAX_CYCLES), (50, 50)):

@@ -9,7 +9,8 @@ import pytest
 from grare_sim import environment as E
 from grare_sim.cli import main
 from grare_sim.errors import ConfigError
-from grare_sim.protocol.run import BenchConfig, run_bench
+from grare_sim.bench.config import BenchConfig
+from grare_sim.bench.run import run_bench
 from grare_sim.rundir import RunDir
 from grare_sim.sim import objects
 from grare_sim.sim.objects import build

@@ -4,7 +4,7 @@ import numpy as np
 
 import grare_sim  # noqa: F401
 from grare_sim.detectors.base import make_detector
-from grare_sim.loop import PickLoop
+from grare_sim.loop.pick_loop import PickLoop
 from grare_sim.orders import make_order
 from grare_sim.sim import cell as cellmod
 from grare_sim.sim.scene import build_scene

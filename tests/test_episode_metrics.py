@@ -2,7 +2,7 @@
 
 import pytest
 
-from grare_sim.closed_loop_metrics import max_consecutive_failures, summarize
+from grare_sim.metrics.closed_loop import max_consecutive_failures, summarize
 
 
 def att(outcome, slot=0, rd=0, ro=0, detect=0.1, order=0.05, plans=1, failed=0, retries=0):

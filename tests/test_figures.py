@@ -7,7 +7,9 @@ import json
 import grare_sim  # noqa: F401  (first: headless GL backend before mujoco loads)
 import numpy as np
 import pytest
-from grare_sim.protocol.run import BenchConfig, load_run, run_bench
+from grare_sim.bench.config import BenchConfig
+from grare_sim.bench.run import run_bench
+from grare_sim.rundir import load_run
 from grare_sim.viz import figures as F
 
 
@@ -68,7 +70,7 @@ def test_ranking_figure_draws_the_stored_curves(eval_payload):
 
 
 def test_gain_figure_matches_the_paired_bootstrap(eval_payload):
-    from grare_sim.stats import paired_bootstrap
+    from grare_sim.metrics.stats import paired_bootstrap
 
     suites = eval_payload["suites"]
     base, oracle = F.scene_ap(suites, "detector"), F.scene_ap(suites, "oracle")

@@ -31,7 +31,7 @@ def _reached(*args, **kwargs):
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
-    from grare_sim.protocol.run import BenchConfig
+    from grare_sim.bench.config import BenchConfig
     from grare_sim.rundir import RunDir, config_hash
 
     out = tmp_path_factory.mktemp("fuzzrun")
@@ -81,13 +81,13 @@ def argvs(draw):
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(argv=argvs())
 def test_cli_inputs_pass_validation_or_fail_in_one_line(argv, run_dir, tmp_path_factory, monkeypatch):
-    import grare_sim.protocol.run as bench
+    import grare_sim.bench.run as bench
     import grare_sim.evaluate as evaluate
-    import grare_sim.report as report
+    import grare_sim.bench.report as report
     import grare_sim.sim.scene as scene
     import grare_sim.viz.viewer as viewer
 
-    import grare_sim.protocol.ray_backend as ray_backend
+    import grare_sim.bench.ray_backend as ray_backend
 
     monkeypatch.setattr(bench, "_run_locked", _reached)
     monkeypatch.setattr(ray_backend, "RayPool", _reached)  # starting Ray is work, not validation
@@ -129,7 +129,7 @@ def test_bogus_masks_is_a_usage_error_naming_the_choices(cmd, tmp_path):
 
 
 def test_bench_config_with_bogus_masks_fails_in_one_line():
-    from grare_sim.protocol.run import BenchConfig
+    from grare_sim.bench.config import BenchConfig
     from grare_sim.errors import ConfigError
 
     with pytest.raises(ConfigError, match=r"^unknown mask provider 'bogus'; valid choices: own, truth$"):

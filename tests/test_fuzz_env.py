@@ -20,6 +20,7 @@ from grare_sim import detectors
 from grare_sim.errors import ActionError, GrareSimError
 from grare_sim.robots.robotiq_2f85 import MAX_WIDTH
 from grare_sim.types import GraspCandidates
+from grare_sim.robots import ur3
 
 N = 16
 KW = dict(suite="smoke", max_candidates=N)
@@ -287,10 +288,9 @@ def test_rows_out_of_the_cell_or_the_jaws_are_rejected_with_a_reason():
 
 def test_ik_to_a_target_far_out_of_reach_is_unreachable_not_an_exception():
     from grare_sim.planning.ik import IKSolver
-    from grare_sim.sim import robot
 
     T = np.eye(4)
     T[:3, :3] = np.array([[0.0, 0.0, -1.0], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0]]).T  # approach down
     T[:3, 3] = [0.0, 0.0, 3.5e7]  # the QP of a step towards it is infeasible (mink raised)
-    res = IKSolver().solve(T, robot.OBSERVE_Q, symmetric=True)
+    res = IKSolver().solve(T, ur3.OBSERVE_Q, symmetric=True)
     assert not res.success and res.reason == "unreachable"

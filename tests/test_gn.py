@@ -13,6 +13,8 @@ import pytest
 import torch
 
 from grare_sim.detectors import upstream as U
+
+from grare_sim.detectors import upstream_weights as UW
 from grare_sim.errors import CheckpointError, DetectorError
 from grare_sim.nets.graspnet import GraspNet, pred_decode
 
@@ -27,7 +29,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 def _parity_state() -> dict:
     """The harness's random weights: seeded, with the objectness shift that splits the seeds."""
-    state = U.random_state_dict(LAYOUT, META["weight_seed"])
+    state = UW.random_state_dict(LAYOUT, META["weight_seed"])
     state["view_estimator.vpmodule.conv3.bias"][1] -= META["objectness_bias_shift"]
     return state
 
@@ -86,7 +88,7 @@ def _write_checkpoint(path, state):
 def test_published_layout_round_trips_through_the_detector(tmp_path):
     from grare_sim.detectors.gn import GNDetector
 
-    state = U.random_state_dict(LAYOUT, 11)
+    state = UW.random_state_dict(LAYOUT, 11)
     det = GNDetector(checkpoint=str(_write_checkpoint(tmp_path / "checkpoint-rs.tar", state)))
     loaded = det.net.state_dict()
     assert set(loaded) == set(state) and all(torch.equal(loaded[k], state[k]) for k in state)

@@ -11,7 +11,7 @@ from pathlib import Path
 PKG = Path(__file__).resolve().parents[1] / "grare_sim"
 
 #: Layers that must stay out of every cycle.
-LAYERS = ("grare_sim.geometry", "grare_sim.rerank", "grare_sim.perception", "grare_sim.planning",
+LAYERS = ("grare_sim.geometry", "grare_sim.grasps", "grare_sim.rerank", "grare_sim.perception", "grare_sim.planning",
           "grare_sim.detectors.antipodal", "grare_sim.detectors.cgn", "grare_sim.detectors.common")
 
 
@@ -128,14 +128,14 @@ def _in_layers(m: str) -> bool:
 
 
 def test_type_checking_imports_do_not_count():
-    tree = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import grare_sim.protocol.run\n"
+    tree = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    import grare_sim.bench.run\n"
                      "else:\n    import grare_sim.cli\ndef f():\n    import grare_sim.errors\n")
     names = {a.name for n in _runtime_nodes(tree) if isinstance(n, ast.Import) for a in n.names}
     assert names == {"grare_sim.cli", "grare_sim.errors"}
 
 
 def test_the_graph_is_read():
-    assert {"grare_sim.geometry.pointcloud", "grare_sim.rerank.masks"} <= GRAPH["grare_sim.rerank.inputs"]
+    assert {"grare_sim.geometry.pointcloud", "grare_sim.perception.masks"} <= GRAPH["grare_sim.rerank.inputs"]
     assert "grare_sim.geometry.pointcloud" in GRAPH["grare_sim.detectors.antipodal"]  # relative import
 
 
@@ -176,13 +176,38 @@ def test_no_import_cycles():
     assert not cycles, f"import cycles among grare_sim modules: {cycles}"
 
 
-def test_old_feature_names_still_import():
-    # callers outside rerank/ (benchmarks/bench_segmenter.py) import these from rerank.features
-    from grare_sim.rerank import features
+def _package(m: str) -> str:
+    """The package a module belongs to: ``grare_sim.X`` for ``grare_sim.X.Y...``; a top-level module is its own."""
+    return ".".join(m.split(".")[:2])
 
-    for name in ("SegmentationMaskProvider", "project_points", "vote_object_ids", "voxel_downsample",
-                 "FrameInputs", "prepare_frame", "collate_features", "subset_features", "FEATURE_KEYS"):
-        assert hasattr(features, name), name
+
+PACKAGE_GRAPH = {}
+for _m, _deps in GRAPH.items():
+    PACKAGE_GRAPH.setdefault(_package(_m), set()).update(_package(d) for d in _deps if _package(d) != _package(_m))
+
+
+def test_packages_form_a_dag():
+    cycles = [sorted(c) for c in _cycles(PACKAGE_GRAPH)]
+    why = {(a, b): sorted((m, d) for m, ds in GRAPH.items() for d in ds if _package(m) == a and _package(d) == b)[:3]
+           for c in cycles for a in c for b in PACKAGE_GRAPH[a] if b in c}
+    assert not cycles, f"package cycles {cycles}; edges: {why}"
+
+
+def test_the_package_graph_is_read():
+    assert "grare_sim.perception" in PACKAGE_GRAPH["grare_sim.rerank"]
+    assert "grare_sim.grasps" in PACKAGE_GRAPH["grare_sim.labels"]
+    toy = {"a": {"b"}, "b": {"a"}}
+    assert _cycles(toy)
+
+
+def test_the_low_layers_stay_low():
+    # the grasp rules, the mask interface and the gripper's margins sit below what uses them
+    assert not _reach("grare_sim.grasps") - {"grare_sim.types", "grare_sim.errors"}
+    for low, high in (("grare_sim.labels", "grare_sim.loop"), ("grare_sim.perception", "grare_sim.rerank"),
+                      ("grare_sim.detectors", "grare_sim.labels"), ("grare_sim.loop", "grare_sim.bench"),
+                      ("grare_sim.metrics", "grare_sim.bench"), ("grare_sim.viz", "grare_sim.bench")):
+        bad = sorted(x for m in MODULES if _package(m) == low for x in _reach(m) if _package(x) == high)
+        assert not bad, f"{low} reaches {high}: {bad}"
 
 
 #: "No module over about 400 lines" (issue #15): a module that grows past this is split by concern.

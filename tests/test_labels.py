@@ -131,7 +131,7 @@ def test_fingertips_a_few_mm_into_the_floor_halt_the_guarded_approach_and_close_
     # The guarded approach halts on the table 5 mm short (< GUARD_SLACK) and closes
     # there (t moved up 5 mm, still on the box sides): not a collision, mu 0.2.
     # With no slack (floor_slack=0) any overlap with the table is a collision.
-    from grare_sim.loop.execution import GUARD_SLACK
+    from grare_sim.robots.robotiq_2f85 import GUARD_SLACK
 
     assert GUARD_SLACK > 0.005
     low = SceneGeometry({1: _box((0.05, 0.03, 0.05))}, [_table()])
@@ -155,7 +155,7 @@ def test_preshaped_fingers_hit_a_neighbour_the_closing_fingers_clear():
     # span (0.025, 0.035) on the approach. A neighbour (10 cm tall, under the
     # palm face at 0.12) with its -y face at y = 0.032 lies in that pre-shaped
     # sweep only: a collision. At y = 0.037 it clears both.
-    from grare_sim.loop.execution import PRESHAPE_MARGIN
+    from grare_sim.robots.robotiq_2f85 import PRESHAPE_MARGIN
 
     assert PRESHAPE_MARGIN == pytest.approx(0.01)
     for face, hit in ((0.032, True), (0.037, False)):

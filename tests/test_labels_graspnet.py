@@ -11,11 +11,12 @@ import pytest
 import trimesh
 
 from grare_sim.errors import ConfigError
+from grare_sim.grasps import grasp_nms
 from grare_sim.labels import check_label_mode
 from grare_sim.labels import graspnet as G
 from grare_sim.labels import graspnet_contacts as C
 from grare_sim.labels import graspnet_model as GM
-from grare_sim.labels import offline_metrics as M
+from grare_sim.metrics import offline as M
 from grare_sim.labels.labeler import label_grasps
 from grare_sim.types import GraspCandidates, SceneGeometry
 
@@ -93,7 +94,7 @@ def test_nms_at_exactly_30_degrees_is_one_rule_on_every_cpu():
     kept = []
     for R1, R2 in nms_pairs():
         c = GraspCandidates(np.stack([R1, R2]), np.zeros((2, 3)), [0.05] * 2, [0.02] * 2, [0.02] * 2, [1.0, 0.5])
-        kept.append(len(M.grasp_nms(c, c.scores)))
+        kept.append(len(grasp_nms(c, c.scores)))
     assert kept == [2] * len(kept)
     assert 1 in fx and 2 in fx  # the C++ at the threshold: decided by rounding
 
@@ -104,10 +105,10 @@ def test_nms_tie_band_around_30_degrees(off, kept):
     R1 = _rot([0.3, -0.5, 0.8], 0.7)
     R2 = R1 @ _rot([0.0, 0.0, 1.0], np.deg2rad(30.0) + off)
     c = GraspCandidates(np.stack([R1, R2]), np.zeros((2, 3)), [0.05] * 2, [0.02] * 2, [0.02] * 2, [1.0, 0.5])
-    assert len(M.grasp_nms(c, c.scores)) == kept
+    assert len(grasp_nms(c, c.scores)) == kept
     t = np.array([[0.0, 0.0, 0.0], [0.03 + off, 0.0, 0.0]])  # the same for the 3 cm translation threshold
     c = GraspCandidates(np.stack([R1, R1]), t, [0.05] * 2, [0.02] * 2, [0.02] * 2, [1.0, 0.5])
-    assert len(M.grasp_nms(c, c.scores)) == (1 if off < -1e-11 else 2)
+    assert len(grasp_nms(c, c.scores)) == (1 if off < -1e-11 else 2)
 
 
 def test_grasps_grouped_by_the_nearest_model_point():

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from grare_sim.errors import OrderError
-from grare_sim.loop import AttemptRecord, Episode
-from grare_sim.protocol import EMPTY_OBSERVATIONS_TO_STOP, MAX_CYCLES
+from grare_sim.loop.records import AttemptRecord
+from grare_sim.loop.episode import Episode
+from grare_sim.loop.episode import EMPTY_OBSERVATIONS_TO_STOP, MAX_CYCLES
 
 
 def _cycle(ep, seen=True, executed=True, outcome="success", obj=-1, before=(), after=(), placed=()):
@@ -66,8 +67,8 @@ def test_the_summary_counts_delivered_objects_and_objects_pushed_out():
 def test_one_cycle_limit_for_loop_bench_and_env():
     import gymnasium as gym
 
-    from grare_sim.protocol.run import BenchConfig
-    from grare_sim.loop import PickLoop
+    from grare_sim.bench.config import BenchConfig
+    from grare_sim.loop.pick_loop import PickLoop
 
     assert BenchConfig().max_cycles == MAX_CYCLES
     assert inspect.signature(PickLoop).parameters["max_cycles"].default == MAX_CYCLES

@@ -5,19 +5,18 @@ import math
 import numpy as np
 import pytest
 
-from grare_sim.labels.offline_metrics import (
+from grare_sim.metrics.offline import (
     ap_summary,
     average_ap,
     discounted_success_at_k,
     gap_closed,
-    grasp_nms,
     graspnet_ap_frame,
-    oracle_scores,
-    random_scores,
     success_in_order,
     top1_transitions,
     topk_frame_success,
 )
+from grare_sim.grasps import grasp_nms
+from grare_sim.orders.oracle import oracle_scores
 from grare_sim.types import GraspCandidates, GraspLabels
 
 INF = np.inf
@@ -237,13 +236,11 @@ def test_oracle_ap_upper_bounds_random_orders():
     conf = rng.random(k)
     ap_o = graspnet_ap_frame(c, oracle_scores(lab, conf), lab)["AP"]
     for seed in range(5):
-        assert graspnet_ap_frame(c, random_scores(k, seed), lab)["AP"] <= ap_o + 1e-9
+        assert graspnet_ap_frame(c, np.random.default_rng(seed).random(k), lab)["AP"] <= ap_o + 1e-9
 
 
-def test_gap_closed_and_random_scores():
+def test_gap_closed():
     # Paper Table oracle, RealSense GN: (49.45 - 35.85) / (72.64 - 35.85) = 36.97 %.
     assert gap_closed(49.45, 35.85, 72.64) == pytest.approx(36.967, abs=1e-3)
     assert gap_closed(40.0, 40.0, 80.0) == 0.0
     assert math.isnan(gap_closed(1.0, 2.0, 2.0))
-    a, b = random_scores(10, 7), random_scores(10, np.random.default_rng(7))
-    assert np.array_equal(a, b) and a.shape == (10,)

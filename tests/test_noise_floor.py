@@ -9,7 +9,7 @@ from grare_sim.evaluate import format_table, noise_floor, paired_with_floor
 from grare_sim.labels import graspnet_contacts as C
 from grare_sim.labels import graspnet_model as GM
 from grare_sim.labels import graspnet_noise as N
-from grare_sim.stats import paired_bootstrap
+from grare_sim.metrics.stats import paired_bootstrap
 
 
 def test_perturbations_follow_the_seed():

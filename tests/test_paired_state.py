@@ -10,12 +10,15 @@ import pytest
 import grare_sim  # noqa: F401  (sets MUJOCO_GL before mujoco loads)
 from grare_sim.errors import ConfigError
 from grare_sim.loop.records import AttemptRecord
-from grare_sim.paired_stats import cluster_bootstrap, summarize_paired
-from grare_sim.protocol import run as bench
-from grare_sim.protocol.paired import PAIRED, BranchingLoop, _apply, _changes, restore, run_paired_episode, save
-from grare_sim.protocol.run import BenchConfig, EpisodeTask, load_records, run_bench
-from grare_sim.protocol.worker import _WORKER_CACHE, _components, _detector_key, _order_key, run_episode, scene_seed
-from grare_sim.report import format_tables, summarize_run
+from grare_sim.metrics.paired import cluster_bootstrap, summarize_paired
+from grare_sim.bench import run as bench
+from grare_sim.loop.episode import PAIRED
+from grare_sim.bench.paired import BranchingLoop, _apply, _changes, restore, run_paired_episode, save
+from grare_sim.bench.config import BenchConfig
+from grare_sim.bench.run import EpisodeTask, run_bench
+from grare_sim.rundir import load_records
+from grare_sim.bench.worker import _WORKER_CACHE, _components, _detector_key, _order_key, run_episode, scene_seed
+from grare_sim.bench.report import format_tables, summarize_run
 
 CFG = BenchConfig(suite="smoke", orders=("detector", "random", "grare"), scenes=(1,), max_cycles=2,
                   max_candidates=100, protocol=PAIRED)

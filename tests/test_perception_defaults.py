@@ -83,9 +83,11 @@ def test_grare_order_time_includes_its_segmentation(smoke_frame):
 
 
 def test_bench_records_the_segmentation_inside_the_order_latency(tmp_path):
-    from grare_sim.protocol.run import BenchConfig, EpisodeTask, run_episode
-    from grare_sim.closed_loop_metrics import summarize
-    from grare_sim.report import format_tables, summarize_run
+    from grare_sim.bench.config import BenchConfig
+    from grare_sim.bench.run import EpisodeTask
+    from grare_sim.bench.worker import run_episode
+    from grare_sim.metrics.closed_loop import summarize
+    from grare_sim.bench.report import format_tables, summarize_run
 
     cfg = BenchConfig(suite="smoke", orders=("grare",), scenes=(1,), max_cycles=1, max_candidates=100)
     assert cfg.masks == "own"
@@ -103,7 +105,7 @@ def test_bench_records_the_segmentation_inside_the_order_latency(tmp_path):
 
 
 def test_masks_are_part_of_the_run_config(tmp_path):
-    from grare_sim.protocol.run import BenchConfig
+    from grare_sim.bench.config import BenchConfig
     from grare_sim.errors import ConfigError
     from grare_sim.rundir import RunDir, config_hash
 
@@ -184,7 +186,8 @@ def test_stopping_rule_on_the_observed_tray(away):
     """The loop's rule fed by observed_objects: an observed empty tray twice ends the episode as
     'bin empty'; a tray where the thin scissors are seen does not count as empty."""
     from grare_sim.detectors import make_detector
-    from grare_sim.loop import Observation, PickLoop
+    from grare_sim.loop.records import Observation
+    from grare_sim.loop.pick_loop import PickLoop
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import SceneRecipe
     from grare_sim.types import GraspCandidates

@@ -9,6 +9,7 @@ from conftest import R_DOWN, pose, primitive_cell
 from grare_sim.planning.executor import Executor, PhysicsError
 from grare_sim.sim import robot
 from grare_sim.sim.cell import GRASP_BIN, cell_spec
+from grare_sim.robots import ur3
 
 SLEEP = int(mujoco.mjtEnableBit.mjENBL_SLEEP)
 
@@ -101,4 +102,4 @@ def test_a_state_mujoco_had_to_reset_is_a_physics_error(field, tmp_path, monkeyp
     ex = Executor(model, data)
     getattr(data, field)[model.jnt_dofadr[model.body_jntadr[body]] + 2] = np.nan  # the box's z
     with pytest.raises(PhysicsError):
-        ex.move_path([robot.OBSERVE_Q + 0.05])
+        ex.move_path([ur3.OBSERVE_Q + 0.05])

@@ -9,14 +9,15 @@ from grare_sim.planning.executor import Executor
 from grare_sim.planning.ik import POS_TOL, ROT_TOL, rot_angle
 from grare_sim.planning.motion import CollisionChecker, MotionPlanner
 from grare_sim.sim import robot
+from grare_sim.robots import ur3
 
 
 def test_ik_reaches_reachable_poses(ik_solver):
     rng = np.random.default_rng(1)
     for _ in range(10):
-        q_true = robot.OBSERVE_Q + rng.uniform(-0.4, 0.4, 6)
+        q_true = ur3.OBSERVE_Q + rng.uniform(-0.4, 0.4, 6)
         T = ik_solver.fk(q_true)
-        res = ik_solver.solve(T, robot.OBSERVE_Q)
+        res = ik_solver.solve(T, ur3.OBSERVE_Q)
         assert res.success, res
         T_got = ik_solver.fk(res.q)
         assert np.linalg.norm(T_got[:3, 3] - T[:3, 3]) <= POS_TOL
@@ -24,7 +25,7 @@ def test_ik_reaches_reachable_poses(ik_solver):
 
 
 def test_ik_reports_unreachable_poses(ik_solver):
-    res = ik_solver.solve(pose(R_DOWN, [0.9, 0.0, 0.05]), robot.OBSERVE_Q)
+    res = ik_solver.solve(pose(R_DOWN, [0.9, 0.0, 0.05]), ur3.OBSERVE_Q)
     assert not res.success and res.reason == "unreachable"
     assert res.pos_err > 0.1
 
@@ -37,12 +38,12 @@ def _pillar(spec):
 @pytest.mark.parametrize("planner", ["rrtconnect", "rrtstar"])
 def test_ompl_plans_around_an_obstacle_and_execution_stays_clear(planner, ik_solver):
     model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
-    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True)
+    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), ur3.OBSERVE_Q, symmetric=True)
     assert goal.success
     checker = CollisionChecker(model, data, margin=0.01)
-    assert checker.first_invalid([robot.OBSERVE_Q, goal.q]) is not None  # the straight move hits the pillar
+    assert checker.first_invalid([ur3.OBSERVE_Q, goal.q]) is not None  # the straight move hits the pillar
     mp = MotionPlanner(checker, planner, time_limit=1.0 if planner == "rrtstar" else 0.3)
-    plan = mp.plan(robot.OBSERVE_Q, goal.q)
+    plan = mp.plan(ur3.OBSERVE_Q, goal.q)
     assert plan.success, plan.reason
     assert checker.first_invalid(plan.path, 0.005) is None
     ex = Executor(model, data)
@@ -56,9 +57,9 @@ def test_ompl_plans_around_an_obstacle_and_execution_stays_clear(planner, ik_sol
 def test_planner_reports_a_goal_in_collision(ik_solver):
     model, data, _, _ = primitive_cell()
     # TCP below the bin floor
-    goal = ik_solver.solve(pose(R_DOWN, [0.27, 0.0, -0.02]), robot.OBSERVE_Q, symmetric=True)
+    goal = ik_solver.solve(pose(R_DOWN, [0.27, 0.0, -0.02]), ur3.OBSERVE_Q, symmetric=True)
     checker = CollisionChecker(model, data)
-    plan = MotionPlanner(checker, "rrtconnect").plan(robot.OBSERVE_Q, goal.q)
+    plan = MotionPlanner(checker, "rrtconnect").plan(ur3.OBSERVE_Q, goal.q)
     assert not plan.success and plan.reason == "goal in collision"
 
 
@@ -77,7 +78,7 @@ def _static_geoms(model):
 def test_guarded_approach_halts_on_the_floor(ik_solver):
     model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036])
     floor = 0.01
-    above = ik_solver.solve(pose(R_DOWN, [0.30, 0.05, floor + 0.06]), robot.OBSERVE_Q, symmetric=True)
+    above = ik_solver.solve(pose(R_DOWN, [0.30, 0.05, floor + 0.06]), ur3.OBSERVE_Q, symmetric=True)
     below = ik_solver.solve(pose(R_DOWN, [0.30, 0.05, floor - 0.02]), above.q)  # 2 cm into the floor
     assert above.success and below.success
     ex = Executor(model, data)
@@ -96,16 +97,16 @@ def test_wrist_meeting_a_wall_is_detected(ik_solver):
     fingers = [model.geom_bodyid[model.geom(n).id] for n in robot.PAD_GEOMS]
     static = _static_geoms(model)
     # straight down in the middle of the tray: nothing but the fingertips near the cell
-    clear = [ik_solver.solve(pose(R_DOWN, [0.30, 0.05, z]), robot.OBSERVE_Q, symmetric=True).q for z in (0.10, 0.03)]
+    clear = [ik_solver.solve(pose(R_DOWN, [0.30, 0.05, z]), ur3.OBSERVE_Q, symmetric=True).q for z in (0.10, 0.03)]
     assert not checker.touches_cell(clear, static, fingers)
     # fingertips at the foot of the tray's near wall: the palm above them meets the sloped wall
-    low = ik_solver.solve(pose(R_DOWN, [0.15, 0.05, -0.01]), robot.OBSERVE_Q, symmetric=True)
+    low = ik_solver.solve(pose(R_DOWN, [0.15, 0.05, -0.01]), ur3.OBSERVE_Q, symmetric=True)
     assert low.success
     assert checker.touches_cell([clear[0], low.q], static, fingers)
 
 
 def test_planner_moves_away_from_an_object_resting_on_the_arm(ik_solver):
-    start = ik_solver.solve(pose(R_DOWN, [0.27, 0.0, 0.15]), robot.OBSERVE_Q, symmetric=True)
+    start = ik_solver.solve(pose(R_DOWN, [0.27, 0.0, 0.15]), ur3.OBSERVE_Q, symmetric=True)
     assert start.success
     model0, data0, _, _ = primitive_cell()
     ex = Executor(model0, data0)
@@ -120,7 +121,7 @@ def test_planner_moves_away_from_an_object_resting_on_the_arm(ik_solver):
     checker = CollisionChecker(model, data, margin=0.01)
     assert not checker.valid(start.q)
     assert checker.object_contacts(start.q)
-    plan = MotionPlanner(checker, "rrtconnect").plan(start.q, robot.OBSERVE_Q)
+    plan = MotionPlanner(checker, "rrtconnect").plan(start.q, ur3.OBSERVE_Q)
     assert plan.success, plan.reason
     assert checker.allowed == set()  # the allowance lasts one query
 
@@ -128,11 +129,11 @@ def test_planner_moves_away_from_an_object_resting_on_the_arm(ik_solver):
 def test_plans_depend_on_the_seed_only(ik_solver):
     """Same seed, same path, whatever was planned before in the process; other seeds differ."""
     model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
-    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True)
+    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), ur3.OBSERVE_Q, symmetric=True)
     mp = MotionPlanner(CollisionChecker(model, data, margin=0.01), "rrtconnect")
-    first = mp.plan(robot.OBSERVE_Q, goal.q, seeds=(0,))
-    other = mp.plan(robot.OBSERVE_Q, goal.q, seeds=(3,))
-    again = mp.plan(robot.OBSERVE_Q, goal.q, seeds=(0,))
+    first = mp.plan(ur3.OBSERVE_Q, goal.q, seeds=(0,))
+    other = mp.plan(ur3.OBSERVE_Q, goal.q, seeds=(3,))
+    again = mp.plan(ur3.OBSERVE_Q, goal.q, seeds=(0,))
     assert first.success and other.success and again.success
     assert len(first.path) == len(again.path)
     assert all(np.array_equal(a, b) for a, b in zip(first.path, again.path))
@@ -146,7 +147,7 @@ def test_transfer_planner_stops_at_its_first_solution(ik_solver):
     from grare_sim.loop.execution import TRANSFER_CHECK_BUDGET, TRANSFER_PLANNER, TRANSFER_SEEDS, transfer_planner
 
     model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
-    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True)
+    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), ur3.OBSERVE_Q, symmetric=True)
     checker = CollisionChecker(model, data, margin=0.01)
     grasp_motion = MotionPlanner(checker, "rrtstar", check_budget=12000)
     transfer = transfer_planner(grasp_motion)
@@ -158,7 +159,7 @@ def test_transfer_planner_stops_at_its_first_solution(ik_solver):
     used = {}
     for name, mp in (("rrtstar", grasp_motion), ("transfer", transfer)):
         before = checker.checks
-        plan = mp.plan(robot.OBSERVE_Q, goal.q)
+        plan = mp.plan(ur3.OBSERVE_Q, goal.q)
         assert plan.success, (name, plan.reason)
         assert checker.first_invalid(plan.path, 0.005) is None
         used[name] = checker.checks - before
@@ -171,8 +172,8 @@ def test_a_goal_beyond_pi_of_the_start_stays_inside_the_planning_bounds(ik_solve
     (RRTConnect spun until the 120 s clock cap)."""
     model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
     checker = CollisionChecker(model, data, margin=0.01)
-    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), robot.OBSERVE_Q, symmetric=True).q.copy()
-    start = robot.OBSERVE_Q.copy()
+    goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), ur3.OBSERVE_Q, symmetric=True).q.copy()
+    start = ur3.OBSERVE_Q.copy()
     start[5] = goal[5] - np.pi - 0.4  # the last wrist joint turns more than pi
     assert checker.valid(start) and checker.first_invalid([start, goal]) is not None
     mp = MotionPlanner(checker, "rrtconnect", check_budget=20000, seeds=(0,))

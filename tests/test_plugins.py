@@ -14,7 +14,7 @@ import torch
 
 from grare_sim.detectors.base import (available_detectors, detect_checked, make_detector, synthetic_tabletop_frame,
                                       validate_candidates)
-from grare_sim.loop import check_scores
+from grare_sim.loop.records import check_scores
 from grare_sim.errors import DetectorError
 from grare_sim.orders import Order, available_orders, make_order
 from grare_sim.sim.suites import list_suites, load_suite, recipe
@@ -26,10 +26,10 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 def _options(name: str, tmp: Path) -> dict:
     """The ported detectors on random weights in the official layout (published files are not here)."""
     if name in ("gn", "sbg"):
-        from grare_sim.detectors import upstream as U
+        from grare_sim.detectors import upstream_weights as UW
 
         layout = {k: tuple(v) for k, v in json.loads((FIX / name / "layout.json").read_text()).items()}
-        state = U.random_state_dict(layout, 0)
+        state = UW.random_state_dict(layout, 0)
     elif name == "eg":
         from grare_sim.nets.economicgrasp import EconomicGrasp, random_state_dict
 

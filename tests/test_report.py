@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from grare_sim.report import format_tables, paired_stats, summarize_run, units_to_decide
+from grare_sim.bench.report import format_tables, paired_stats, summarize_run, units_to_decide
 
 
 def _ep(order, scene, outcomes, cleared=True):
@@ -56,7 +56,7 @@ def test_report_refuses_to_pool_runs_of_different_masks(tmp_path):
     import contextlib
     import io
 
-    from grare_sim.protocol.run import BenchConfig
+    from grare_sim.bench.config import BenchConfig
     from grare_sim.cli import main
     from grare_sim.rundir import RunDir
 

@@ -8,11 +8,12 @@ import torch
 
 from grare_sim.errors import CheckpointError, ConfigError
 from grare_sim.rerank import (
-    GraReConfig, GraReModel, SegmentationMaskProvider, build_features, build_features_from_points,
+    GraReConfig, GraReModel, build_features, build_features_from_points,
     collate_features, count_parameters, features_from_inputs, fuse_scores, grare_loss, prepare_frame,
     quality_targets, rerank_order, zscore,
 )
 from grare_sim.geometry import pointcloud as P
+from grare_sim.perception.masks import SegmentationMaskProvider
 from grare_sim.rerank import batching as B
 from grare_sim.rerank import features as F
 from grare_sim.rerank import inputs as I

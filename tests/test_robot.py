@@ -9,6 +9,7 @@ from grare_sim.robots import robotiq_2f85 as gspec
 from grare_sim.planning.executor import Executor
 from grare_sim.sim import robot
 from grare_sim.sim.cell import cell_spec
+from grare_sim.robots import ur3
 
 
 def warnings_of(data):
@@ -36,7 +37,7 @@ def test_forward_kinematics_matches_dh_chain():
         q = rng.uniform(-2 * np.pi, 2 * np.pi, 6)
         data.qpos[qa] = q
         mujoco.mj_kinematics(model, data)
-        T = robot.dh_forward(q)
+        T = ur3.dh_forward(q)
         assert np.linalg.norm(data.site_xpos[sid] - T[:3, 3]) < 1e-3
         assert np.allclose(data.site_xmat[sid].reshape(3, 3), T[:3, :3], atol=1e-6)
 
@@ -68,7 +69,7 @@ def test_observe_pose_looks_down_at_the_grasping_bin():
 def test_servos_hold_a_target_within_one_mrad():
     model, data, _, _ = primitive_cell()
     ex = Executor(model, data)
-    target = robot.OBSERVE_Q + np.array([0.2, -0.1, 0.15, 0.1, -0.2, 0.3])
+    target = ur3.OBSERVE_Q + np.array([0.2, -0.1, 0.15, 0.1, -0.2, 0.3])
     res = ex.move_path([target])
     ex.hold(0.5)
     assert np.abs(ex.q - target).max() < 1e-3

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from grare_sim.errors import ConfigError
-from grare_sim.robots import UR3_2F85, RobotSpec, get_robot, register_robot, robot_names
+from grare_sim.robots import UR3_2F85, get_robot, register_robot, robot_names
 from grare_sim.robots import spec as spec_mod
 from grare_sim.sim import cell
 
@@ -127,7 +127,7 @@ def test_a_registered_robot_drives_the_env_scene_and_loop(slow_robot):
 
 
 def test_a_bench_config_names_its_robot_only_when_not_the_default():
-    from grare_sim.protocol.run import BenchConfig
+    from grare_sim.bench.config import BenchConfig
 
     assert "robot" not in BenchConfig().to_dict()  # older runs keep their config hash
     assert BenchConfig(robot="ur3_2f85").to_dict() == BenchConfig().to_dict()

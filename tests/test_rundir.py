@@ -153,7 +153,7 @@ def test_second_writer_fails_naming_the_holder(tmp_path):
 
 
 def test_a_run_recorded_under_other_physics_is_not_resumed(tmp_path):
-    from grare_sim.protocol.run import BenchConfig
+    from grare_sim.bench.config import BenchConfig
 
     new = BenchConfig(suite="smoke").to_dict()
     old = {k: v for k, v in new.items() if k != "physics"}  # written before the physics fingerprint

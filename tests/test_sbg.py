@@ -12,6 +12,8 @@ import pytest
 import torch
 
 from grare_sim.detectors import upstream as U
+
+from grare_sim.detectors import upstream_weights as UW
 from grare_sim.errors import CheckpointError, DetectorError
 from grare_sim.nets.sbg import SBG, pred_decode
 
@@ -25,7 +27,7 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _parity_state() -> dict:
-    state = U.random_state_dict(LAYOUT, META["weight_seed"])
+    state = UW.random_state_dict(LAYOUT, META["weight_seed"])
     state["view_estimator.vpmodule.conv3.bias"][1] -= META["objectness_bias_shift"]
     return state
 
@@ -76,7 +78,7 @@ def _write(path, state):
 def test_loader_round_trip_and_strictness(tmp_path):
     from grare_sim.detectors.sbg import SBGDetector
 
-    state = U.random_state_dict(LAYOUT, 4)
+    state = UW.random_state_dict(LAYOUT, 4)
     det = SBGDetector(checkpoint=_write(tmp_path / "checkpoint-rs.tar", state))
     got = det.net.state_dict()
     assert set(got) == set(state) and all(torch.equal(got[k], state[k]) for k in state)

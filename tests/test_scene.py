@@ -6,7 +6,8 @@ import pytest
 
 import grare_sim  # noqa: F401
 from grare_sim.errors import ConfigError
-from grare_sim.sim.scene import build_scene, max_penetration
+from grare_sim.sim.scene import build_scene
+from grare_sim.sim.settle import max_penetration
 from grare_sim.sim.suites import list_suites, load_suite, recipe
 
 
@@ -93,7 +94,7 @@ def test_unknown_object_id_lists_choices():
 
 def test_every_seed_gives_a_scene_recipe():
     """Packed draws that do not fit are re-drawn from the same stream (seeds that failed before)."""
-    from grare_sim.protocol.run import scene_seed
+    from grare_sim.bench.worker import scene_seed
 
     for base in (28, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10):
         for index in (1, 2):

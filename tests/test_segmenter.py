@@ -11,7 +11,7 @@ from grare_sim.perception.segmenter import GeometricMaskProvider, GeometricSegme
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.geometry.pointcloud import project_points, voxel_grid
 from grare_sim.rerank.inputs import FrameInputs, prepare_frame
-from grare_sim.rerank.masks import MaskProvider, SegmentationMaskProvider, mask_area_ok
+from grare_sim.perception.masks import MaskProvider, SegmentationMaskProvider, mask_area_ok
 
 # Smoke scene 1 (three objects apart on the floor): measured mean prompt IoU 0.97, lowest
 # object 0.95 (seed 0, depth noise on); the thresholds leave a margin for other renderers.

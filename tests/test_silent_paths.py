@@ -22,8 +22,9 @@ from hypothesis import strategies as st
 import grare_sim  # noqa: F401
 from grare_sim import cli
 from grare_sim.errors import CheckpointError, ConfigError, GrareSimError, StorageError
-from grare_sim.protocol import run as bench
-from grare_sim.protocol.run import BenchConfig, run_bench
+from grare_sim.bench import run as bench
+from grare_sim.bench.config import BenchConfig
+from grare_sim.bench.run import run_bench
 from grare_sim.rundir import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, REJECTED_FILE, RunDir, config_hash
 
 FUZZ = settings(deadline=None, derandomize=True, database=None, print_blob=False,
@@ -216,7 +217,7 @@ wrong = st.one_of(st.none(), st.booleans(), st.integers(-3, 10**12), st.floats(a
 @settings(FUZZ, max_examples=60)
 @given(data=st.data())
 def test_fuzz_record_fields_of_wrong_types(run_a, tmp_path_factory, data):
-    from grare_sim.report import format_tables, summarize_run
+    from grare_sim.bench.report import format_tables, summarize_run
     from grare_sim.viz.figures import fig_gain_loop, fig_scene, pick_scene
 
     out = _copy(run_a, tmp_path_factory.mktemp("fz") / "r")
@@ -269,7 +270,7 @@ def _reached(*a, **k):
                              "new", "existing_run"]),
        option=st.sampled_from(["--out", "--json", "--png", "--plots"]))
 def test_fuzz_output_paths(run_a, tmp_path_factory, monkeypatch, kind, option):
-    import grare_sim.report as report
+    import grare_sim.bench.report as report
     import grare_sim.sim.suites as suites
 
     base = tmp_path_factory.mktemp("paths")

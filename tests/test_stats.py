@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 from grare_sim.errors import ConfigError
-from grare_sim.stats import format_interval, paired_bootstrap, paired_differences
+from grare_sim.metrics.stats import format_interval, paired_bootstrap, paired_differences
 
 
 def test_constant_differences_give_a_zero_width_interval():

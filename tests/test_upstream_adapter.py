@@ -5,6 +5,10 @@ import pytest
 import torch
 
 from grare_sim.detectors import upstream as U
+
+from grare_sim.detectors import upstream_io as UI
+
+from grare_sim.detectors import upstream_weights as UW
 from grare_sim.detectors.base import synthetic_tabletop_frame
 from grare_sim.errors import CheckpointError, ConfigError, DetectorError
 
@@ -86,13 +90,13 @@ def test_grasp_array_mapping_nms_and_rank():
 
 def test_input_cloud_crop_count_and_seed():
     frame = synthetic_tabletop_frame(width=160, height=120, fx=154.0, fy=154.0)
-    a = U.upstream_cloud(frame, U.sampling_rng(1, frame), 5000)
-    b = U.upstream_cloud(frame, U.sampling_rng(1, frame), 5000)
-    c = U.upstream_cloud(frame, U.sampling_rng(2, frame), 5000)
+    a = UI.upstream_cloud(frame, U.sampling_rng(1, frame), 5000)
+    b = UI.upstream_cloud(frame, U.sampling_rng(1, frame), 5000)
+    c = UI.upstream_cloud(frame, U.sampling_rng(2, frame), 5000)
     assert a.shape == (5000, 3) and a.dtype == np.float32
     assert np.array_equal(a, b) and not np.array_equal(a, c)
     full = U.crop_cloud(frame)
-    big = U.upstream_cloud(frame, U.sampling_rng(1, frame), len(full) + 100)  # all points + 100 repeats
+    big = UI.upstream_cloud(frame, U.sampling_rng(1, frame), len(full) + 100)  # all points + 100 repeats
     assert np.allclose(big[: len(full)], full) and len(np.unique(big, axis=0)) == len(full)
     T = frame.T_world_cam
     frame.meta["workspace"] = (np.array([-0.05, -0.05, -0.01]), np.array([0.05, 0.05, 0.2]))
@@ -100,14 +104,14 @@ def test_input_cloud_crop_count_and_seed():
     w = crop @ T[:3, :3].T + T[:3, 3]
     assert 0 < len(crop) < len(full) and np.all(np.abs(w[:, :2]) <= 0.05 + 1e-9)
     frame.meta["workspace"] = (np.array([5.0, 5.0, 5.0]), np.array([6.0, 6.0, 6.0]))
-    assert U.upstream_cloud(frame, U.sampling_rng(1, frame), 100) is None
-    assert np.array_equal(U.voxel_coords(np.array([[0.012, -0.001, 0.0]]), 0.005), [[2, -1, 0]])
+    assert UI.upstream_cloud(frame, U.sampling_rng(1, frame), 100) is None
+    assert np.array_equal(UI.voxel_coords(np.array([[0.012, -0.001, 0.0]]), 0.005), [[2, -1, 0]])
 
 
 def test_random_state_dict_is_seeded_and_scaled():
     layout = {"a.conv.weight": (8, 4, 1, 1), "a.bn.weight": (8,), "a.bn.bias": (8,), "a.bn.running_mean": (8,),
               "a.bn.running_var": (8,), "a.bn.num_batches_tracked": ()}
-    s1, s2, s3 = U.random_state_dict(layout, 0), U.random_state_dict(layout, 0), U.random_state_dict(layout, 1)
+    s1, s2, s3 = UW.random_state_dict(layout, 0), UW.random_state_dict(layout, 0), UW.random_state_dict(layout, 1)
     assert all(torch.equal(s1[k], s2[k]) for k in layout) and not torch.equal(s1["a.conv.weight"], s3["a.conv.weight"])
     assert {k: tuple(v.shape) for k, v in s1.items()} == layout
     assert (s1["a.bn.running_var"] >= 0.5).all() and s1["a.bn.num_batches_tracked"].dtype == torch.int64

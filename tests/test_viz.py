@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 import rerun as rr
 import trimesh
-from grare_sim.protocol.run import BenchConfig, run_bench
+from grare_sim.bench.config import BenchConfig
+from grare_sim.bench.run import run_bench
 from grare_sim.cli import main
-from grare_sim.loop import AttemptRecord, Observation
+from grare_sim.loop.records import AttemptRecord, Observation
 from grare_sim.types import GraspCandidates, RGBDFrame
 from grare_sim.viz import viewer as viewer_mod
 from grare_sim.viz.geometry import body_visual_mesh
-from grare_sim.viz.recorder import EpisodeRecorder, NullRecorder, gripper_outlines, make_recorder
+from grare_sim.viz.geometry import gripper_outlines
+from grare_sim.viz.recorder import EpisodeRecorder, NullRecorder, make_recorder
 from grare_sim.viz.viewer import combine_scene, view
 
 TINY_XML = """

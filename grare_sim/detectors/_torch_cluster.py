@@ -174,9 +174,9 @@ def radius(x: Tensor, y: Tensor, r: float, batch_x: Tensor | None = None,
         qy = py.numpy().astype(np.float64)
         if cap is None:
             lists = tree.query_ball_point(qy, float(r), return_sorted=True)
-            lens = np.fromiter((len(l) for l in lists), dtype=np.int64, count=len(lists))
+            lens = np.fromiter((len(nb) for nb in lists), dtype=np.int64, count=len(lists))
             rr = np.repeat(np.arange(len(lists)), lens)
-            cc = np.concatenate([np.asarray(l, dtype=np.int64) for l in lists]) if lens.sum() else rr
+            cc = np.concatenate([np.asarray(nb, dtype=np.int64) for nb in lists]) if lens.sum() else rr
         else:
             k = min(_KD_K, n)
             _, nb = tree.query(qy, k=k, distance_upper_bound=float(r))
@@ -294,23 +294,24 @@ def _fake_modules() -> dict[str, types.ModuleType]:
     conv = types.ModuleType("torch_geometric.nn.conv")
     for name in ("fps", "radius", "knn", "knn_interpolate", "global_max_pool"):
         setattr(nn, name, globals()[name])
-    conv.PointNetConv = PointNetConv
-    nn.PointNetConv = PointNetConv
-    nn.conv = conv
-    tg.nn = nn
+    # attributes of modules made here at runtime: the checker knows no ModuleType attributes
+    conv.PointNetConv = PointNetConv  # type: ignore[attr-defined]
+    nn.PointNetConv = PointNetConv  # type: ignore[attr-defined]
+    nn.conv = conv  # type: ignore[attr-defined]
+    tg.nn = nn  # type: ignore[attr-defined]
 
     tc = types.ModuleType("torch_cluster")
-    tc.fps, tc.radius, tc.knn = fps, radius, knn
+    tc.fps, tc.radius, tc.knn = fps, radius, knn  # type: ignore[attr-defined]
 
     # Visualisation-only imports of cgn_pytorch (never called by the adapter).
     meshcat = types.ModuleType("meshcat")
     meshcat.__path__ = []
     geometry = types.ModuleType("meshcat.geometry")
-    meshcat.geometry = geometry
+    meshcat.geometry = geometry  # type: ignore[attr-defined]
 
     # cgn_pytorch.util.mesh_utils imports the importlib_resources backport.
     ilr = types.ModuleType("importlib_resources")
-    ilr.files = importlib.resources.files
+    ilr.files = importlib.resources.files  # type: ignore[attr-defined]
 
     return {
         "torch_geometric": tg, "torch_geometric.nn": nn, "torch_geometric.nn.conv": conv,

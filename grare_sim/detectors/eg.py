@@ -5,7 +5,7 @@ Weights as published on EconomicGrasp's release page
 ``model_state_dict`` inside loaded by name; files from before July 2024 name
 the view head ``rotation``, both load). Nothing is downloaded: pass
 ``checkpoint=PATH`` or put the file in the weights folder under the user cache
-(:func:`grare_sim.detectors.upstream.weights_dir`; the missing-file error
+(:func:`grare_sim.detectors.upstream_weights.weights_dir`; the missing-file error
 names the exact path).
 
 Speed: about 1.0 s of CPU per frame on one core at 20 000 points

@@ -22,7 +22,7 @@ here (which re-exports those modules' names for the ports):
   goes), so rotation, translation and depth carry over unchanged; widths are
   clipped to the 2F-85's 85 mm stroke (GraspNet allows 0.1 m). Then
   graspnetAPI's ``GraspGroup.nms()`` as the demo applies it (3 cm, 30 deg,
-  :func:`grare_sim.labels.offline_metrics.grasp_nms`, the exact grasp_nms semantics),
+  :func:`grare_sim.metrics.offline.grasp_nms`, the exact grasp_nms semantics),
   ``sort_by_score()``, the first ``max_candidates``; the detector rank is that
   order.
 * **Weights as published** (:func:`resolve_checkpoint`): ``checkpoint=PATH``
@@ -55,11 +55,10 @@ import numpy as np
 from ..errors import ConfigError, DetectorError
 from ..types import GraspCandidates, RGBDFrame
 # the adapter's names, one import point for the ports, tests and benchmarks (``from . import upstream as U``)
-from .upstream_io import (APPROACH_DIST, COLLISION_THRESH, COLLISION_VOXEL, FINGER_LENGTH, FINGER_WIDTH,  # noqa: F401
-                          MAX_CANDIDATES_LIMIT, MIN_POINTS, NMS_ROT_DEG, NMS_TRANS, candidates_from_grasp_array,
-                          collision_mask, crop_cloud, sample_points, sampling_rng, upstream_cloud, voxel_coords)
-from .upstream_weights import (WEIGHTS_SUBDIR, PublishedWeights, convert_state_dict, load_into,  # noqa: F401
-                               load_published, random_state_dict, resolve_checkpoint, weights_dir)
+from .upstream_io import (COLLISION_THRESH, MAX_CANDIDATES_LIMIT, MIN_POINTS, candidates_from_grasp_array,
+                          collision_mask, crop_cloud, sample_points, sampling_rng)
+from .upstream_weights import (PublishedWeights, load_into,
+                               load_published, resolve_checkpoint)
 
 
 # --------------------------------------------------------------------------

@@ -29,8 +29,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["voxel_grid", "voxel_centroids", "voxel_down_sample_open3d", "fps_batched", "project_points", "back_project_pixel",
-           "unit", "pca_normals", "ransac_plane", "workspace_mask", "vote_object_ids"]
+__all__ = ["voxel_grid", "voxel_centroids", "voxel_down_sample_open3d", "fps_batched", "project_points",
+           "back_project_pixel", "unit", "pca_normals", "ransac_plane", "workspace_mask", "vote_object_ids"]
 
 
 # ---------------------------------------------------------------------------

@@ -3,11 +3,46 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from grare_sim.geometry.pointcloud import pca_normals, ransac_plane, unit
 
 __all__ = ["split_support"]
+
+
+def _higher_support(cloud, h, off, up, clearance: float, band: float, normal_k: int):
+    """(heights, offset) relative to a higher parallel layer covering a large area, when there is one."""
+    n = len(cloud)
+    # A higher parallel layer covering a large area is the real support
+    # (bin floor above the table); object tops are smaller than 20 cm.
+    e1 = unit(np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0]))
+    e2 = np.cross(up, e1)
+    for _ in range(2):
+        above = (h > clearance) & (h < 0.15)
+        if above.sum() < 0.15 * n:
+            break
+        hist, edges = np.histogram(h[above], bins=np.arange(clearance, 0.15 + band, band))
+        if len(hist) < 2:
+            break
+        pair = hist[:-1] + hist[1:]
+        j = int(np.argmax(pair))
+        if pair[j] < 0.15 * n:
+            break
+        level = float(np.median(h[above & (h >= edges[j]) & (h < edges[j + 2])]))
+        layer = np.abs(h - level) < band
+        lp = cloud[layer]
+        span1 = np.subtract(*np.percentile(lp @ e1, [95, 5]))
+        span2 = np.subtract(*np.percentile(lp @ e2, [95, 5]))
+        if min(span1, span2) < 0.2:
+            break
+        # a support is flat: a band cut from sloped (flared) bin walls is not
+        from scipy.spatial import cKDTree
+
+        ln, _ = pca_normals(lp, cKDTree(lp), normal_k)
+        if np.mean(np.abs(ln @ up) > 0.9) < 0.6:
+            break
+        h = h - level
+        off = off - level
+    return h, off
 
 
 def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: float, normal_k: int) -> dict:
@@ -42,36 +77,7 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
         clearance = max(plane_clearance, 4.0 * noise)
         band = max(0.004, 2.5 * noise)
         h = cloud @ up + off  # height above the plane, camera side positive
-        # A higher parallel layer covering a large area is the real support
-        # (bin floor above the table); object tops are smaller than 20 cm.
-        e1 = unit(np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0]))
-        e2 = np.cross(up, e1)
-        for _ in range(2):
-            above = (h > clearance) & (h < 0.15)
-            if above.sum() < 0.15 * n:
-                break
-            hist, edges = np.histogram(h[above], bins=np.arange(clearance, 0.15 + band, band))
-            if len(hist) < 2:
-                break
-            pair = hist[:-1] + hist[1:]
-            j = int(np.argmax(pair))
-            if pair[j] < 0.15 * n:
-                break
-            level = float(np.median(h[above & (h >= edges[j]) & (h < edges[j + 2])]))
-            layer = np.abs(h - level) < band
-            lp = cloud[layer]
-            span1 = np.subtract(*np.percentile(lp @ e1, [95, 5]))
-            span2 = np.subtract(*np.percentile(lp @ e2, [95, 5]))
-            if min(span1, span2) < 0.2:
-                break
-            # a support is flat: a band cut from sloped (flared) bin walls is not
-            from scipy.spatial import cKDTree
-
-            ln, _ = pca_normals(lp, cKDTree(lp), normal_k)
-            if np.mean(np.abs(ln @ up) > 0.9) < 0.6:
-                break
-            h = h - level
-            off = off - level
+        h, off = _higher_support(cloud, h, off, up, clearance, band, normal_k)
         out.update(up=up, offset=off, object=h > clearance, height=h)
     # Large steep planes that bound the cloud (bin walls) are obstacles, not grasp targets; a flared
     # wall is as steep as 45 degrees.

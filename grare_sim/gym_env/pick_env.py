@@ -56,7 +56,7 @@ class GraRePickEnv(gym.Env):
         a straight approach, closing until the jaws stall, lift, transfer to
         the placement bin and release, all in physics.
 
-    Observation (Dict):
+    Observation:
         rgb (480, 640, 3) uint8; depth (480, 640) float32 [m];
         rotations (N, 3, 3), translations (N, 3) [m] (camera frame, GraspNet
         grasp convention), widths (N,) [m], depths (N,) [m], confidences (N,),
@@ -93,7 +93,7 @@ class GraRePickEnv(gym.Env):
         when its step raises; :class:`grare_sim.gym_env.vector.CheckedActions`
         checks actions in the parent so a bad one leaves the vector env usable.
 
-    Arguments:
+    Argument checks:
         Taken as given, never rounded or read as truthy: ``max_candidates``,
         ``scene_index`` and ``scene_seed`` (0 to 2**31 - 1, as bench's seeds)
         are integers, ``depth_noise`` and ``privileged_labels`` bools; anything
@@ -177,7 +177,7 @@ class GraRePickEnv(gym.Env):
     # --- gym API ----------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        from grare_sim.loop import PickLoop
+        from grare_sim.loop.pick_loop import PickLoop
         from grare_sim.sim.scene import build_scene
         from grare_sim.sim.suites import recipe
 
@@ -226,7 +226,7 @@ class GraRePickEnv(gym.Env):
         registered as the paper's 30), so the loop must not stop first; built directly,
         the paper's 30 cycles.
         """
-        from grare_sim.protocol import MAX_CYCLES
+        from grare_sim.loop.episode import MAX_CYCLES
 
         return MAX_CYCLES if self.spec is None else 2**31 - 1
 

@@ -1,20 +1,6 @@
-"""Analytic ground truth (labeler) and ranking metrics (GraspNet AP, DS@K, oracle)."""
+"""Analytic ground truth: the pad labeler and the official evaluator's model (metrics: :mod:`grare_sim.metrics`)."""
 
 from grare_sim.labels.labeler import label_grasps
-from grare_sim.labels.offline_metrics import (
-    MU_LEVELS,
-    ap_summary,
-    average_ap,
-    discounted_success_at_k,
-    gap_closed,
-    grasp_nms,
-    graspnet_ap_frame,
-    oracle_scores,
-    random_scores,
-    success_in_order,
-    top1_transitions,
-    topk_frame_success,
-)
 from grare_sim.labels.surface import sample_mesh_surface
 
 #: Label modes: ``graspnet`` (the official evaluator's model, :mod:`grare_sim.labels.graspnet`) and
@@ -31,21 +17,4 @@ def check_label_mode(mode: str) -> str:
     return mode
 
 
-__all__ = [
-    "LABEL_MODES",
-    "check_label_mode",
-    "MU_LEVELS",
-    "label_grasps",
-    "sample_mesh_surface",
-    "ap_summary",
-    "average_ap",
-    "discounted_success_at_k",
-    "gap_closed",
-    "grasp_nms",
-    "graspnet_ap_frame",
-    "oracle_scores",
-    "random_scores",
-    "success_in_order",
-    "top1_transitions",
-    "topk_frame_success",
-]
+__all__ = ["LABEL_MODES", "check_label_mode", "label_grasps", "sample_mesh_surface"]

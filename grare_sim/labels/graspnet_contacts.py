@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from grare_sim.labels.graspnet_model import GraspnetModel, _to_grid, _to_obj, sdf_at
-from grare_sim.labels.offline_metrics import MU_LEVELS
+from grare_sim.grasps import MU_LEVELS
 
 # dex-net: Grasp.samples_per_grid, Sdf3D.surface_normal(delta=1.5), find_zero_crossing_quadratic(eps=1.0)
 SAMPLES_PER_GRID = 2

@@ -24,7 +24,7 @@ SDF_CLAMP_CELLS = 6.0
 MODEL_SPACING = 0.0015
 _VERSION = b"gn-model-2"
 
-_MODEL_CACHE: "OrderedDict[bytes, GraspnetModel]" = OrderedDict()
+_MODEL_CACHE: OrderedDict[bytes, GraspnetModel] = OrderedDict()
 _MODEL_CACHE_MAX = 48
 
 
@@ -48,7 +48,8 @@ class GraspnetModel:
 
 
 def voxel_down_sample(points: np.ndarray, voxel: float = GN_VOXEL) -> np.ndarray:
-    """open3d's ``voxel_down_sample`` at the GraspNet models' voxel (:func:`grare_sim.geometry.pointcloud.voxel_down_sample_open3d`)."""
+    """open3d's ``voxel_down_sample`` at the GraspNet models' voxel
+    (:func:`grare_sim.geometry.pointcloud.voxel_down_sample_open3d`)."""
     from grare_sim.geometry.pointcloud import voxel_down_sample_open3d
 
     return voxel_down_sample_open3d(points, voxel)

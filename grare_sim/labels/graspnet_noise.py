@@ -22,7 +22,7 @@ def perturbations(n: int = NOISE_VARIANTS, seed: int = 0) -> list:
     """``n`` perturbations, each {'shift': (3,) cells, 'seed': sampling seed}, from ``seed``."""
     rng = np.random.default_rng([int(seed), 2929])
     out = []
-    for k in range(int(n)):
+    for _ in range(int(n)):
         shift = np.round(rng.uniform(-MAX_SHIFT, MAX_SHIFT, 3), 6)  # rounded: a stable cache key
         out.append({"shift": tuple(float(x) for x in shift), "seed": int(rng.integers(1, 2**31))})
     return out

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from grare_sim.labels.offline_metrics import MU_LEVELS
+from grare_sim.grasps import MU_LEVELS
 from grare_sim.labels.pad_geometry import COLLISION_TOL
 
 #: Samples within this of a jaw's first touch form its contact patch [m].

@@ -18,7 +18,7 @@ CHUNK_CELL = 0.015
 CHUNK_SIZE = 32
 
 _FAR = 1.0e6  # padding point, outside every box
-_SAMPLE_CACHE: "OrderedDict[bytes, tuple[np.ndarray, np.ndarray]]" = OrderedDict()
+_SAMPLE_CACHE: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
 _SAMPLE_CACHE_MAX = 128  # ~0.1 MB each: a dozen scenes of objects; 512 added ~50 MB over random scenes
 
 

@@ -7,7 +7,17 @@ and summary from here; nothing else counts cycles or decides when an episode end
 from __future__ import annotations
 
 from grare_sim.errors import OrderError
-from grare_sim.protocol import EMPTY_OBSERVATIONS_TO_STOP, MAX_CYCLES
+
+#: Paper (real-robot protocol): an episode ends after at most 30 grasp attempts.
+MAX_CYCLES = 30
+#: Paper: an episode ends after two consecutive observations with no object in the bin.
+EMPTY_OBSERVATIONS_TO_STOP = 2
+#: The bench's protocols: the paper's (each order its own episodes) and the paired-state one
+#: (every order decides from the same saved state each cycle); records name the one that wrote them.
+EPISODES, PAIRED = "episodes", "paired-state"
+PROTOCOLS = (EPISODES, PAIRED)
+#: How a paired-state episode goes on after a cycle (recorded with the run).
+BRANCH_RULE = "seeded uniform draw over the orders, each cycle"
 
 
 class Episode:

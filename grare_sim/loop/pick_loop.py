@@ -20,7 +20,7 @@ from grare_sim.loop.grasp_motion import APPROACH_CLEARANCE, grasp_poses
 from grare_sim.loop.placement import descent_line, object_corners, place_config, solve_place
 from grare_sim.loop.records import SCORE_QUANTILES, AttemptRecord, Observation, approach_axis_ok, check_scores
 from grare_sim.planning.executor import Executor, PhysicsError
-from grare_sim.protocol import MAX_CYCLES
+from grare_sim.loop.episode import MAX_CYCLES
 from grare_sim.robots import get_robot
 from grare_sim.sim import cell as cellmod
 from grare_sim.types import GraspLabels
@@ -188,22 +188,12 @@ class PickLoop:
             if ik_tries >= MAX_IK_TRIES or plan_tries >= MAX_PLAN_TRIES:
                 break
             ik_tries += 1
-            R = T_wc[:3, :3] @ cands.rotations[slot]
-            tcp = T_wc[:3, :3] @ cands.tcp_positions()[slot] + T_wc[:3, 3]
-            if not approach_axis_ok(R):
-                rec.skipped.append((int(slot), "ik: approach from below"))
-                continue
-            t = time.perf_counter()
-            poses = self.grasp_poses(R, tcp)
-            t_ik += time.perf_counter() - t
+            tcp, poses, dt, skip = self._poses(cands, int(slot), T_wc, checker)
+            t_ik += dt
             if poses is None:
-                rec.skipped.append((int(slot), "ik"))
+                rec.skipped.append((int(slot), skip))
                 continue
             q_pre, line, q_lift_line = poses
-            if checker.touches_cell([q_pre] + line + q_lift_line, self.static_geoms, self.finger_bodies,
-                                    margin=APPROACH_CLEARANCE):
-                rec.skipped.append((int(slot), "planning: approach or lift meets the cell"))
-                continue
             plan_tries += 1
             t = time.perf_counter()
             # the approach may touch the target object but nothing static
@@ -215,25 +205,10 @@ class PickLoop:
                 rec.failed_plans += 1
                 rec.skipped.append((int(slot), f"planning: {plan.reason}"))
                 continue
-            rec.executed_slot = int(slot)
-            rec.rank_detector = int(cands.detector_rank[slot])
-            rec.rank_order = int(rank_order[slot])
-            if obs.labels is not None:
-                lab = obs.labels
-                rec.label = {"mu": float(lab.mu[slot]), "collision": bool(lab.collision[slot]),
-                             "empty": bool(lab.empty[slot]), "object": int(lab.object_id[slot])}
             rec.timings["ik"] = t_ik
             rec.timings["plan"] = t_plan
-            t = time.perf_counter()
-            sim0 = self.executor.sim_time
-            try:
-                rec.outcome = self._execute(plan.path, line, q_lift_line, checker, planner, rec,
-                                            float(cands.widths[slot]), tcp)
-            except PhysicsError:
-                rec.outcome = "physics"
-                self.episode.stop("physics instability")
-            rec.timings["execute_wall"] = time.perf_counter() - t
-            rec.timings["execute_sim"] = self.executor.sim_time - sim0
+            self._pick(rec, obs, int(slot), int(rank_order[slot]), plan.path, line, q_lift_line, checker, planner,
+                       tcp)
             break
         rec.timings.setdefault("ik", t_ik)
         rec.timings.setdefault("plan", t_plan)
@@ -245,6 +220,44 @@ class PickLoop:
             rec.outcome = "planning" if "planning" in kinds else ("ik" if kinds else "no_candidate")
         self._after_cycle(rec, before)
         return rec
+
+    def _poses(self, cands, slot: int, T_wc: np.ndarray, checker):
+        """(TCP, (pre-grasp q, approach line, lift line) or None, IK seconds, why not) of candidate ``slot``."""
+        R = T_wc[:3, :3] @ cands.rotations[slot]
+        tcp = T_wc[:3, :3] @ cands.tcp_positions()[slot] + T_wc[:3, 3]
+        if not approach_axis_ok(R):
+            return tcp, None, 0.0, "ik: approach from below"
+        t = time.perf_counter()
+        poses = self.grasp_poses(R, tcp)
+        dt = time.perf_counter() - t
+        if poses is None:
+            return tcp, None, dt, "ik"
+        q_pre, line, q_lift_line = poses
+        if checker.touches_cell([q_pre] + line + q_lift_line, self.static_geoms, self.finger_bodies,
+                                margin=APPROACH_CLEARANCE):
+            return tcp, None, dt, "planning: approach or lift meets the cell"
+        return tcp, poses, dt, None
+
+    def _pick(self, rec: AttemptRecord, obs: Observation, slot: int, rank: int, path, line, q_lift_line, checker,
+              planner, tcp: np.ndarray) -> None:
+        """Execute candidate ``slot`` (planned to its pre-grasp pose along ``path``) and record it."""
+        cands = obs.candidates
+        rec.executed_slot = slot
+        rec.rank_detector = int(cands.detector_rank[slot])
+        rec.rank_order = rank
+        if obs.labels is not None:
+            lab = obs.labels
+            rec.label = {"mu": float(lab.mu[slot]), "collision": bool(lab.collision[slot]),
+                         "empty": bool(lab.empty[slot]), "object": int(lab.object_id[slot])}
+        t = time.perf_counter()
+        sim0 = self.executor.sim_time
+        try:
+            rec.outcome = self._execute(path, line, q_lift_line, checker, planner, rec, float(cands.widths[slot]), tcp)
+        except PhysicsError:
+            rec.outcome = "physics"
+            self.episode.stop("physics instability")
+        rec.timings["execute_wall"] = time.perf_counter() - t
+        rec.timings["execute_sim"] = self.executor.sim_time - sim0
 
     def _execute(self, path, line, lift, checker, planner, rec: AttemptRecord, width: float,
                  tcp: np.ndarray) -> str:

@@ -12,7 +12,8 @@ RELEASE_CLEARANCE = 0.02  # m between the held object's lowest point and the bin
 # release spots over the placement bin (offsets from its centre [m]), tried in turn
 PLACE_SPOTS = ((0.0, 0.0), (0.045, 0.045), (-0.045, 0.045), (0.045, -0.045), (-0.045, -0.045))
 # release grid over the placement bin, nearest its centre first, and the wrist turns tried there
-PLACE_GRID = tuple(sorted(((dx, dy) for dx in (-0.06, -0.03, 0.0, 0.03, 0.06) for dy in (-0.06, -0.03, 0.0, 0.03, 0.06)),
+_PLACE_STEPS = (-0.06, -0.03, 0.0, 0.03, 0.06)
+PLACE_GRID = tuple(sorted(((dx, dy) for dx in _PLACE_STEPS for dy in _PLACE_STEPS),
                           key=lambda p: (round(p[0] ** 2 + p[1] ** 2, 6), p)))
 PLACE_YAWS = (0.0, np.pi / 2, -np.pi / 2)
 PLACE_WALL_MARGIN = 0.005  # m: a released object's footprint keeps this far inside the placement bin's walls

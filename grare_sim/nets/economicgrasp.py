@@ -97,6 +97,8 @@ def viewpoint_to_matrix(towards: torch.Tensor, angle: torch.Tensor) -> torch.Ten
 
 
 class ViewNet(nn.Module):
+    views: torch.Tensor  # a buffer (register_buffer), declared for the checker
+
     def __init__(self, num_view: int, seed_feature_dim: int):
         super().__init__()
         self.num_view = num_view
@@ -247,7 +249,8 @@ class EconomicGrasp(nn.Module):
 
     def voxelize(self, points: torch.Tensor) -> tuple[S.SparseTensor, torch.Tensor]:
         """Sparse input (all-ones features) and the voxel row of each point."""
-        grid = torch.floor(points.float() / np.float32(self.voxel_size)).to(torch.int64)
+        # torch's stubs omit numpy scalars; the float32 divisor is kept for its exact rounding
+        grid = torch.floor(points.float() / np.float32(self.voxel_size)).to(torch.int64)  # type: ignore[operator]
         coords = torch.cat([torch.zeros(len(grid), 1, dtype=torch.int64), grid], dim=1)
         uniq, _, inverse = S.quantize(coords)
         feats = torch.ones(len(uniq), 3, dtype=points.dtype)

@@ -179,6 +179,8 @@ def viewpoint_to_matrix(towards: torch.Tensor, angle: torch.Tensor) -> torch.Ten
 # heads (models/modules.py)
 # --------------------------------------------------------------------------
 class ApproachNet(nn.Module):
+    views: torch.Tensor  # a buffer (register_buffer), declared for the checker
+
     def __init__(self, num_view: int = NUM_VIEW, dim: int = 256):
         super().__init__()
         self.num_view = num_view

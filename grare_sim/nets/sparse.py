@@ -157,14 +157,14 @@ class SparseTensor:
         self.stride = stride
 
     @classmethod
-    def from_coords(cls, feats: torch.Tensor, coords: torch.Tensor) -> "SparseTensor":
+    def from_coords(cls, feats: torch.Tensor, coords: torch.Tensor) -> SparseTensor:
         return cls(feats, CoordinateManager(coords), 1)
 
     @property
     def C(self) -> torch.Tensor:
         return self.manager.coords(self.stride)
 
-    def replace(self, feats: torch.Tensor) -> "SparseTensor":
+    def replace(self, feats: torch.Tensor) -> SparseTensor:
         return SparseTensor(feats, self.manager, self.stride)
 
 

@@ -5,7 +5,7 @@ Mask providers for GraRe's object context, by name:
 - ``own`` (the default of ``eval``, ``bench`` and :func:`grare_sim.orders.make_order`):
   :class:`grare_sim.perception.segmenter.GeometricMaskProvider`, a geometric
   promptable segmenter on RGB-D (never reads ``frame.segmentation``).
-- ``truth``: :class:`grare_sim.rerank.masks.SegmentationMaskProvider`, the
+- ``truth``: :class:`grare_sim.perception.masks.SegmentationMaskProvider`, the
   simulator's segmentation (privileged; an upper bound).
 
 :func:`grare_sim.perception.bin_contents.observed_objects` tells from the
@@ -26,7 +26,7 @@ DEFAULT_MASKS = "own"
 def make_mask_provider(name: str, cfg=None):
     """A mask provider by name (one of :data:`MASK_PROVIDERS`); ``cfg`` a GraReConfig."""
     if name == "truth":
-        from grare_sim.rerank.masks import SegmentationMaskProvider
+        from grare_sim.perception.masks import SegmentationMaskProvider
 
         return SegmentationMaskProvider(cfg)
     if name == "own":

@@ -11,7 +11,7 @@ import numpy as np
 __all__ = ["merge_segments", "merge_enclosed"]
 
 
-def merge_segments(seg: np.ndarray, chrom: np.ndarray, depth_edge: np.ndarray, p) -> np.ndarray:
+def merge_segments(seg: np.ndarray, chrom: tuple[np.ndarray, np.ndarray], depth_edge: np.ndarray, p) -> np.ndarray:
     """Merge segments that belong together.
 
     Rule (a) of the segmenter's module docstring: adjacent and depth-continuous along
@@ -66,7 +66,8 @@ def merge_segments(seg: np.ndarray, chrom: np.ndarray, depth_edge: np.ndarray, p
     lut = np.concatenate([dense.astype(np.int32), [-1]])
     return lut[seg]  # -1 indexes the trailing -1
 
-def merge_enclosed(seg: np.ndarray, depth: np.ndarray, chrom: np.ndarray, tray_chrom, p) -> np.ndarray:
+def merge_enclosed(seg: np.ndarray, depth: np.ndarray, chrom: tuple[np.ndarray, np.ndarray], tray_chrom,
+                   p) -> np.ndarray:
     """Rules (b) and (c) of the segmenter's module docstring, on whole regions.
 
     A segment with most of its pixels inside another's convex hull and

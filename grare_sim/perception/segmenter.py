@@ -50,8 +50,7 @@ import numpy as np
 from grare_sim.errors import ConfigError
 from grare_sim.geometry.pointcloud import vote_object_ids
 from grare_sim.perception.merge import merge_enclosed, merge_segments
-from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.masks import prompt_one
+from grare_sim.perception.masks import MaskParams, MaskSettings, prompt_one
 from grare_sim.sim.camera import DepthNoise
 from grare_sim.types import RGBDFrame
 
@@ -114,8 +113,8 @@ class GeometricSegmenter:
     def __init__(self, params: SegmenterParams | None = None, noise: DepthNoise | None = None):
         self.p = params or SegmenterParams()
         self.noise = noise or DepthNoise()
-        self._rays_key = None
-        self._rays = None
+        self._rays_key: tuple | None = None
+        self._rays: np.ndarray | None = None
 
     def _ray_images(self, k: np.ndarray, shape, stride: int = 1) -> np.ndarray:
         """(3, h, w) float32 rays (x/z, y/z, 1) of the pixels [::stride, ::stride], cached."""
@@ -129,6 +128,7 @@ class GeometricSegmenter:
             rays[1] = v[:, None]
             rays[2] = 1.0
             self._rays, self._rays_key = rays, key
+        assert self._rays is not None  # a key is never None: the first call sets the rays
         return self._rays
 
     def foreground(self, frame: RGBDFrame, depth: np.ndarray, stride: int = 1, sigma=None) -> np.ndarray:
@@ -199,7 +199,7 @@ class GeometricSegmenter:
             raise ConfigError(f"segmenter needs an (H, W, 3) RGB image matching depth {depth.shape}, got {rgb.shape}")
         p, f = self.p, int(self.p.scale)
         # Work at 1/scale resolution: the 20 ms budget; masks stay object-sized.
-        d = np.ascontiguousarray(depth[::f, ::f])
+        d: np.ndarray = np.ascontiguousarray(depth[::f, ::f])
         # The 3x3 median fills single-pixel dropouts and lowers the noise.
         d = cv2.medianBlur(d, 3)
         sigma = self.noise.sigma(d).astype(np.float32)
@@ -259,7 +259,7 @@ class GeometricSegmenter:
 class GeometricMaskProvider:
     """Mask provider on :class:`GeometricSegmenter` (never reads ``frame.segmentation``).
 
-    Same interface as :class:`grare_sim.rerank.masks.SegmentationMaskProvider`:
+    Same interface as :class:`grare_sim.perception.masks.SegmentationMaskProvider`:
     ``__call__(frame, uv)`` for one prompt and the batched
     ``assign(frame, uv, centers_cam, cloud=None) -> (masks, index)``.
     The frame's segmentation is computed once and reused while the same
@@ -268,15 +268,16 @@ class GeometricMaskProvider:
 
     name = "own"
 
-    def __init__(self, cfg: GraReConfig | None = None, params: SegmenterParams | None = None):
-        self.cfg = cfg or GraReConfig()
+    def __init__(self, cfg: MaskSettings | None = None, params: SegmenterParams | None = None):
+        self.cfg: MaskSettings = cfg or MaskParams()
         self.segmenter = GeometricSegmenter(params)
-        self._cache = (None, None)
+        self._cache: tuple[RGBDFrame | None, np.ndarray | None] = (None, None)  # (frame, its labels)
 
     def labels(self, frame: RGBDFrame) -> np.ndarray:
         """The frame's segment labels at 1 / scale resolution (cached for the last frame object)."""
         if self._cache[0] is not frame:
             self._cache = (frame, self.segmenter.segment_small(frame))
+        assert self._cache[1] is not None  # set above for this frame
         return self._cache[1]
 
     @staticmethod
@@ -296,7 +297,8 @@ class GeometricMaskProvider:
         uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
         centers_cam = np.asarray(centers_cam, dtype=np.float64).reshape(-1, 3)
         if len(uv) != len(centers_cam):
-            raise ConfigError(f"assign needs one centre per prompt, got {len(uv)} prompts and {len(centers_cam)} centres")
+            raise ConfigError(f"assign needs one centre per prompt, got {len(uv)} prompts and "
+                              f"{len(centers_cam)} centres")
         h, w = frame.depth.shape
         k = len(uv)
         index = np.full(k, -1, dtype=np.int64)
@@ -314,7 +316,7 @@ class GeometricMaskProvider:
             points, rc = cloud
             ids = small[np.asarray(rc[:, 0]) // f, np.asarray(rc[:, 1]) // f].astype(np.int64)
             pick[need] = vote_object_ids(points, ids, centers_cam[need], self.cfg.prompt_radius)
-        masks = []
+        masks: list[np.ndarray] = []
         if not np.any(pick >= 0):
             return masks, index
         # Areas in full-resolution pixels (the area limits are the paper's, in pixels).

@@ -61,8 +61,11 @@ def trapezoid_profile(t: np.ndarray, T: float) -> np.ndarray:
     return s
 
 
-def segment_duration(dq: np.ndarray, vmax: np.ndarray = np.array(UR3_2F85.velocity_limits),
-                     amax: np.ndarray = np.array(UR3_2F85.acceleration_limits), scale: float = 1.0) -> float:
+_VMAX = np.array(UR3_2F85.velocity_limits)
+_AMAX = np.array(UR3_2F85.acceleration_limits)
+
+
+def segment_duration(dq: np.ndarray, vmax: np.ndarray = _VMAX, amax: np.ndarray = _AMAX, scale: float = 1.0) -> float:
     """Duration of a quarter-accel trapezoid that keeps every joint within vmax and amax.
 
     Peak speed is (4/3) |dq| / T and peak acceleration (16/3) |dq| / T^2.
@@ -160,7 +163,7 @@ class Executor:
 
     def _contacts(self) -> set:
         d, n = self.data, self.data.ncon
-        out = set()
+        out: set[tuple[int, int]] = set()
         if n:
             g1, g2 = d.contact.geom1[:n], d.contact.geom2[:n]
             ra, rb = self.robot_geoms[g1], self.robot_geoms[g2]
@@ -182,7 +185,7 @@ class Executor:
         t_start = self.sim_time
         self._peak = 0.0
         track = 0.0
-        contacts = set()
+        contacts: set[tuple[int, int]] = set()
         q_prev = self.q
         for q_next in map(np.asarray, path):
             dq = q_next - q_prev
@@ -235,7 +238,7 @@ class Executor:
         n = max(1, int(np.ceil(T / dt)))
         s = trapezoid_profile(np.arange(1, n + 1) * dt, n * dt) * arc[-1]
         refs = np.stack([np.interp(s, arc, pts[:, j]) for j in range(6)], axis=1)
-        contacts = set()
+        contacts: set[tuple[int, int]] = set()
         every = CONTACT_CHECK_STEPS if stop_force is None else GUARD_CHECK_STEPS
         track, stopped = self._track(refs, every, contacts, stop_force)
         if stopped:

@@ -80,7 +80,7 @@ class IKSolver:
         self.posture.set_target(q)
         self.task.set_target(mink.SE3.from_matrix(T_target))
         it = 0
-        for it in range(1, self.max_iters + 1):
+        for it in range(1, self.max_iters + 1):  # noqa: B007  (the count is reported after the loop)
             err = self.task.compute_error(self.config)
             if np.linalg.norm(err[:3]) < 1e-4 and np.linalg.norm(err[3:]) < 1e-3:
                 break
@@ -119,4 +119,5 @@ class IKSolver:
             for r in results:
                 if closest is None or r.pos_err < closest.pos_err:
                     closest = r
+        assert closest is not None  # q_seed is always tried and targets is never empty
         return closest

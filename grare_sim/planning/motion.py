@@ -63,7 +63,7 @@ class CollisionChecker:
         self.data = mujoco.MjData(self.model)
         self.arm_qadr = np.array([self.model.joint(j).qposadr[0] for j in self.spec.arm_joints])
         self.sync(data)
-        self.attached = None  # (body id, qpos adr, T_tcp_obj)
+        self.attached: tuple[int, int, np.ndarray] | None = None  # (body id, qpos adr, T_tcp_obj)
         self.tcp = self.model.site(self.spec.tcp_site).id
         self.checks = 0
         self.allowed: set = set()  # (geom, geom) pairs ignored, e.g. contacts the start state already has
@@ -136,7 +136,7 @@ class CollisionChecker:
         """Robot-object geom pairs in contact at ``q``, or None if the robot also meets
         anything else (the cell, itself)."""
         self.valid(q)
-        d, m = self.data, self.model
+        d = self.data
         n = d.ncon
         pairs = set()
         for a, b in zip(d.contact.geom1[:n], d.contact.geom2[:n]):

@@ -21,7 +21,7 @@ class GraspProbe:
     def __init__(self, scene):
         import mujoco
 
-        from grare_sim.loop import PickLoop
+        from grare_sim.loop.pick_loop import PickLoop
         from grare_sim.planning.motion import CollisionChecker
 
         self._mj = mujoco

@@ -27,7 +27,7 @@ def read_results(path: str) -> list:
             out.append(json.loads(line))
         except json.JSONDecodeError:
             if i < len(lines) - 2:
-                raise ConfigError(f"{path}: line {i + 1} is not JSON; the result file is damaged")
+                raise ConfigError(f"{path}: line {i + 1} is not JSON; the result file is damaged") from None
     return out
 
 
@@ -62,7 +62,7 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
     import hashlib
     import inspect
 
-    import grare_sim
+    from grare_sim.version import __version__
     from grare_sim.rerank.checkpoint import default_checkpoint
 
     ck = checkpoint or default_checkpoint(detector)
@@ -73,10 +73,10 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
                 h.update(f.read())
         return h.hexdigest()
 
-    pkg = os.path.dirname(os.path.abspath(grare_sim.__file__))
+    pkg = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the grare_sim package
     src = lambda sub: [os.path.join(pkg, sub, n) for n in os.listdir(os.path.join(pkg, sub)) if n.endswith(".py")]  # noqa: E731
     from grare_sim.environment import environment
-    from grare_sim.protocol.run import physics_fingerprint
+    from grare_sim.bench.config import physics_fingerprint
 
     # the detector's module, the labels, the cell, the executor, the loop's grasp code and GraspProbe may
     # change between a run and its resume: a resume over other code is refused (the tables' code may change)
@@ -87,7 +87,68 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
             "labels_source": digest(src("labels")),
             "physics_source": physics_fingerprint()  # the cell, robot, loop (grasp code included), planners
             + "-" + hashlib.blake2b(inspect.getsource(GraspProbe).encode(), digest_size=8).hexdigest(),
-            "version": grare_sim.__version__, "environment": environment()}
+            "version": __version__, "environment": environment()}
+
+
+def _rank_and_sample(orders: dict, lf, seed: int, index: int, view: int, top_k: int, per_frame: int):
+    """Each order's top ``top_k`` of a frame, and the stratified sample of candidates to probe (row -> weight)."""
+    gn, pad = lf.label_modes["graspnet"], lf.label_modes["pad"]
+    cands = lf.candidates
+    n = len(cands)
+    orders["random"].reset([seed, index, view, 29])  # each frame its own draw, resumable
+    scores = {"detector": orders["detector"].score(lf.frame, cands),
+              "grare": orders["grare"].score(lf.frame, cands) if n else np.zeros(0),
+              "random": orders["random"].score(lf.frame, cands),
+              "oracle[graspnet]": orders["oracle"].score(lf.frame, cands, gn),
+              "oracle[pad]": orders["oracle"].score(lf.frame, cands, pad)}
+    ranked = {o: _ranked(cands, s, gn, top_k) for o, s in scores.items()}
+    strata = [(label_class(float(gn.mu[r]), bool(gn.collision[r]), bool(gn.empty[r])),
+               label_class(float(pad.mu[r]), bool(pad.collision[r]), bool(pad.empty[r])))
+              for r in range(n)]
+    census = {r for rows in ranked.values() for r in rows}
+    return ranked, frame_sample(strata, census, per_frame, np.random.default_rng([seed, index, view, 31]))
+
+
+def _world_poses(lf, weights: dict) -> dict:
+    """The sampled grasps in the world, as executed: a resume probes these recorded numbers (the
+    detector's last bits may differ between processes; contact dynamics would amplify them)."""
+    cands, T = lf.candidates, lf.frame.T_world_cam
+    tcps = cands.tcp_positions() @ T[:3, :3].T + T[:3, 3]
+    return {str(r): [*(T[:3, :3] @ cands.rotations[r]).ravel().tolist(), *tcps[r].tolist(),
+                     float(cands.widths[r])] for r in sorted(weights)}
+
+
+def _probe_grasps(probe, f, records: list, done: set, suite: str, fi: int, weights: dict, poses: dict, gn, pad) -> None:
+    """Execute the frame's sampled grasps not yet probed, appending each record as it is made."""
+    for r in [r for r in sorted(weights) if (suite, fi, r) not in done]:
+        pose = np.asarray(json.loads(json.dumps(poses[str(r)])), dtype=np.float64)  # as recorded
+        c0, w0 = time.process_time(), time.perf_counter()
+        res = probe.run(pose[:9].reshape(3, 3), pose[9:12], float(pose[12]))
+        rec = dict(res, kind="grasp", suite=suite, frame=fi, candidate=int(r), weight=weights[r],
+                   labels={"graspnet": _label_dict(gn, r), "pad": _label_dict(pad, r)},
+                   cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - w0)
+        _append(f, rec)
+        records.append(rec)
+        done.add((suite, fi, r))
+
+
+def _frame_plan(sources: dict, frames: int) -> list:
+    """(suite, frame) pairs: round robin over the suites, each alternating its easy-to-hard spread (a stopped
+    run covers all)."""
+    plan = []
+    for suite, src in sources.items():
+        picked = probe_frames(src.suite.num_scenes, frames)
+        plan.append([(suite, fi) for fi in picked[::2] + picked[1::2]])
+    return [x for rnd in zip(*plan) for x in rnd] + [x for p in plan for x in p[min(map(len, plan)):]]
+
+
+def _check_same_config(out: str, records: list, cfg: dict) -> None:
+    if records:
+        old = records[0]
+        diff = sorted(k for k in cfg if old.get(k) != cfg[k])
+        if old.get("kind") != "config" or diff:
+            raise ConfigError(f"{out} was probed with other settings ({', '.join(diff) or 'no config line'}); "
+                              f"use another --out or the same options")
 
 
 def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal", seed: int = 0, top_k: int = 10,
@@ -106,25 +167,15 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
     if detector_kwargs:  # only when given, so files probed before the option keep their identity
         cfg["detector_kwargs"] = dict(sorted(detector_kwargs.items()))
     records = read_results(out)
-    if records:
-        old = records[0]
-        diff = sorted(k for k in cfg if old.get(k) != cfg[k])
-        if old.get("kind") != "config" or diff:
-            raise ConfigError(f"{out} was probed with other settings ({', '.join(diff) or 'no config line'}); "
-                              f"use another --out or the same options")
+    _check_same_config(out, records, cfg)
     _drop_torn_tail(out)
     done = {(r["suite"], r["frame"], r["candidate"]) for r in records if r.get("kind") == "grasp"}
     framed = {(r["suite"], r["frame"]) for r in records if r.get("kind") == "frame"}
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     orders = {n: make_order(n, detector=detector, checkpoint=checkpoint) for n in ("detector", "grare", "random",
                                                                                    "oracle")}
-    sources: dict = {}
-    plan = []  # round robin over the suites, each alternating its easy-to-hard spread: a stopped run covers all
-    for suite in suites:
-        sources[suite] = FrameSource(suite, seed, det, label_modes=("graspnet", "pad"))
-        picked = probe_frames(sources[suite].suite.num_scenes, frames)
-        plan.append([(suite, fi) for fi in picked[::2] + picked[1::2]])
-    plan = [x for rnd in zip(*plan) for x in rnd] + [x for p in plan for x in p[min(map(len, plan)):]]
+    sources = {suite: FrameSource(suite, seed, det, label_modes=("graspnet", "pad")) for suite in suites}
+    plan = _frame_plan(sources, frames)
     probe, probe_key = None, None
     try:
         with open(out, "a") as f:
@@ -142,28 +193,12 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                 gn, pad = lf.label_modes["graspnet"], lf.label_modes["pad"]
                 cands = lf.candidates
                 n = len(cands)
-                orders["random"].reset([seed, index, view, 29])  # each frame its own draw, resumable
-                scores = {"detector": orders["detector"].score(lf.frame, cands),
-                          "grare": orders["grare"].score(lf.frame, cands) if n else np.zeros(0),
-                          "random": orders["random"].score(lf.frame, cands),
-                          "oracle[graspnet]": orders["oracle"].score(lf.frame, cands, gn),
-                          "oracle[pad]": orders["oracle"].score(lf.frame, cands, pad)}
-                ranked = {o: _ranked(cands, s, gn, top_k) for o, s in scores.items()}
-                strata = [(label_class(float(gn.mu[r]), bool(gn.collision[r]), bool(gn.empty[r])),
-                           label_class(float(pad.mu[r]), bool(pad.collision[r]), bool(pad.empty[r])))
-                          for r in range(n)]
-                census = {r for rows in ranked.values() for r in rows}
-                weights = frame_sample(strata, census, per_frame, np.random.default_rng([seed, index, view, 31]))
+                ranked, weights = _rank_and_sample(orders, lf, seed, index, view, top_k, per_frame)
                 if frame_recs and (frame_recs[0]["ranked"] != ranked
                                    or frame_recs[0]["weights"] != {str(r): w for r, w in sorted(weights.items())}):
                     raise ConfigError(f"{out}: {suite} frame {fi} now ranks or samples other candidates than it "
                                       f"recorded (the frame, detector or orders changed); use another --out")
-                T = lf.frame.T_world_cam
-                tcps = cands.tcp_positions() @ T[:3, :3].T + T[:3, 3]
-                # the sampled grasps in the world, as executed: a resume probes these recorded numbers (the
-                # detector's last bits may differ between processes; contact dynamics would amplify them)
-                poses = {str(r): [*(T[:3, :3] @ cands.rotations[r]).ravel().tolist(), *tcps[r].tolist(),
-                                  float(cands.widths[r])] for r in sorted(weights)}
+                poses = _world_poses(lf, weights)
                 if frame_recs:
                     poses = frame_recs[0].get("poses", poses)
                 if (suite, fi) not in framed:
@@ -177,16 +212,7 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                     if probe is not None:
                         probe.close()
                     probe, probe_key = GraspProbe(src.scene), (suite, index)
-                for r in [r for r in sorted(weights) if (suite, fi, r) not in done]:
-                    pose = np.asarray(json.loads(json.dumps(poses[str(r)])), dtype=np.float64)  # as recorded
-                    c0, w0 = time.process_time(), time.perf_counter()
-                    res = probe.run(pose[:9].reshape(3, 3), pose[9:12], float(pose[12]))
-                    rec = dict(res, kind="grasp", suite=suite, frame=fi, candidate=int(r), weight=weights[r],
-                               labels={"graspnet": _label_dict(gn, r), "pad": _label_dict(pad, r)},
-                               cpu_s=time.process_time() - c0, wall_s=time.perf_counter() - w0)
-                    _append(f, rec)
-                    records.append(rec)
-                    done.add((suite, fi, r))
+                _probe_grasps(probe, f, records, done, suite, fi, weights, poses, gn, pad)
                 if progress:
                     ok = sum(1 for r in records if r.get("kind") == "grasp" and r["suite"] == suite
                              and r["frame"] == fi and r["success"])

@@ -79,7 +79,7 @@ def probe_frames(num_scenes: int, frames: int) -> list:
 
 def _ranked(cands, scores, labels, top_k: int) -> list:
     """First ``top_k`` rows of the AP ranking (NMS, MAX_PER_OBJECT per object) of an order."""
-    from grare_sim.labels.offline_metrics import graspnet_ap_frame
+    from grare_sim.metrics.offline import graspnet_ap_frame
 
     if len(cands) == 0:
         return []

@@ -53,7 +53,8 @@ def summarise(records: list, top_k: int | None = None, selection=None) -> dict:
         recs = [grasps[(f["suite"], f["frame"], int(c))] for f in fr for c in f["weights"]]
         reach = [r for r in recs if r["outcome"] != "unreachable"]
         s = {"frames": len(fr), "grasps": len(recs), "unreachable": len(recs) - len(reach),
-             "scenes": {d: sorted(f["scene"] for f in fr if f.get("difficulty") == d) for d in ("easy", "medium", "hard")},
+             "scenes": {d: sorted(f["scene"] for f in fr if f.get("difficulty") == d)
+                        for d in ("easy", "medium", "hard")},
              "outcomes": {o: sum(r["outcome"] == o for r in recs) for o in OUTCOMES},
              "cpu_s_per_grasp": float(np.mean([r["cpu_s"] for r in recs])) if recs else float("nan"),
              "calibration": {}, "auc": {}, "physics_ap": {}}
@@ -126,7 +127,8 @@ def format_summary(summ: dict) -> str:
             cells = []
             for m in LABEL_MODES:
                 t = s["calibration"][m][c]
-                cells.append(f"{t['rate']:6.1f} ({t['n']:4d}, {t['held']:4d})" if t["n"] else f"{'-':>6} ({0:4d}, {0:4d})")
+                cells.append(f"{t['rate']:6.1f} ({t['n']:4d}, {t['held']:4d})" if t["n"]
+                             else f"{'-':>6} ({0:4d}, {0:4d})")
             lines.append(f"   {c:<15}" + "".join(f"{x:>22}" for x in cells))
         lines.append(f"   all reachable  {s['held_rate_all']:6.1f}")
         lines.append("   ROC AUC of the label for physical success (1/mu; no finite mu 0; collision, empty lowest): "

@@ -14,12 +14,11 @@ Training (see the module docstrings): store :class:`FrameInputs` per frame
 join frames with :func:`collate_features`, targets from
 :func:`targets_from_labels`, objective :func:`grare_loss`.
 
-Modules by concern: ``config`` (GraReConfig), ``masks`` (the mask-provider
-interface), ``inputs`` (the stored per-frame inputs), ``features`` (the feature
+Modules by concern: ``config`` (GraReConfig), ``inputs`` (the stored per-frame inputs), ``features`` (the feature
 maths), ``batching``, ``model``, ``loss`` (the objective), ``fusion``, ``recipes`` (training schedules),
 ``train``, ``checkpoint`` (files and model cards), ``predict``, ``dataset``,
 ``commands`` (the CLI's dataset / train commands). Point-cloud operations live
-in :mod:`grare_sim.geometry`.
+in :mod:`grare_sim.geometry`, the mask-provider interface in :mod:`grare_sim.perception.masks`.
 
 torch is imported by the model and feature-tensor functions only;
 ``grare_sim.rerank.fusion`` and ``grare_sim.rerank.config`` are numpy-only.
@@ -29,9 +28,8 @@ from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.fusion import fuse_scores, rerank_order, rerank_ranks, zscore
 
 _LAZY = {
-    # stored inputs, masks, features, batching (numpy + scipy; tensors built lazily)
+    # stored inputs, features, batching (numpy + scipy; tensors built lazily)
     "FrameInputs": "inputs", "prepare_frame": "inputs", "prepare_from_points": "inputs",
-    "MaskProvider": "masks", "SegmentationMaskProvider": "masks",
     "build_features": "features", "build_features_from_points": "features", "features_from_inputs": "features",
     "candidate_vectors": "features", "local_shells": "features", "object_patches": "features",
     "collate_features": "batching", "subset_features": "batching", "FEATURE_KEYS": "batching",

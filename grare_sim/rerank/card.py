@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import cast
 
 __all__ = ["write_model_card"]
 
@@ -124,7 +125,7 @@ def write_model_card(path, info: dict) -> Path:
              "| Field | Value |", "| --- | --- |"]
     lines += [f"| {k} | {_fmt(v) if not isinstance(v, str) else v} |" for k, v in rows]
     if per_order:
-        lines += ["", "## Test AP", ""] + _ap_table(ap, g("test_ap_gap"))
+        lines += ["", "## Test AP", ""] + _ap_table(cast(dict, ap), g("test_ap_gap"))  # per_order: a dict
         if g("test_ap_command"):
             lines += ["", f"From `{g('test_ap_command')}`."]
     notes = _notes(path)

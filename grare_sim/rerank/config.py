@@ -16,6 +16,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from grare_sim.errors import ConfigError, unknown
+from grare_sim.perception.masks import MaskParams
 
 #: Format version of :meth:`GraReConfig.to_dict`; bump on incompatible change.
 CONFIG_VERSION = 1
@@ -119,11 +120,12 @@ class GraReConfig:
     object_points: int = 512  # Table feature_hparams: object point budget
     object_patches: int = 32  # Table feature_hparams: patch groups
     patch_size: int = 32  # Table feature_hparams: points per patch
-    prompt_radius_mm: float = 30.0  # Table feature_hparams: prompt cluster radius
-    mask_min_area_px: int = 200  # Table feature_hparams: minimum mask area
-    mask_max_area_frac: float = 0.40  # Table feature_hparams: maximum mask area
-    cloud_stride: int = 2  # ours
-    max_depth: float = 2.0  # ours [m]
+    # the mask providers' parameters: their defaults live in MaskParams (perception)
+    prompt_radius_mm: float = MaskParams.prompt_radius_mm
+    mask_min_area_px: int = MaskParams.mask_min_area_px
+    mask_max_area_frac: float = MaskParams.mask_max_area_frac
+    cloud_stride: int = MaskParams.cloud_stride
+    max_depth: float = MaskParams.max_depth
     width_scale: float = 0.1  # ours [m]
     confidence_norm: str = "zscore"  # ours
 
@@ -226,7 +228,7 @@ class GraReConfig:
     VARIANTS = tuple(VARIANT_PRESETS)
 
     @classmethod
-    def variant(cls, name: str, **overrides) -> "GraReConfig":
+    def variant(cls, name: str, **overrides) -> GraReConfig:
         """The paper's ablation variants (Table ablation), plus ``overrides``.
 
         ``concat`` is the capacity-matched Concat Fusion row, which (per the
@@ -236,7 +238,7 @@ class GraReConfig:
             raise unknown("GraRe variant", name, VARIANT_PRESETS)
         return cls(**{**VARIANT_PRESETS[name], **overrides})
 
-    def replace(self, **changes) -> "GraReConfig":
+    def replace(self, **changes) -> GraReConfig:
         return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict:
@@ -247,7 +249,7 @@ class GraReConfig:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "GraReConfig":
+    def from_dict(cls, d: dict) -> GraReConfig:
         """Inverse of :meth:`to_dict`; unknown keys or another version raise."""
         from grare_sim.errors import CheckpointError
 

@@ -16,31 +16,27 @@ point sets, object row per candidate; built by
 candidate's labelled object (-1 when none), and the frame's identity (suite,
 scene index, scene seed, view, difficulty, detector). About 85 KB a frame.
 
-Label mode (``--labels``, :data:`grare_sim.labels.LABEL_MODES`): ``pad`` (the
-2F-85 pad model, :mod:`grare_sim.labels.labeler`) or ``graspnet`` (the official
-evaluator's fingertip-line model). One mode per directory: the manifest's
-``labels`` (and every shard's ``label_mode``) names it, a rerun with another
-mode is refused, and the training data hands it to the checkpoint's meta and
-model card. A manifest (or shard) without the field predates the option and
-holds ``pad`` labels (:data:`LEGACY_LABELS`: the frame source's only mode then).
+Label mode (``--labels``, :data:`grare_sim.labels.LABEL_MODES`): ``pad`` (the 2F-85 pad model,
+:mod:`grare_sim.labels.labeler`) or ``graspnet`` (the official evaluator's fingertip-line model). One mode per
+directory: the manifest's ``labels`` (and every shard's ``label_mode``) names it, a rerun with another mode is
+refused, and the training data hands it to the checkpoint's meta and model card. A manifest (or shard) without
+the field predates the option and holds ``pad`` labels (:data:`LEGACY_LABELS`: the frame source's only mode
+then).
 
-Object masks (``--masks``, :data:`grare_sim.perception.MASK_PROVIDERS`): the
-object context stored in a shard is cut by our RGB-D segmenter (``own``, the
-default: what GraRe sees at inference) or by the simulator's segmentation
-(``truth``). One provider per directory, like the label mode (manifest
-``masks``, shard ``mask_source``); a directory without the field predates the
-option and holds ``truth`` masks (:data:`LEGACY_MASKS`).
+Object masks (``--masks``, :data:`grare_sim.perception.MASK_PROVIDERS`): the object context stored in a shard
+is cut by our RGB-D segmenter (``own``, the default: what GraRe sees at inference) or by the simulator's
+segmentation (``truth``). One provider per directory, like the label mode (manifest ``masks``, shard
+``mask_source``); a directory without the field predates the option and holds ``truth`` masks
+(:data:`LEGACY_MASKS`).
 
-Crash safety: every shard is written to a temporary name in ``out_dir`` and
-moved into place with ``os.replace``; a rerun skips shards that exist and load
-completely and regenerates missing or unreadable (truncated, corrupt) ones, so
-a crash loses at most the frames in flight. Two runs must not write into the
+Crash safety: every shard is written to a temporary name in ``out_dir`` and moved into place with
+``os.replace``; a rerun skips shards that exist and load completely and regenerates missing or unreadable
+(truncated, corrupt) ones, so a crash loses at most the frames in flight. Two runs must not write into the
 same directory at the same time.
 
-Frames are spread over ``workers`` processes started with the ``spawn``
-context (MuJoCo's EGL rendering does not survive ``fork``); each worker builds
-its own :class:`~grare_sim.labelled_frames.FrameSource` and detector and works through
-whole scenes (all views of a scene go to one worker, so a scene is built once).
+Frames are spread over ``workers`` processes started with the ``spawn`` context (MuJoCo's EGL rendering does
+not survive ``fork``); each worker builds its own :class:`~grare_sim.labelled_frames.FrameSource` and detector
+and works through whole scenes (all views of a scene go to one worker, so a scene is built once).
 
 :class:`~grare_sim.rerank.shards.ShardDataset` (:mod:`grare_sim.rerank.shards`, the on-disk
 format and its loading) reads them back; its names stay importable from here.
@@ -59,7 +55,7 @@ import numpy as np
 
 from grare_sim.errors import ConfigError, DataError
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.shards import (DATASET_VERSION, DEFAULT_LABELS, DEFAULT_MASKS, LEGACY_LABELS,  # noqa: F401
+from grare_sim.rerank.shards import (DATASET_VERSION, DEFAULT_LABELS, DEFAULT_MASKS, LEGACY_LABELS,
                                      LEGACY_MASKS, MANIFEST, PREPARE_FIELDS, SHARD_KEYS, SHARD_VERSION, SPLIT_SEED,
                                      VAL_FRACTION, DatasetError, FrameRecord, ShardDataset, _one_line,
                                      read_manifest, scene_split, shard_name, shard_ok, write_shard)
@@ -208,7 +204,7 @@ def _write_manifest(out_dir: Path, manifest: dict) -> None:
 def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str = DEFAULT_LABELS,
                      masks: str = DEFAULT_MASKS) -> dict:
     """Add / replace this (suite, seed) run in the manifest; one detector and one label mode per directory."""
-    import grare_sim
+    from grare_sim.version import __version__
 
     cfg = GraReConfig()
     manifest = read_manifest(out_dir) or {"version": DATASET_VERSION, "detector": detector_name, "runs": [],
@@ -235,7 +231,7 @@ def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str =
                            f"the code now uses {features}; use another --out")
     manifest["feature_config"] = features
     manifest["shard_version"] = SHARD_VERSION
-    manifest["grare_sim_version"] = grare_sim.__version__
+    manifest["grare_sim_version"] = __version__
     same = lambda r: (r.get("suite"), r.get("seed")) == (run["suite"], run["seed"])  # noqa: E731
     prev = next((r for r in manifest.get("runs", []) if same(r)), None)
     run = dict(run)
@@ -251,6 +247,55 @@ def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str =
     manifest["runs"] = sorted(runs + [run], key=lambda r: (str(r["suite"]), int(r["seed"])))
     _write_manifest(out_dir, manifest)
     return manifest
+
+
+def _checked_producer(detector_name: str, frames: int, workers: int, labels: str, masks: str, producer):
+    """The frame producer, after every argument is checked (one line each)."""
+    from grare_sim.errors import unknown
+    from grare_sim.labels import check_label_mode
+    from grare_sim.perception import MASK_PROVIDERS
+    check_label_mode(labels)
+    if masks not in MASK_PROVIDERS:
+        raise unknown("mask provider", masks, MASK_PROVIDERS)
+    if int(frames) < 1:
+        raise ConfigError(f"--frames must be >= 1, got {frames}")
+    if int(workers) < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    if producer is not None:
+        return producer
+    from grare_sim.detectors.base import available_detectors
+
+    if detector_name not in available_detectors():
+        raise unknown("detector", detector_name, available_detectors())
+    import functools
+
+    return functools.partial(_default_producer, labels=labels)  # picklable for spawn
+
+
+def _run_scenes(tasks: list, workers: int, init_args: tuple, collect) -> None:
+    """Make every scene's frames, here (one worker or one scene) or in a spawned pool; ``collect`` each result."""
+    if workers == 1 or len(tasks) == 1:
+        _worker_init(*init_args)
+        try:
+            for task in tasks:
+                collect(_make_scene(task))
+        finally:
+            _close_worker()
+        return
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    with _single_thread_env():
+        pool = ctx.Pool(min(workers, len(tasks)), initializer=_worker_init, initargs=init_args)
+    try:
+        for rows in pool.imap_unordered(_make_scene, tasks, chunksize=1):
+            collect(rows)
+        pool.close()
+    except BaseException:
+        pool.terminate()
+        raise
+    finally:
+        pool.join()
 
 
 def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed: int = 0, workers: int = 2,
@@ -281,32 +326,11 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
     """
     from tqdm import tqdm
 
-    from grare_sim.labels import check_label_mode
     from grare_sim.sim.suites import load_suite
 
-    check_label_mode(labels)
-    from grare_sim.perception import MASK_PROVIDERS
-
-    if masks not in MASK_PROVIDERS:
-        from grare_sim.errors import unknown
-
-        raise unknown("mask provider", masks, MASK_PROVIDERS)
-
-    if int(frames) < 1:
-        raise ConfigError(f"--frames must be >= 1, got {frames}")
-    if int(workers) < 1:
-        raise ConfigError(f"--workers must be >= 1, got {workers}")
+    _producer = _checked_producer(detector_name, frames, workers, labels, masks, _producer)
     detector_kwargs = dict(detector_kwargs or {})
     suite_obj = load_suite(suite)
-    if _producer is None:
-        from grare_sim.detectors.base import available_detectors
-        from grare_sim.errors import unknown
-
-        if detector_name not in available_detectors():
-            raise unknown("detector", detector_name, available_detectors())
-        import functools
-
-        _producer = functools.partial(_default_producer, labels=labels)  # picklable for spawn
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     from grare_sim.labelled_frames import frame_slots
@@ -341,28 +365,8 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
 
     init_args = (_producer, suite_obj.name, int(seed), detector_name, detector_kwargs, str(out_dir), labels, masks)
     try:
-        if n_pending and (int(workers) == 1 or len(tasks) == 1):
-            _worker_init(*init_args)
-            try:
-                for task in tasks:
-                    _collect(_make_scene(task))
-            finally:
-                _close_worker()
-        elif n_pending:
-            import multiprocessing as mp
-
-            ctx = mp.get_context("spawn")
-            with _single_thread_env():
-                pool = ctx.Pool(min(int(workers), len(tasks)), initializer=_worker_init, initargs=init_args)
-            try:
-                for rows in pool.imap_unordered(_make_scene, tasks, chunksize=1):
-                    _collect(rows)
-                pool.close()
-            except BaseException:
-                pool.terminate()
-                raise
-            finally:
-                pool.join()
+        if n_pending:
+            _run_scenes(tasks, int(workers), init_args, _collect)
     finally:
         bar.close()
 

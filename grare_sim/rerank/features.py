@@ -22,7 +22,7 @@ Three feature groups per candidate c_i = (R_i, t_i, w_i, b_i):
 
 The scene cloud S and the object point sets come from the stored inputs
 (:mod:`grare_sim.rerank.inputs`, :class:`FrameInputs`); masks from a mask
-provider (:mod:`grare_sim.rerank.masks`); batches are joined by
+provider (:mod:`grare_sim.perception.masks`); batches are joined by
 :mod:`grare_sim.rerank.batching`. The names of those modules stay importable
 from here.
 
@@ -40,19 +40,15 @@ shell's (or set's) centre; ties resolve by position in a sorted order.
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from grare_sim.geometry.pointcloud import fps_batched, project_points, vote_object_ids  # noqa: F401
-from grare_sim.geometry.pointcloud import voxel_grid as voxel_downsample  # noqa: F401
-from grare_sim.rerank.batching import FEATURE_KEYS, collate_features, subset_features  # noqa: F401
+from grare_sim.geometry.pointcloud import fps_batched
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.fusion import zscore
-from grare_sim.rerank.inputs import (FrameInputs, prepare_frame, prepare_from_points,  # noqa: F401
-                                     sample_object_points, sample_object_sets)
-from grare_sim.rerank.masks import MaskProvider, SegmentationMaskProvider, mask_area_ok, prompt_one  # noqa: F401
+from grare_sim.rerank.inputs import (FrameInputs, prepare_frame, prepare_from_points)
 from grare_sim.types import GraspCandidates, RGBDFrame
 from grare_sim.errors import InputError
 

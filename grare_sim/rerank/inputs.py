@@ -9,7 +9,7 @@ features from them deterministically (milliseconds per frame).
 
 The scene cloud S is the depth image back-projected at ``cfg.cloud_stride``
 and voxelised at 8 mm (voxel centroids), paper Table feature_hparams. Object
-context: a mask provider (:mod:`grare_sim.rerank.masks`) turns the projected
+context: a mask provider (:mod:`grare_sim.perception.masks`) turns the projected
 grasp centre into a pixel mask; the voxels of S whose first point's pixel lies
 in the mask are sampled to 512 by FPS (:func:`sample_object_sets`).
 """
@@ -17,13 +17,13 @@ in the mask are sampled to 512 by FPS (:func:`sample_object_sets`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
 from grare_sim.geometry.pointcloud import fps_batched, project_points, vote_object_ids, voxel_grid
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.masks import SegmentationMaskProvider, generic_assign, mask_area_ok
+from grare_sim.perception.masks import SegmentationMaskProvider, generic_assign, mask_area_ok
 from grare_sim.types import GraspCandidates, RGBDFrame
 from grare_sim.errors import InputError
 
@@ -99,7 +99,7 @@ class FrameInputs:
                 "object_counts": self.object_counts, "object_index": self.object_index}
 
     @classmethod
-    def from_arrays(cls, d) -> "FrameInputs":
+    def from_arrays(cls, d) -> FrameInputs:
         return cls(np.asarray(d["scene_points"], np.float32), np.asarray(d["object_points"], np.float32),
                    np.asarray(d["object_counts"], np.int64), np.asarray(d["object_index"], np.int64))
 

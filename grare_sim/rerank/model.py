@@ -63,7 +63,7 @@ from torch import nn
 
 from grare_sim.errors import CheckpointError
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.loss import grare_loss, loss, permute_targets, quality_targets, targets_from_labels  # noqa: F401
+from grare_sim.rerank.loss import grare_loss, loss, permute_targets, quality_targets, targets_from_labels
 
 __all__ = ["GraReModel", "count_parameters", "parameter_report", "quality_targets", "grare_loss", "loss",
            "targets_from_labels", "permute_targets", "PAPER_PARAMETERS"]
@@ -324,7 +324,7 @@ class GraReModel(nn.Module):
         return {"format": "grare-model", "config": self.cfg.to_dict(), "state_dict": self.state_dict(), **extra}
 
     @classmethod
-    def from_checkpoint_dict(cls, ckpt: dict) -> "GraReModel":
+    def from_checkpoint_dict(cls, ckpt: dict) -> GraReModel:
         if not isinstance(ckpt, dict) or ckpt.get("format") != "grare-model":
             raise CheckpointError("not a GraRe checkpoint (format != 'grare-model'); valid choices: grare-model")
         model = cls(GraReConfig.from_dict(ckpt["config"]))

@@ -8,7 +8,7 @@ import numpy as np
 
 if TYPE_CHECKING:  # torch stays unimported until a model is used
     from grare_sim.rerank.config import GraReConfig
-    from grare_sim.rerank.masks import MaskProvider
+    from grare_sim.perception.masks import MaskProvider
     from grare_sim.rerank.model import GraReModel
     from grare_sim.types import GraspCandidates, RGBDFrame
 
@@ -23,7 +23,7 @@ def predict_quality(model: GraReModel, cfg: GraReConfig, frame: RGBDFrame, cands
         model: a :class:`~grare_sim.rerank.model.GraReModel` (e.g. from ``load_checkpoint``).
         cfg: its :class:`~grare_sim.rerank.config.GraReConfig` (``model.cfg``).
         device: where the model runs; ``model.predict`` moves the features to the model's device.
-        mask_provider: the MobileSAM seam (:class:`~grare_sim.rerank.masks.MaskProvider`); default the
+        mask_provider: the MobileSAM seam (:class:`~grare_sim.perception.masks.MaskProvider`); default the
             frame's segmentation.
     """
     from grare_sim.rerank.features import build_features

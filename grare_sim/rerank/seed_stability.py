@@ -57,7 +57,7 @@ def stability(evals: dict) -> dict:
                             "evaluate every checkpoint with the same command")
     rows = []
     for metric in ("AP", "AP[pad]"):
-        per_split = {}
+        per_split: dict[str, tuple[list[float], ...]] = {}
         for i, (name, _) in enumerate(splits):
             grare = [float(evals[k]["suites"][i]["orders"]["grare"][metric]) for k in seeds]
             gain = [float(evals[k]["suites"][i]["orders"]["grare"][metric])

@@ -122,7 +122,8 @@ def read_manifest(data_dir) -> dict | None:
     try:
         return json.loads(path.read_text())
     except (OSError, ValueError) as exc:
-        raise DatasetError(f"dataset manifest {path} is unreadable ({_one_line(exc)}); delete it to start over")
+        raise DatasetError(f"dataset manifest {path} is unreadable ({_one_line(exc)}); "
+                           "delete it to start over") from exc
 
 
 # ---------------------------------------------------------------------------

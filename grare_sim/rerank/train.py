@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -46,50 +46,56 @@ import numpy as np
 from grare_sim.errors import ConfigError
 from grare_sim.rerank.batching import make_batches
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.recipes import RECIPES, SEEDS, TrainRecipe, get_recipe  # noqa: F401 (public here too)
+from grare_sim.rerank.recipes import RECIPES, SEEDS, TrainRecipe, get_recipe
+from grare_sim.rerank.trainer import _Run
 
 __all__ = ["TrainRecipe", "RECIPES", "get_recipe", "train", "make_batches", "SEEDS"]
 
-class _FeatureCache:
-    """Feature dicts per frame index, rebuilt on demand, kept while under a byte budget."""
+@dataclass
+class _Track:
+    """Early-stopping state: the epochs so far, the best validation L_quality, its epoch and total, epochs since."""
 
-    def __init__(self, frames, cfg, budget_bytes: int):
-        self.frames, self.cfg, self.budget = frames, cfg, int(budget_bytes)
-        self.store: dict[int, dict] = {}
-        self.used = 0
+    history: list = field(default_factory=list)
+    best: float = math.inf
+    epoch: int = 0
+    total: float = math.inf
+    bad: int = 0
 
-    def get(self, i: int) -> dict:
-        from grare_sim.rerank.features import features_from_inputs
+    def update(self, row: dict) -> bool:
+        """Add an epoch's row; True when it is the new best."""
+        self.history.append(row)
+        if row["val_quality"] < self.best:
+            self.best, self.epoch, self.total, self.bad = row["val_quality"], row["epoch"], row["val_total"], 0
+            return True
+        self.bad += 1
+        return False
 
-        f = self.store.get(i)
-        if f is not None:
-            return f
-        fr = self.frames[i]
-        f = features_from_inputs(fr.inputs, fr.cands, self.cfg)
-        size = sum(v.element_size() * v.numel() for k, v in f.items() if k != "local_shell")
-        if self.used + size <= self.budget:
-            self.store[i] = f
-            self.used += size
-        return f
-
-
-def _targets(ds, idx: list[int], mu_override: dict | None):
-    import torch
-
-    out = {}
-    for i in idx:
-        fr = ds.frames[i]
-        mu = mu_override[i] if mu_override is not None and i in mu_override else fr.mu
-        out[i] = {"mu": torch.from_numpy(np.asarray(mu, np.float32)),
-                  "collision": torch.from_numpy(fr.collision), "empty": torch.from_numpy(fr.empty),
-                  "object_class": torch.from_numpy(fr.object_class)}
-    return out
+    def saved(self) -> dict:
+        return {"history": self.history, "best": self.best, "best_epoch": self.epoch, "best_total": self.total,
+                "bad": self.bad}
 
 
-def _collate_targets(parts: list[dict]) -> dict:
-    import torch
+def _check_dataset(ds, data_dir, cfg: GraReConfig) -> None:
+    if not ds.train_idx or not ds.val_idx:
+        raise ConfigError(f"dataset {data_dir} has {len(ds.scenes)} scene(s); the scene-level validation split "
+                          f"needs at least 2 scenes")
+    if ds.candidates(ds.train_idx) == 0 or ds.candidates(ds.val_idx) == 0:
+        raise ConfigError(f"dataset {data_dir} has no candidates on the train or the validation side")
+    max_class = max(int(ds.frames[i].object_class.max(initial=-1)) for i in range(len(ds)))
+    if cfg.aux_losses and max_class >= cfg.n_object_classes:
+        raise ConfigError(f"dataset {data_dir} has object class {max_class}, but n_object_classes="
+                          f"{cfg.n_object_classes}; raise n_object_classes")
 
-    return {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+
+def _random_labels(ds, cfg: GraReConfig, seed: int):
+    """Random Labels: one permutation of the training mu over the whole training set (None otherwise)."""
+    if not cfg.permute_targets:
+        return None
+    from grare_sim.rerank.loss import permute_targets
+
+    lens = [len(ds.frames[i]) for i in ds.train_idx]
+    perm = permute_targets(np.concatenate([ds.frames[i].mu for i in ds.train_idx]), seed)
+    return dict(zip(ds.train_idx, np.split(perm, np.cumsum(lens)[:-1])))
 
 
 def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", seed: int = 7,
@@ -116,10 +122,8 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
     from tqdm import tqdm
 
     from grare_sim.rerank.checkpoint import save_checkpoint
+    from grare_sim.rerank.model import count_parameters
     from grare_sim.rerank.shards import ShardDataset
-    from grare_sim.rerank.batching import collate_features
-    from grare_sim.rerank.loss import grare_loss, permute_targets
-    from grare_sim.rerank.model import GraReModel, count_parameters
 
     rec = get_recipe(recipe)
     if epochs is not None:
@@ -129,176 +133,99 @@ def train(data_dir, out_path, cfg: GraReConfig | None = None, recipe="fast", see
     cfg = cfg or GraReConfig()
     seed = int(seed)
     ds = dataset if dataset is not None else ShardDataset(data_dir, cfg, progress=progress)
-    if not ds.train_idx or not ds.val_idx:
-        raise ConfigError(f"dataset {data_dir} has {len(ds.scenes)} scene(s); the scene-level validation split "
-                          f"needs at least 2 scenes")
-    if ds.candidates(ds.train_idx) == 0 or ds.candidates(ds.val_idx) == 0:
-        raise ConfigError(f"dataset {data_dir} has no candidates on the train or the validation side")
-    max_class = max(int(ds.frames[i].object_class.max(initial=-1)) for i in range(len(ds)))
-    if cfg.aux_losses and max_class >= cfg.n_object_classes:
-        raise ConfigError(f"dataset {data_dir} has object class {max_class}, but n_object_classes="
-                          f"{cfg.n_object_classes}; raise n_object_classes")
-
+    _check_dataset(ds, data_dir, cfg)
     dev = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-    amp = dev.type == "cuda"
     torch.manual_seed(seed)
     np.random.seed(seed)
     rng = np.random.default_rng(seed)
-
-    # Random Labels: one permutation of the training mu over the whole training set.
-    mu_override = None
-    if cfg.permute_targets:
-        lens = [len(ds.frames[i]) for i in ds.train_idx]
-        perm = permute_targets(np.concatenate([ds.frames[i].mu for i in ds.train_idx]), seed)
-        cuts = np.cumsum(lens)[:-1]
-        mu_override = dict(zip(ds.train_idx, np.split(perm, cuts)))
-    targets = {**_targets(ds, ds.train_idx, mu_override), **_targets(ds, ds.val_idx, None)}
-    sizes = [len(f) for f in ds.frames]
-    cache = _FeatureCache(ds.frames, cfg, cache_mb * 2 ** 20)
-    val_batches = make_batches(sizes, rec.batch_candidates, ds.val_idx)
-
-    model = GraReModel(cfg).to(dev)
-    n_params = count_parameters(model)
-    opt = torch.optim.AdamW(model.parameters(), lr=rec.lr, weight_decay=rec.weight_decay)
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, mode="min", factor=rec.sched_factor,
-                                                       patience=rec.sched_patience, min_lr=rec.min_lr)
-    scaler = torch.amp.GradScaler("cuda") if amp else None
-
-    def batch(idx):
-        feats = collate_features([cache.get(i) for i in idx])
-        tg = _collate_targets([targets[i] for i in idx])
-        return ({k: v.to(dev, non_blocking=True) for k, v in feats.items()},
-                {k: v.to(dev, non_blocking=True) for k, v in tg.items()})
-
-    def autocast():
-        return torch.autocast(device_type="cuda", dtype=torch.float16) if amp else _nullcontext()
-
-    def evaluate() -> dict:
-        model.eval()
-        sums, n = {}, 0
-        with torch.no_grad():
-            for idx in val_batches:
-                feats, tg = batch(idx)
-                with autocast():
-                    out = model(feats)
-                _, parts = grare_loss(_as_float(out) if amp else out, tg, cfg)
-                k = len(tg["mu"])
-                n += k
-                for key, v in parts.items():
-                    sums[key] = sums.get(key, 0.0) + v * k
-        return {k: v / max(n, 1) for k, v in sums.items()}
-
+    run = _Run(ds, cfg, rec, dev, cache_mb, _random_labels(ds, cfg, seed), out_path)
+    n_params = count_parameters(run.model)
     meta_base = {"recipe": asdict(rec), "seed": seed, "data_dir": str(data_dir), "dataset": ds.summary(),
                  "device": str(dev), "parameters": n_params, "environment": _environment(), **(meta or {})}
-    history: list[dict] = []
-    best, best_epoch, best_total, bad = math.inf, 0, math.inf, 0
     stopped_early = False
     t0 = time.perf_counter()
     resume_path = resume_file(out_path)
     identity = {"recipe": asdict(rec), "seed": seed, "config": asdict(cfg), "dataset": ds.summary(),
                 "device": dev.type}
-    done_seconds, start = 0.0, 1
-    state = _read_resume(resume_path, identity)
-    if state is not None:
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        if scaler is not None and state.get("scaler"):
-            scaler.load_state_dict(state["scaler"])
-        history = state["history"]
-        best, best_epoch, best_total, bad = state["best"], state["best_epoch"], state["best_total"], state["bad"]
-        rng.bit_generator.state = state["rng"]
-        np.random.set_state(state["np_global"])
-        torch.set_rng_state(state["torch_rng"])
-        done_seconds, start = float(state["seconds"]), int(state["epoch"]) + 1
-        if progress:
-            print(f"resuming {out_path} after epoch {state['epoch']} (best {best_epoch}) from {resume_path}")
+    track, done_seconds, start = _resume(resume_path, identity, run, rng, progress)
     epoch_bar = tqdm(range(start, rec.max_epochs + 1), desc="train", unit="epoch", disable=not progress,
                      dynamic_ncols=True, initial=start - 1, total=rec.max_epochs)
     for epoch in epoch_bar:
-        if start > 1 and epoch == start and bad >= rec.patience and epoch - 1 >= rec.min_epochs:
+        if start > 1 and epoch == start and track.bad >= rec.patience and epoch - 1 >= rec.min_epochs:
             break  # killed between the last epoch's resume file and the end of training
         te = time.perf_counter()
-        model.train()
-        order = rng.permutation(ds.train_idx)
-        batches = make_batches(sizes, rec.batch_candidates, order)
-        tsum, tq, tn, skipped = 0.0, 0.0, 0, 0
+        batches = make_batches(run.sizes, rec.batch_candidates, rng.permutation(ds.train_idx))
         bbar = tqdm(batches, desc=f"epoch {epoch}", unit="batch", leave=False, disable=not progress,
                     dynamic_ncols=True)
-        for idx in bbar:
-            feats, tg = batch(idx)
-            with autocast():
-                out = model(feats)
-            loss, parts = grare_loss(_as_float(out) if amp else out, tg, cfg)
-            if not math.isfinite(parts["total"]):
-                skipped += 1
-                continue
-            opt.zero_grad(set_to_none=True)
-            if scaler is not None:
-                scaler.scale(loss).backward()
-                scaler.unscale_(opt)
-                torch.nn.utils.clip_grad_norm_(model.parameters(), rec.grad_clip)
-                scaler.step(opt)
-                scaler.update()
-            else:
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(model.parameters(), rec.grad_clip)
-                opt.step()
-            k = len(tg["mu"])
-            tsum += parts["total"] * k
-            tq += parts["quality"] * k
-            tn += k
-            bbar.set_postfix(loss=f"{parts['total']:.4f}", refresh=False)
+        tsum, tq, tn, skipped = run.epoch(batches, bbar)
         bbar.close()
         if tn == 0:
             raise ConfigError(f"epoch {epoch}: every training batch gave a non-finite loss; check the dataset")
-        val = evaluate()
+        val = run.evaluate()
         vq = val["quality"]
-        lr = opt.param_groups[0]["lr"]
-        sched.step(vq)
-        improved = vq < best
+        lr = run.opt.param_groups[0]["lr"]
+        run.sched.step(vq)
         row = {"epoch": epoch, "train_loss": tsum / tn, "train_quality": tq / tn, "val_quality": vq,
                "val_total": val["total"], "lr": lr, "seconds": time.perf_counter() - te, "skipped_batches": skipped}
-        history.append(row)
+        improved = track.update(row)
         if improved:
-            best, best_epoch, best_total, bad = vq, epoch, val["total"], 0
-            save_checkpoint(out_path, model, {**meta_base, "epoch": epoch, "best_val_loss": vq,
-                                              "best_val_total": val["total"], "history": history})
-        else:
-            bad += 1
-        epoch_bar.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{vq:.4f}", best=f"{best:.4f}",
+            save_checkpoint(out_path, run.model, {**meta_base, "epoch": epoch, "best_val_loss": vq,
+                                                  "best_val_total": val["total"], "history": track.history})
+        epoch_bar.set_postfix(train=f"{row['train_loss']:.4f}", val=f"{vq:.4f}", best=f"{track.best:.4f}",
                               lr=f"{lr:.1e}", refresh=False)
         if progress:
             tqdm.write(f"epoch {epoch}/{rec.max_epochs}: train {row['train_loss']:.4f} (quality "
                        f"{row['train_quality']:.4f}), val quality {vq:.4f} total {val['total']:.4f}, lr {lr:.1e}, "
                        f"{row['seconds']:.1f} s{'  *best' if improved else ''}")
         _write_resume(resume_path, {
-            "identity": identity, "epoch": epoch, "model": model.state_dict(), "optimizer": opt.state_dict(),
-            "scheduler": sched.state_dict(), "scaler": scaler.state_dict() if scaler is not None else None,
-            "history": history, "best": best, "best_epoch": best_epoch, "best_total": best_total, "bad": bad,
+            "identity": identity, "epoch": epoch, **run.state(), **track.saved(),
             "rng": rng.bit_generator.state, "np_global": np.random.get_state(), "torch_rng": torch.get_rng_state(),
             "seconds": done_seconds + time.perf_counter() - t0})
         if _AFTER_EPOCH is not None:
             _AFTER_EPOCH(epoch)
-        if bad >= rec.patience and epoch >= rec.min_epochs:
+        if track.bad >= rec.patience and epoch >= rec.min_epochs:
             stopped_early = epoch < rec.max_epochs
             break
     epoch_bar.close()
     seconds = done_seconds + time.perf_counter() - t0
-    stopped_early = stopped_early or (len(history) < rec.max_epochs and bad >= rec.patience)
-    if best_epoch == 0:
-        raise ConfigError(f"training on {data_dir}: the validation loss was never finite; no checkpoint written")
-    # Final meta (full history) into the best checkpoint, weights unchanged.
-    from grare_sim.rerank.checkpoint import load_checkpoint
+    stopped_early = stopped_early or (len(track.history) < rec.max_epochs and track.bad >= rec.patience)
+    return _finish(track, out_path, data_dir, meta_base, seconds, stopped_early, rec, seed, dev, n_params, ds,
+                   resume_path)
 
+
+def _resume(resume_path: Path, identity: dict, run: _Run, rng, progress: bool) -> tuple:
+    """(track, seconds already trained, first epoch to run): from the resume file of these settings, else new."""
+    state = _read_resume(resume_path, identity)
+    if state is None:
+        return _Track(), 0.0, 1
+    import torch
+
+    run.load(state)
+    track = _Track(state["history"], state["best"], state["best_epoch"], state["best_total"], state["bad"])
+    rng.bit_generator.state = state["rng"]
+    np.random.set_state(state["np_global"])
+    torch.set_rng_state(state["torch_rng"])
+    if progress:
+        print(f"resuming {run.out_path} after epoch {state['epoch']} (best {track.epoch}) from {resume_path}")
+    return track, float(state["seconds"]), int(state["epoch"]) + 1
+
+
+def _finish(track: _Track, out_path, data_dir, meta_base: dict, seconds: float, stopped_early: bool,
+            rec: TrainRecipe, seed: int, dev, n_params: int, ds, resume_path: Path) -> dict:
+    """The final meta (full history) into the best checkpoint, weights unchanged; the run's summary."""
+    from grare_sim.rerank.checkpoint import load_checkpoint, save_checkpoint
+
+    if track.epoch == 0:
+        raise ConfigError(f"training on {data_dir}: the validation loss was never finite; no checkpoint written")
+    history = track.history
     best_model, _ = load_checkpoint(out_path)
-    summary = {"epochs_run": len(history), "best_epoch": best_epoch, "best_val_loss": best,
-               "best_val_total": best_total, "train_seconds": seconds,
+    summary = {"epochs_run": len(history), "best_epoch": track.epoch, "best_val_loss": track.best,
+               "best_val_total": track.total, "train_seconds": seconds,
                "seconds_per_epoch": seconds / max(len(history), 1), "parameters": n_params,
                "stopped_early": stopped_early, "history": history, "device": str(dev), "recipe": rec.name,
                "seed": seed, "out_path": str(out_path), **ds.summary()}
-    save_checkpoint(out_path, best_model, {**meta_base, "epoch": best_epoch, "best_val_loss": best,
-                                           "best_val_total": best_total, "history": history,
+    save_checkpoint(out_path, best_model, {**meta_base, "epoch": track.epoch, "best_val_loss": track.best,
+                                           "best_val_total": track.total, "history": history,
                                            "epochs_run": len(history), "train_seconds": seconds})
     resume_path.unlink(missing_ok=True)
     return summary
@@ -337,19 +264,6 @@ def _read_resume(path: Path, identity: dict):
         raise ConfigError(f"{path} holds a training run with other {', '.join(diff)}; delete it to start over, "
                           f"or train with the same data and options")
     return state
-
-
-def _as_float(out: dict) -> dict:
-    """float16 autocast outputs -> float32 for the loss (bool / int entries unchanged)."""
-    return {k: v.float() if v.is_floating_point() else v for k, v in out.items()}
-
-
-class _nullcontext:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
 
 
 def _environment() -> dict:

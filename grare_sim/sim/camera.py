@@ -134,7 +134,8 @@ class WristCamera:
             r.enable_segmentation_rendering()
             ids = r.render()
             r.disable_segmentation_rendering()
-            geom = np.where(ids[..., 1] == int(self._mujoco.mjtObj.mjOBJ_GEOM), ids[..., 0], -1)  # int: an enum compares elementwise in Python
+            # int: an enum compares elementwise in Python
+            geom = np.where(ids[..., 1] == int(self._mujoco.mjtObj.mjOBJ_GEOM), ids[..., 0], -1)
             seg = self._geom_to_object[geom]  # -1 indexes the trailing -1
         return RGBDFrame(rgb=color, depth=depth, intrinsics=self.K.copy(), T_world_cam=self.pose(data),
                          segmentation=seg, meta={"workspace": self.workspace} if self.workspace else {})

@@ -43,7 +43,7 @@ def _interior(model, data, site: str) -> tuple:
     return (float(c[0] - h[0]), float(c[0] + h[0]), float(c[1] - h[1]), float(c[1] + h[1]), float(c[2]))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def cell_geometry(spec: RobotSpec = UR3_2F85) -> CellGeometry:
     """The bins of ``spec``'s cell, read from the compiled cell model (no robot needed).
 
@@ -98,8 +98,8 @@ def grasp_workspace(wall_clearance: float = 0.008, spec: RobotSpec = UR3_2F85) -
     rows = []
     for n, p0 in (((-s, 0, s), (x1, 0, floor)), ((s, 0, s), (x0, 0, floor)),
                   ((0, -s, s), (0, y1, floor)), ((0, s, s), (0, y0, floor))):
-        n = np.array(n)
-        rows.append([*n, -float(n @ np.array(p0)) - wall_clearance])
+        nv = np.array(n)
+        rows.append([*nv, -float(nv @ np.array(p0)) - wall_clearance])
     return lo, hi, np.array(rows)
 
 

@@ -24,7 +24,7 @@ import os
 import sys
 import weakref
 
-_OWNERS: "weakref.WeakSet" = weakref.WeakSet()  # objects with drop_renderer()
+_OWNERS: weakref.WeakSet = weakref.WeakSet()  # objects with drop_renderer()
 
 
 def track(owner) -> None:

@@ -4,8 +4,6 @@
 from __future__ import annotations
 
 from grare_sim.robots import UR3_2F85 as SPEC
-from grare_sim.robots.ur3 import (ACCELERATION_LIMITS, HOME_Q, JOINT_LIMITS, OBSERVE_Q, UR3_DH,  # noqa: F401
-                                  VELOCITY_LIMITS, dh_forward)
 
 UR3_XML = SPEC.arm_xml
 GRIPPER_XML = SPEC.gripper_xml

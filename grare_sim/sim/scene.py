@@ -14,15 +14,14 @@ import json
 import os
 import uuid
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from grare_sim.errors import ConfigError
 from grare_sim.paths import cache_dir
 from grare_sim.robots import UR3_2F85, RobotSpec, get_robot
-from grare_sim.sim.settle import (DROP_INTERVAL, SETTLE_ANG_SPEED, SETTLE_LIN_SPEED,  # noqa: F401
-                                   SETTLE_MAX_TIME, _collision_mesh, _NoPackedLayout, max_penetration, settle,
-                                   settle_best)
+from grare_sim.sim.settle import (_collision_mesh, _NoPackedLayout, settle_best)
 from grare_sim.sim.suites import SceneRecipe
 from grare_sim.types import SceneGeometry
 
@@ -59,7 +58,7 @@ class Scene:
     """
 
     recipe: SceneRecipe
-    model: object
+    model: Any  # mujoco.MjModel (the C extension has no type stubs)
     qpos0: np.ndarray
     assets: list
     body_ids: np.ndarray

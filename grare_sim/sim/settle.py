@@ -147,7 +147,8 @@ def settle_best(scene: Scene) -> tuple[np.ndarray, dict]:
             best = (qpos, info)
         if not info["outside_bin"]:
             break
-    return best
+    # SETTLE_ATTEMPTS > 0, so the loop sets best (a comment, not an assert: code_digest keys the settle cache)
+    return best  # type: ignore[return-value]
 
 
 def settle(scene: Scene, rng: np.random.Generator) -> tuple[np.ndarray, dict]:

@@ -179,7 +179,8 @@ def _parse(raw: dict, path: Path) -> Suite:
     expected = 1
     for g in groups:
         if g.first != expected:
-            raise ConfigError(f"suite file {path}: scene indices must run 1..N without gaps or overlaps (group at {g.first})")
+            raise ConfigError(f"suite file {path}: scene indices must run 1..N without gaps or overlaps "
+                              f"(group at {g.first})")
         expected = g.last + 1
     return Suite(
         name=str(raw.get("name", path.stem)), description=str(raw.get("description", "")),

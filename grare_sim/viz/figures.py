@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from grare_sim.orders.base import BASELINE
-from grare_sim.stats import paired_bootstrap
+from grare_sim.metrics.stats import paired_bootstrap
 
 #: Colours by name for the built-in orders (a stable look across figures); any other order gets
 #: the next colour of matplotlib's cycle.
@@ -213,7 +213,7 @@ def scene_gsr(episodes: list, order: str) -> dict:
 
 def fig_gain_loop(cfg: dict, episodes: list, seed: int = 0):
     """Per-scene-episode GSR gain over the detector order with the paired bootstrap interval."""
-    from grare_sim.stats import paired_differences
+    from grare_sim.metrics.stats import paired_differences
 
     orders = list(cfg["orders"])
     if BASELINE not in orders or len(orders) < 2:

@@ -39,7 +39,7 @@ import numpy as np
 from grare_sim.sim.cell import STATIC_BODIES
 from grare_sim.sim.robot import ROBOT_PREFIX
 from grare_sim.sim.scene import PALETTE  # same colours as the MuJoCo renders
-from grare_sim.viz.geometry import body_visual_mesh, gripper_outlines, score_colors  # noqa: F401 (re-exported)
+from grare_sim.viz.geometry import body_visual_mesh, gripper_outlines, score_colors
 from grare_sim.errors import OrderError
 
 APPLICATION_ID = "grare-sim"
@@ -224,7 +224,7 @@ class EpisodeRecorder:
         if self._links is not None:
             return
         if self._body_ids is None:
-            ids = []
+            ids: list[int] = []
             while (b := mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, f"obj{len(ids)}")) >= 0:
                 ids.append(b)  # scene naming: obj0, obj1, ...
             self._body_ids = np.array(ids, np.int64)
@@ -252,7 +252,8 @@ class EpisodeRecorder:
         """
         if self._links is None:
             self._init_physics(model if model is not None else data.model)
-        ids = self._body_ids.tolist() + [b for b, _ in self._links]
+        # _init_physics has set both (no check here: this runs every ~25 physics steps)
+        ids = self._body_ids.tolist() + [b for b, _ in self._links]  # type: ignore[union-attr]
         self._sim_time = float(data.time if sim_time is None else sim_time)
         self._samples.append((self._sim_time, data.xpos[ids].copy(), data.xmat[ids].copy()))
         if len(self._samples) >= PHYSICS_BATCH:
@@ -262,14 +263,16 @@ class EpisodeRecorder:
         if not self._samples:
             return
         rr, s = self._rr, self.stream
-        times, pos, mat = zip(*self._samples)
+        times, pos_t, mat_t = zip(*self._samples)
         self._samples = []
         n = len(times)
         index = [rr.TimeColumn("sim_time", duration=np.array(times))]
         # samples before the first observation belong to cycle 0 (the initial state)
         index.append(rr.TimeColumn("cycle", sequence=np.full(n, self._cycle if self._cycle is not None else 0)))
-        pos, mat = np.stack(pos), np.stack(mat)
-        paths = [self._e(f"world/objects/obj{i}") for i in range(len(self._body_ids))] + [p for _, p in self._links]
+        pos, mat = np.stack(pos_t), np.stack(mat_t)
+        # samples exist only once log_physics ran _init_physics, which set both
+        paths = ([self._e(f"world/objects/obj{i}") for i in range(len(self._body_ids))]  # type: ignore[arg-type]
+                 + [p for _, p in self._links])  # type: ignore[union-attr]
         for k, path in enumerate(paths):
             s.send_columns(path, indexes=index, columns=rr.Transform3D.columns(
                 translation=pos[:, k], mat3x3=mat[:, k].reshape(n, 3, 3)))
@@ -279,7 +282,7 @@ class EpisodeRecorder:
         """Log an :class:`grare_sim.loop.AttemptRecord` as text and scalars.
 
         ``metrics/gsr_running`` is the episode's GSR so far in percent over
-        executed attempts (as :func:`grare_sim.closed_loop_metrics.summarize`);
+        executed attempts (as :func:`grare_sim.metrics.closed_loop.summarize`);
         ``metrics/latency`` is the paper's LAT, detect + order seconds.
         """
         rr, s, e = self._rr, self.stream, self._e

@@ -19,7 +19,7 @@ def scene_recordings(run_dir, scene: int, episode: int = 0) -> dict:
         ConfigError: the run has no finished episode of that scene, or it was
             run without ``--rerun``; the message lists the scenes it has.
     """
-    from grare_sim.protocol.run import load_run
+    from grare_sim.rundir import load_run
 
     run_dir = Path(run_dir)
     cfg, episodes = load_run(run_dir)

@@ -1,12 +1,12 @@
 """The per-order tables both bench protocols print: ranks, planning, latency, failure kinds.
 
-Apart from :mod:`grare_sim.report` so that the paired-state statistics print them without importing the
+Apart from :mod:`grare_sim.bench.report` so that the paired-state statistics print them without importing the
 episodes protocol's report (and it theirs).
 """
 
 from __future__ import annotations
 
-from grare_sim.closed_loop_metrics import LATENCY_PARTS
+from grare_sim.metrics.closed_loop import LATENCY_PARTS
 
 
 def _stat(s: dict) -> str:
@@ -48,6 +48,7 @@ def format_shared_tables(summary: dict) -> list:
             if lost:
                 line += " (slips lost at " + ", ".join(f"{k} {v}" for k, v in sorted(lost.items())) + ")"
             if s.get("empty_bin_views"):
-                line += f"; and {s['empty_bin_views']} closing views of an empty bin (the stopping rule's, not failures)"
+                line += (f"; and {s['empty_bin_views']} closing views of an empty bin "
+                         "(the stopping rule's, not failures)")
             L.append(line)
     return L

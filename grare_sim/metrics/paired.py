@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 
-import grare_sim
-from grare_sim.closed_loop_metrics import executed, max_consecutive_failures, summarize
+from grare_sim.version import __version__
+from grare_sim.metrics.closed_loop import executed, max_consecutive_failures, summarize
 from grare_sim.errors import ConfigError
 from grare_sim.orders.base import BASELINE
-from grare_sim.stats import LEVEL, RESAMPLES
+from grare_sim.metrics.stats import LEVEL, RESAMPLES
 
-#: Per-order figures of :func:`grare_sim.closed_loop_metrics.summarize` that stay true of decisions
+#: Per-order figures of :func:`grare_sim.metrics.closed_loop.summarize` that stay true of decisions
 #: made on states another order's choices led to (CR and MCF are episode figures: left out).
 DECISION_FIGURES = ("attempts", "successes", "GSR", "LAT", "rank_shift", "planning", "latency", "failures",
                     "empty_bin_views", "slips_lost_at")
@@ -136,13 +136,13 @@ def _order_figures(eps: list) -> dict:
 def summarize_paired(cfg: dict, episodes: list, errors: list | None = None, skipped: dict | None = None) -> dict:
     """Every figure of a paired-state run: per order over its decisions, against the detector order
     decision by decision, the followed branch, the cost, per scene."""
-    from grare_sim.protocol.paired import BRANCH_RULE, PAIRED
+    from grare_sim.loop.episode import BRANCH_RULE, PAIRED
 
     orders = list(cfg["orders"])
     errors = list(errors or [])
     units, partial = _by_unit(orders, episodes)
     err_units = {unit_of(e) for e in errors}
-    out = {"version": grare_sim.__version__, "protocol": PAIRED, "config": cfg,
+    out = {"version": __version__, "protocol": PAIRED, "config": cfg,
            "branch_rule": next((e.get("branch_rule") for e in episodes), BRANCH_RULE),
            "errors": len(err_units), "error_messages": sorted({e.get("error", "") for e in errors})[:10],
            "skipped_records": dict(skipped or {}), "units": len(units), "excluded": partial,
@@ -198,7 +198,7 @@ def _pct(n: int, d: int) -> str:
 
 def format_paired_tables(summary: dict) -> str:
     """The paired-state run's tables, as text."""
-    from grare_sim.report_tables import format_shared_tables
+    from grare_sim.metrics.tables import format_shared_tables
 
     cfg, orders = summary["config"], summary["config"]["orders"]
     cost, fb = summary["cost"], summary["followed"]
@@ -238,7 +238,8 @@ def format_paired_tables(summary: dict) -> str:
             if r["n"]:
                 L.append(f"  {o:<10} success difference {r['mean']:+.2f} pts [{r['low']:+.2f}, {r['high']:+.2f}] "
                          f"({int(round(r['level'] * 100))} % CI over {_n(r['n'], 'decision')} in "
-                         f"{_n(r['units'], 'scene-episode')}; {100 * r['positive']:.0f} % better, {100 * r['negative']:.0f} % worse)")
+                         f"{_n(r['units'], 'scene-episode')}; {100 * r['positive']:.0f} % better, "
+                         f"{100 * r['negative']:.0f} % worse)")
             L.append(f"  {'':<10} {in_words(o, r)}")
             L.append(f"  {'':<10} same grasp as the detector order on {_pct(c['agree'], c['either'])} of the "
                      f"decisions where either executed one; only {o} executed {c['only_order_executed']}, only "

@@ -16,21 +16,21 @@ import os
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from grare_sim.protocol.worker import (_WORKER_CACHE, _components, _detector_key, _order_key, _pool_worker_init,  # noqa: F401
+from grare_sim.bench.worker import (_WORKER_CACHE, _components, _order_key, _pool_worker_init,
                                     _worker_init, run_episode, scene_seed)
 from grare_sim.errors import ConfigError, StorageError
-from grare_sim.protocol.config import BenchConfig, physics_fingerprint  # noqa: F401  (the bench's public names)
-from grare_sim.protocol.paired import PAIRED, run_paired_episode
+from grare_sim.bench.config import BenchConfig
+from grare_sim.bench.paired import run_paired_episode
+from grare_sim.loop.episode import PAIRED
 from grare_sim.rundir import ATTEMPTS_FILE, CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RunDir, config_hash, dumps, \
     write_atomic
 
-__all__ = ["BenchConfig", "run_bench", "load_run", "load_records", "repair_run", "CONFIG_FILE", "ATTEMPTS_FILE",
-           "EPISODES_FILE", "SUMMARY_FILE"]
+__all__ = ["run_bench", "repair_run", "tasks_for", "EpisodeTask"]
 
 
 @dataclass(frozen=True)
 class EpisodeTask:
-    order: str  # PAIRED: every order of the run on one scene-episode (grare_sim.protocol.paired)
+    order: str  # PAIRED: every order of the run on one scene-episode (grare_sim.bench.paired)
     scene_index: int
     episode: int
 
@@ -60,7 +60,7 @@ def tasks_for(cfg: BenchConfig, num_scenes: int) -> list[EpisodeTask]:
     return [EpisodeTask(o, s, e) for s in scenes for e in range(cfg.episodes_per_scene) for o in orders]
 
 
-# --- the episode worker: grare_sim.protocol.worker --------------------------------
+# --- the episode worker: grare_sim.bench.worker --------------------------------
 def _preflight(cfg_dict: dict) -> str | None:
     """Build the detector and orders as a worker would; the error text, or None."""
     from grare_sim.errors import GrareSimError
@@ -120,17 +120,6 @@ def _run_task(args):
 
 
 # --- results files --------------------------------------------------------------
-def load_records(out: Path):
-    """The checked records of a run directory (:class:`grare_sim.rundir.Records`); never writes."""
-    return RunDir(out).read()
-
-
-def load_run(out: Path) -> tuple[dict, list]:
-    """(config dict, finished episodes with their attempts) of a run directory."""
-    recs = load_records(out)
-    return recs.config, recs.episodes
-
-
 def repair_run(out: Path) -> tuple:
     """Rewrite a run directory's records keeping only whole, unique, matching ones: (records, dropped)."""
     rd = RunDir(out)
@@ -184,7 +173,7 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     if not cfg.weights:
         cfg = replace(cfg, weights=_weights(cfg))  # a resumed run must score with the same weights
     if cfg.protocol == PAIRED and not cfg.protocol_code:
-        from grare_sim.protocol.paired import protocol_code
+        from grare_sim.bench.paired import protocol_code
 
         cfg = replace(cfg, protocol_code=protocol_code())  # a resumed run must branch and restore as it did
     if not cfg.suite_sha or not cfg.environment:
@@ -201,7 +190,7 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     with contextlib.ExitStack() as stack:
         pool = None
         if backend == "ray":
-            from grare_sim.protocol.ray_backend import RayPool
+            from grare_sim.bench.ray_backend import RayPool
 
             pool = stack.enter_context(RayPool(address, num_cpus=workers))
         elif workers > 1:
@@ -295,7 +284,7 @@ def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
         for result in pool.imap_unordered(_run_task, args):
             record(result)
     bar.close()
-    from grare_sim.report import summarize_run
+    from grare_sim.bench.report import summarize_run
 
     final = rd.read()
     summary = summarize_run(cfg.to_dict(), final.episodes, errors=final.errors, skipped=final.skipped())
@@ -308,7 +297,7 @@ def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
 
 
 def _running(episodes: list, last: dict) -> str:
-    from grare_sim.closed_loop_metrics import executed
+    from grare_sim.metrics.closed_loop import executed
 
     parts = [f"scene {last.get('scene')}"]
     by: dict = {}

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-import grare_sim
-from grare_sim.closed_loop_metrics import cleared, executed, max_consecutive_failures, successes, summarize
+from grare_sim.version import __version__
+from grare_sim.metrics.closed_loop import cleared, executed, max_consecutive_failures, successes, summarize
 from grare_sim.orders.base import BASELINE
-from grare_sim.protocol.paired import EPISODES, PAIRED
-from grare_sim.report_tables import format_shared_tables
+from grare_sim.loop.episode import EPISODES, PAIRED
+from grare_sim.metrics.tables import format_shared_tables
 
 DIFFICULTIES = ("easy", "medium", "hard")
 
@@ -21,15 +21,15 @@ def summarize_run(cfg: dict, episodes: list, errors: list | None = None, skipped
     ``errors`` (episodes that raised) are counted per order; the paired
     statistics use only scene-episodes that finished under every order.
     ``skipped`` counts records the reader left out, by reason. A paired-state run's figures are
-    :func:`grare_sim.paired_stats.summarize_paired`'s.
+    :func:`grare_sim.metrics.paired.summarize_paired`'s.
     """
     if cfg.get("protocol", EPISODES) == PAIRED:
-        from grare_sim.paired_stats import summarize_paired
+        from grare_sim.metrics.paired import summarize_paired
 
         return summarize_paired(cfg, episodes, errors, skipped)
     orders = list(cfg["orders"])
     errors = list(errors or [])
-    out = {"version": grare_sim.__version__, "config": cfg, "orders": {}, "scenes": {},
+    out = {"version": __version__, "config": cfg, "orders": {}, "scenes": {},
            "errors": {o: sum(e["order"] == o for e in errors) for o in orders},
            "error_messages": sorted({e.get("error", "") for e in errors})[:10],
            "skipped_records": dict(skipped or {})}
@@ -71,7 +71,7 @@ def _unit(e: dict) -> tuple:
 
 def paired_stats(orders: list, episodes: list, errors: list, seed: int = 0) -> dict:
     """Each order against the detector order: paired bootstrap over scene-episodes of GSR, CR and MCF."""
-    from grare_sim.stats import paired_bootstrap
+    from grare_sim.metrics.stats import paired_bootstrap
 
     if BASELINE not in orders or len(orders) < 2:
         return {}
@@ -114,7 +114,7 @@ def _pair(summary: dict, key, fmt="{:.1f}") -> str:
 
 def format_paired(summary: dict) -> list:
     """Lines of the paired comparison against the detector order."""
-    from grare_sim.stats import format_interval
+    from grare_sim.metrics.stats import format_interval
 
     p = summary.get("paired") or {}
     if not p:
@@ -141,7 +141,7 @@ def run_protocol(cfg: dict) -> str:
 def format_tables(summary: dict) -> str:
     """The paper's Table real_robot and the supplement's tables, as text (a paired-state run's own)."""
     if summary.get("protocol") == PAIRED:
-        from grare_sim.paired_stats import format_paired_tables
+        from grare_sim.metrics.paired import format_paired_tables
 
         return format_paired_tables(summary)
     cfg = summary["config"]

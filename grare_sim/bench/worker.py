@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from grare_sim.protocol.run import BenchConfig, EpisodeTask
+    from grare_sim.bench.config import BenchConfig
+    from grare_sim.bench.run import EpisodeTask
 
 _WORKER_CACHE: dict = {}
 
@@ -90,7 +91,7 @@ def _stamp(order):
 
 def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
     """Run one episode in physics and return its record (attempts included)."""
-    from grare_sim.loop import PickLoop
+    from grare_sim.loop.pick_loop import PickLoop
     from grare_sim.orders import make_order
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe

@@ -10,19 +10,52 @@ are rejected (:func:`mask_area_ok`).
 from __future__ import annotations
 
 import hashlib
-from typing import Callable, Protocol, runtime_checkable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+from collections.abc import Callable
 
 import numpy as np
 
 from grare_sim.geometry.pointcloud import back_project_pixel, vote_object_ids
-from grare_sim.rerank.config import GraReConfig
 from grare_sim.types import RGBDFrame
 from grare_sim.errors import InputError
 
-__all__ = ["MaskProvider", "SegmentationMaskProvider", "mask_area_ok", "prompt_one", "generic_assign"]
+__all__ = ["MaskParams", "MaskProvider", "SegmentationMaskProvider", "mask_area_ok", "prompt_one", "generic_assign"]
 
 
-def mask_area_ok(mask: np.ndarray, cfg: GraReConfig) -> bool:
+@dataclass(frozen=True)
+class MaskParams:
+    """What the mask providers read; :class:`grare_sim.rerank.config.GraReConfig` carries the same fields
+    (its defaults are these), so a model's config passes for it."""
+
+    prompt_radius_mm: float = 30.0  # Table feature_hparams: prompt cluster radius
+    mask_min_area_px: int = 200  # Table feature_hparams: minimum mask area
+    mask_max_area_frac: float = 0.40  # Table feature_hparams: maximum mask area
+    cloud_stride: int = 2  # ours
+    max_depth: float = 2.0  # ours [m]
+
+    @property
+    def prompt_radius(self) -> float:
+        return self.prompt_radius_mm / 1000.0
+
+
+class MaskSettings(Protocol):
+    """For the checker: what the providers read of a ``cfg``, as :class:`MaskParams` and
+    :class:`grare_sim.rerank.config.GraReConfig` both give it."""
+
+    @property
+    def prompt_radius(self) -> float: ...
+    @property
+    def mask_min_area_px(self) -> int: ...
+    @property
+    def mask_max_area_frac(self) -> float: ...
+    @property
+    def cloud_stride(self) -> int: ...
+    @property
+    def max_depth(self) -> float: ...
+
+
+def mask_area_ok(mask: np.ndarray, cfg: MaskSettings) -> bool:
     """Paper's mask rejection rule: 200 px <= area <= 40 % of the image."""
     area = int(np.count_nonzero(mask))
     return cfg.mask_min_area_px <= area <= cfg.mask_max_area_frac * mask.size
@@ -69,8 +102,8 @@ class SegmentationMaskProvider:
     provider gives cleaner masks than MobileSAM would.
     """
 
-    def __init__(self, cfg: GraReConfig | None = None):
-        self.cfg = cfg or GraReConfig()
+    def __init__(self, cfg: MaskSettings | None = None):
+        self.cfg: MaskSettings = cfg or MaskParams()
 
     def __call__(self, frame: RGBDFrame, uv, center_cam=None) -> np.ndarray | None:
         """One prompt. Without ``center_cam`` the prompt pixel is back-projected."""
@@ -93,6 +126,7 @@ class SegmentationMaskProvider:
         points, rc = cloud
         ids = seg[rc[:, 0], rc[:, 1]].astype(np.int64)
         winner = vote_object_ids(points, ids, centers_cam, self.cfg.prompt_radius)
+        masks: list[np.ndarray]
         masks, index = [], np.full(len(centers_cam), -1, dtype=np.int64)
         if not np.any(winner >= 0):
             return masks, index
@@ -106,8 +140,9 @@ class SegmentationMaskProvider:
         return masks, index
 
 
-def generic_assign(provider: Callable, frame: RGBDFrame, uv: np.ndarray, ok: np.ndarray, cfg: GraReConfig):
+def generic_assign(provider: Callable, frame: RGBDFrame, uv: np.ndarray, ok: np.ndarray, cfg: MaskSettings):
     """Call a plain provider once per distinct rounded pixel; merge identical masks."""
+    masks: list[np.ndarray]
     masks, index = [], np.full(len(uv), -1, dtype=np.int64)
     by_hash: dict[bytes, int] = {}
     by_pixel: dict[tuple[int, int], int] = {}

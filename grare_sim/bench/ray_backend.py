@@ -19,7 +19,7 @@ _INITIALISED = False
 def _call(fn, args: tuple):
     global _INITIALISED
     if not _INITIALISED:  # once per Ray worker process, as the local pool's initializer
-        from grare_sim.protocol.worker import _worker_init
+        from grare_sim.bench.worker import _worker_init
 
         _worker_init()
         _INITIALISED = True

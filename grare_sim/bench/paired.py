@@ -25,15 +25,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from grare_sim.loop import PickLoop
+from grare_sim.loop.pick_loop import PickLoop
+from grare_sim.loop.episode import BRANCH_RULE, PAIRED
 from grare_sim.planning.executor import PhysicsError
 
 if TYPE_CHECKING:
-    from grare_sim.protocol.run import BenchConfig, EpisodeTask
+    from grare_sim.bench.config import BenchConfig
+    from grare_sim.bench.run import EpisodeTask
 
-EPISODES, PAIRED = "episodes", "paired-state"
-PROTOCOLS = (EPISODES, PAIRED)
-BRANCH_RULE = "seeded uniform draw over the orders, each cycle"
 #: Appended to (seed, scene, episode) for the branch draw: a stream of its own, so that it never
 #: shares draws with an order seeded from the same triple (the random order is).
 BRANCH_STREAM = 0x6272616E
@@ -203,7 +202,7 @@ def run_paired_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None 
         ``wall_seconds`` is the whole scene-episode's [s], ``sim_seconds`` the followed branch's
         simulated time and ``sim_seconds_all`` every execution's [s].
     """
-    from grare_sim.protocol.worker import _WORKER_CACHE, _components, _detector_key, _order_key, scene_seed
+    from grare_sim.bench.worker import _WORKER_CACHE, _components, _detector_key, _order_key, scene_seed
     from grare_sim.sim.scene import build_scene
     from grare_sim.sim.suites import recipe
 

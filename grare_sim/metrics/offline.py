@@ -17,81 +17,12 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from grare_sim.errors import ConfigError
+from grare_sim.grasps import MU_LEVELS, NMS_ROT_DEG, NMS_TRANS, descending_order, grasp_nms
 from grare_sim.types import GraspCandidates, GraspLabels
 
-#: Friction coefficients the evaluator scans; also the thresholds of AP@mu.
-MU_LEVELS = (0.2, 0.4, 0.6, 0.8, 1.0, 1.2)
-#: Evaluator settings: NMS 3 cm / 30 deg, 10 grasps per object, top 50 per frame.
-NMS_TRANS = 0.03
-NMS_ROT_DEG = 30.0
+#: Evaluator settings: 10 grasps per object, top 50 per frame (NMS: :mod:`grare_sim.grasps`).
 MAX_PER_OBJECT = 10
 TOP_K = 50
-
-
-def _order(scores: np.ndarray) -> np.ndarray:
-    """Indices by descending score, ties by index."""
-    return np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable")
-
-
-# --------------------------------------------------------------------------
-# GraspNet AP
-# --------------------------------------------------------------------------
-#: Tie bands of the NMS thresholds: a pair this close to a threshold is at it, whatever the last bit says
-#: (float64 errors of the distance and the angle are ~1e-17 m and ~1e-15 rad).
-NMS_TIE_M = 1e-12
-NMS_TIE_RAD = 1e-9
-
-
-def grasp_nms(
-    cands: GraspCandidates,
-    scores: np.ndarray,
-    trans_thresh: float = NMS_TRANS,
-    rot_thresh_deg: float = NMS_ROT_DEG,
-) -> np.ndarray:
-    """Greedy grasp NMS of the evaluator.
-
-    A grasp is dropped when its translation is within ``trans_thresh`` AND its
-    rotation within ``rot_thresh_deg`` of an already kept, higher-scored grasp
-    (angle = acos((tr(R_i R_j^T) - 1) / 2), computed as graspnms's C++ does).
-    Width, depth and object id play no part. Ties in score keep row order
-    (the C++ std::sort leaves them unspecified).
-
-    Args:
-        cands: K candidates.
-        scores: (K,) ordering under test, higher = earlier.
-        trans_thresh: translation threshold [m].
-        rot_thresh_deg: rotation threshold [deg].
-
-    Returns:
-        (M,) int indices of the kept candidates, in descending score order.
-    """
-    import math
-
-    order = _order(scores)
-    t = cands.translations[order]
-    r = cands.rotations[order].reshape(-1, 3, 3)
-    # graspnms's C++ (graspnms.cpp iou()): sqrt of the summed squares, trace of R_i R_j^T summed row by
-    # row, clamped to [-1, 3], acos(0.5 (trace - 1)), both compared strictly. A pair within NMS_TIE_* of a
-    # threshold counts as at it (kept): there the C++ decides by the last bit of libm's acos, which
-    # differs between CPUs (glibc picks an FMA or a plain kernel at run time)
-    rot_thresh = rot_thresh_deg / 180.0 * math.pi
-    suppressed = np.zeros(len(order), dtype=bool)
-    keep = []
-    for i in range(len(order)):
-        if suppressed[i]:
-            continue
-        keep.append(i)
-        d = t[i] - t[i + 1 :]
-        dist = np.sqrt((d[:, 0] ** 2 + d[:, 1] ** 2) + d[:, 2] ** 2)
-        near = np.flatnonzero((dist < trans_thresh - NMS_TIE_M) & ~suppressed[i + 1 :])
-        if len(near) == 0:
-            continue
-        rows = r[i + 1 :][near] * r[i][None]
-        diag = (rows[:, :, 0] + rows[:, :, 1]) + rows[:, :, 2]
-        trace = np.clip((diag[:, 0] + diag[:, 1]) + diag[:, 2], -1.0, 3.0)
-        ang = np.array([math.acos(0.5 * (x - 1.0)) for x in trace.tolist()])  # libm's acos, as the C++
-        suppressed[i + 1 + near[ang < rot_thresh - NMS_TIE_RAD]] = True
-    return order[np.asarray(keep, dtype=np.int64)]
 
 
 def _groups(cands, labels, idx, object_points):
@@ -223,7 +154,7 @@ def average_ap(per_split: Mapping) -> dict:
 # --------------------------------------------------------------------------
 def success_in_order(labels: GraspLabels, scores: np.ndarray, mu_max: float = 0.4) -> np.ndarray:
     """(K,) bool paper success of the candidates in descending-score order."""
-    return labels.success(mu_max)[_order(scores)]
+    return labels.success(mu_max)[descending_order(scores)]
 
 
 def discounted_success_at_k(success_sorted: np.ndarray, k: int, *, missing_as_failure: bool = False) -> float:
@@ -284,36 +215,6 @@ def top1_transitions(success_a_top1: np.ndarray, success_b_top1: np.ndarray) -> 
     return {"failure_to_success": f2s, "success_to_failure": s2f, "net": f2s - s2f}
 
 
-def oracle_scores(labels: GraspLabels, confidences: np.ndarray) -> np.ndarray:
-    """Scores whose descending order is the paper's oracle ranking.
-
-    Reading of the paper ("places successful grasps first and orders them by
-    increasing finite mu_i, with ties resolved by detector confidence and the
-    original candidate order"): every collision-free, nonempty grasp with a
-    finite mu comes first, by increasing mu (so the mu <= 0.4 successes lead,
-    then 0.6 ... 1.2, which is what maximises AP over all six thresholds);
-    ties by descending confidence, then row index. All other grasps follow by
-    descending confidence, then row index.
-
-    Args:
-        labels: ground truth of the K rows.
-        confidences: (K,) detector confidences.
-
-    Returns:
-        (K,) float scores, distinct, K for the oracle's first grasp down to 1.
-    """
-    conf = np.asarray(confidences, dtype=np.float64)
-    gs = labels.graspnet_score()
-    valid = gs > 0
-    tier = np.where(valid, 0, 1)
-    mu_key = np.where(valid, gs, 0.0)
-    idx = np.arange(len(conf))
-    order = np.lexsort((idx, -conf, mu_key, tier))
-    out = np.empty(len(conf))
-    out[order] = np.arange(len(conf), 0, -1, dtype=np.float64)
-    return out
-
-
 def gap_closed(ap_r: float, ap_d: float, ap_oracle: float) -> float:
     """Percent of the detector-to-oracle AP gap closed by a re-ranker.
 
@@ -323,13 +224,3 @@ def gap_closed(ap_r: float, ap_d: float, ap_oracle: float) -> float:
     if gap == 0:
         return float("nan")
     return float((ap_r - ap_d) / gap * 100.0)
-
-
-def random_scores(n: int, rng=None) -> np.ndarray:
-    """(n,) uniform random scores in [0, 1): a random ordering baseline.
-
-    Args:
-        n: number of candidates.
-        rng: np.random.Generator, seed, or None.
-    """
-    return np.random.default_rng(rng).random(int(n))

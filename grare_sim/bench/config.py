@@ -6,10 +6,10 @@ import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import grare_sim
+from grare_sim.version import __version__
 from grare_sim.errors import ConfigError
-from grare_sim.protocol import MAX_CYCLES
-from grare_sim.protocol.paired import EPISODES, PAIRED, PROTOCOLS
+from grare_sim.loop.episode import MAX_CYCLES
+from grare_sim.loop.episode import EPISODES, PAIRED, PROTOCOLS
 from grare_sim.robots import DEFAULT_ROBOT
 
 
@@ -31,28 +31,17 @@ class BenchConfig:
     rerun: bool = False
     max_cycles: int = MAX_CYCLES  # paper's stopping rule; smaller only for quick checks
     robot: str = DEFAULT_ROBOT  # a registered robot spec (grare_sim.robots)
-    version: str = field(default=grare_sim.__version__)
+    version: str = field(default=__version__)
     physics: str = field(default_factory=lambda: physics_fingerprint())  # a run never mixes physics versions
     weights: dict = field(default_factory=dict)  # order -> fingerprint of its weights (run_bench fills it in)
     suite_sha: str = ""  # the suite file's contents (run_bench fills it in): an edited suite is another run
     environment: dict = field(default_factory=dict)  # packages, GL, SIMD, lock (run_bench fills it in)
-    protocol: str = EPISODES  # 'episodes' (the paper's) or 'paired-state' (grare_sim.protocol.paired)
+    protocol: str = EPISODES  # 'episodes' (the paper's) or 'paired-state' (grare_sim.bench.paired)
     protocol_code: str = ""  # paired-state: a hash of its module (run_bench fills it in), beside ``physics``
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["orders"], d["scenes"] = list(self.orders), list(self.scenes)
-        if not d["detector_kwargs"]:
-            del d["detector_kwargs"]  # so runs recorded before the option keep their config hash
-        if d["robot"] == DEFAULT_ROBOT:
-            del d["robot"]  # likewise
-        for k in ("weights", "suite_sha", "environment"):
-            if not d[k]:
-                del d[k]  # no order reads weights, or not yet filled in by run_bench
-        if d["protocol"] == EPISODES:
-            del d["protocol"]  # so runs recorded before the paired-state protocol keep their config hash
-        if not d["protocol_code"]:
-            del d["protocol_code"]
         return d
 
     def validate(self) -> None:
@@ -117,21 +106,24 @@ class BenchConfig:
 
 
 def physics_fingerprint() -> str:
-    """Hash of what decides an episode's outcome: the cell and robot models, the loop, its planners and
-    executor, MuJoCo's version."""
+    """Hash of what decides an episode's outcome: the cell and robot models, MuJoCo's version, and the code
+    of the loop (its stopping rule included), the robot specs, the planners and executor, the cell, the
+    settling and the worker; code by its syntax tree (:func:`grare_sim.environment.code_digest`), so a
+    comment or docstring edit leaves it."""
     import hashlib
 
     import mujoco
 
+    from grare_sim.environment import code_digest
     from grare_sim.paths import ROOT
 
     h = hashlib.sha1(mujoco.__version__.encode())
     files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
-    # the loop, the robot spec and the planners decide outcomes as much as the executor does
-    pkg = Path(__file__).parent
-    files += [pkg / "__init__.py", pkg / "worker.py", pkg.parent / "sim" / "cell.py"]
-    for sub in ("loop", "robots", "planning"):
-        files += sorted((pkg.parent / sub).glob("*.py"))
     for f in files:
         h.update(f.read_bytes())
+    pkg = Path(__file__).resolve().parent.parent
+    mods = ["grare_sim.sim.cell", "grare_sim.sim.settle", "grare_sim.bench.worker"]
+    for sub in ("loop", "robots", "planning"):
+        mods += [f"grare_sim.{sub}.{f.stem}" for f in sorted((pkg / sub).glob("*.py")) if f.stem != "__init__"]
+    h.update(code_digest(*mods).encode())
     return h.hexdigest()[:12]

@@ -1,0 +1,1 @@
+"""The figures: offline AP and its helpers, the closed-loop metrics, intervals, the paired-state statistics."""
