@@ -164,7 +164,7 @@ def test_entry_point_order_is_built_with_its_own_keywords(monkeypatch, registry)
         make_order("ghost")
 
 
-#: The order example of README's "Extending grare-sim", verbatim: keep the two the same.
+#: The order example of docs/extending.md ("An ordering policy"), verbatim: keep the two the same.
 README_ORDER_EXAMPLE = """
 from grare_sim.orders import BaseOrder, make_order, register
 

@@ -1,4 +1,5 @@
-"""Every Python block of README's "Extending grare-sim" section runs as written, each in a fresh process."""
+"""Every Python block of the docs' "Extending grare-sim" page (docs/extending.md) runs as written, each in a fresh
+process."""
 
 import os
 import re
@@ -8,17 +9,14 @@ from pathlib import Path
 
 import pytest
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+PAGE = Path(__file__).resolve().parents[1] / "docs" / "extending.md"
 
 
 def _blocks() -> list[str]:
-    text = README.read_text()
-    start = text.index("## Extending grare-sim")
-    section = text[start:text.index("\n## ", start + 1)]
-    return re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    return re.findall(r"```python\n(.*?)```", PAGE.read_text(), flags=re.S)
 
 
-def test_the_section_has_the_four_examples():
+def test_the_page_has_the_four_examples():
     code = "\n".join(_blocks())
     for what in ("register_detector(", "register(\"widest\"", "load_suite(", "register_robot("):
         assert what in code, what

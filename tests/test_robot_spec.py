@@ -100,7 +100,7 @@ def test_ik_planning_and_execution_take_the_spec(flange_robot, model):
 
 @pytest.fixture()
 def slow_robot():
-    """The README's example: the UR3 + 2F-85 at half its joint speeds, registered as a new robot."""
+    """docs/extending.md's robot example: the UR3 + 2F-85 at half its joint speeds, registered as a new robot."""
     slow = register_robot(dataclasses.replace(
         UR3_2F85, name="ur3_slow", velocity_limits=tuple(v / 2 for v in UR3_2F85.velocity_limits)))
     yield slow
