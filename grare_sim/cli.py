@@ -306,7 +306,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="OMPL planner of the grasp motion (default: rrtstar, the paper's); the transfer with the "
                    "held object and the way back always use RRTConnect")
     b.add_argument("--robot", default=None, help="registered robot spec (default: ur3_2f85, the UR3 + 2F-85, "
-                   "as grare_sim.robots.DEFAULT_ROBOT); see README, Extending grare-sim")
+                   "as grare_sim.robots.DEFAULT_ROBOT); see docs/extending.md")
     b.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
     b.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
     add_masks(b)

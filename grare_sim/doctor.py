@@ -224,7 +224,7 @@ def report_lines(reference: dict, verdicts: dict | None) -> list[str]:
                      if not mism else f"lock       differs: requirements.lock {env['lock']}; installed / locked: "
                      f"{', '.join(mism[:8])}{more} (bash scripts/install.sh installs the lock)")
     else:
-        lines.append("lock       none: an installed wheel, not a checkout (see README, Reproducibility)")
+        lines.append("lock       none: an installed wheel, not a checkout (see docs/reproducibility.md)")
     diff = differences(reference.get("environment"), env)
     lines.append("environment " + ("same as the reference's" if not diff else
                                    "differs from the reference's (reference / here): " + ", ".join(diff)))
