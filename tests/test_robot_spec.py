@@ -126,10 +126,10 @@ def test_a_registered_robot_drives_the_env_scene_and_loop(slow_robot):
         GraRePickEnv(suite="smoke", robot="ur5")
 
 
-def test_a_bench_config_names_its_robot_only_when_not_the_default():
+def test_a_bench_config_names_its_robot():
     from grare_sim.bench.config import BenchConfig
 
-    assert "robot" not in BenchConfig().to_dict()  # older runs keep their config hash
+    assert BenchConfig().to_dict()["robot"] == "ur3_2f85"
     assert BenchConfig(robot="ur3_2f85").to_dict() == BenchConfig().to_dict()
     with pytest.raises(ConfigError, match="unknown robot 'ur5'"):
         BenchConfig(suite="smoke", robot="ur5").validate()

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..robots import robotiq_2f85 as G
 from ..errors import DetectorError
-from ..labels.offline_metrics import grasp_nms
+from ..grasps import grasp_nms
 from ..types import GRASPNET_COLUMNS, GraspCandidates, RGBDFrame
 from ..geometry.pointcloud import voxel_down_sample_open3d as voxel_down_sample, workspace_mask
 from .common import depth_hash
