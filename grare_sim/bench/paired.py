@@ -31,6 +31,7 @@ from grare_sim.planning.executor import PhysicsError
 
 if TYPE_CHECKING:
     from grare_sim.bench.config import BenchConfig
+    from grare_sim.loop.episode import Episode
     from grare_sim.bench.run import EpisodeTask
 
 #: Appended to (seed, scene, episode) for the branch draw: a stream of its own, so that it never
@@ -45,7 +46,7 @@ class CellState:
     data: object  # a full MjData copy
     sim_time: float  # executor clock [s]: its timeouts compare differences of this running sum
     steps: int
-    episode: object  # grare_sim.loop.Episode
+    episode: Episode
 
 
 def save(loop: PickLoop) -> CellState:
@@ -217,7 +218,7 @@ def run_paired_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None 
     loop = BranchingLoop(scene, detector, planner=cfg.planner, seed=sseed, depth_noise=cfg.depth_noise,
                          max_cycles=cfg.max_cycles)
     draw = branch_rng(cfg.seed, task.scene_index, task.episode)
-    decisions = {o: [] for o in cfg.orders}
+    decisions: dict[str, list[dict]] = {o: [] for o in cfg.orders}
     executions, sim_all = 0, 0.0
     while not loop.done:
         obs = loop.observe()

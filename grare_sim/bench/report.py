@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -29,10 +30,10 @@ def summarize_run(cfg: dict, episodes: list, errors: list | None = None, skipped
         return summarize_paired(cfg, episodes, errors, skipped)
     orders = list(cfg["orders"])
     errors = list(errors or [])
-    out = {"version": __version__, "config": cfg, "orders": {}, "scenes": {},
-           "errors": {o: sum(e["order"] == o for e in errors) for o in orders},
-           "error_messages": sorted({e.get("error", "") for e in errors})[:10],
-           "skipped_records": dict(skipped or {})}
+    out: dict[str, Any] = {"version": __version__, "config": cfg, "orders": {}, "scenes": {},
+                          "errors": {o: sum(e["order"] == o for e in errors) for o in orders},
+                          "error_messages": sorted({e.get("error", "") for e in errors})[:10],
+                          "skipped_records": dict(skipped or {})}
     for o in orders:
         eps = [e for e in episodes if e["order"] == o]
         out["orders"][o] = summarize(eps) if eps else None
@@ -75,7 +76,7 @@ def paired_stats(orders: list, episodes: list, errors: list, seed: int = 0) -> d
 
     if BASELINE not in orders or len(orders) < 2:
         return {}
-    by = {o: {} for o in orders}
+    by: dict[str, dict[tuple, dict[str, float]]] = {o: {} for o in orders}
     for e in episodes:
         exe = executed(e["attempts"])
         by[e["order"]][_unit(e)] = {
@@ -83,7 +84,7 @@ def paired_stats(orders: list, episodes: list, errors: list, seed: int = 0) -> d
             "CR": 100.0 * cleared(e), "MCF": float(max_consecutive_failures(e["attempts"]))}
     units = set().union(*(by[o].keys() for o in orders)) | {_unit(e) for e in errors}
     common = sorted((u for u in units if all(u in by[o] for o in orders)), key=str)
-    out = {"units": len(common), "excluded": len(units) - len(common)}
+    out: dict[str, Any] = {"units": len(common), "excluded": len(units) - len(common)}
     for o in orders:
         if o == BASELINE:
             continue
@@ -200,7 +201,7 @@ def format_seed_table(runs: list) -> str:
     # paired-state: the orders' decision GSR and LAT (CR and MCF are episode figures)
     keys = ("GSR", "LAT") if run_protocol(runs[0][0]) == PAIRED else ("GSR", "CR", "MCF", "LAT")
     L = [f"{'seed':<8}" + "".join(f"{k + ' ' + o:>18}" for k in keys for o in orders)]
-    vals = {(k, o): [] for k in keys for o in orders}
+    vals: dict[tuple[str, str], list[float]] = {(k, o): [] for k in keys for o in orders}
     for cfg, summ in runs:
         row = f"{cfg['seed']:<8}"
         for k in keys:

@@ -10,6 +10,8 @@ orders' choices); completion (CR) belongs to the episodes protocol and is not gi
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from grare_sim.version import __version__
@@ -142,11 +144,11 @@ def summarize_paired(cfg: dict, episodes: list, errors: list | None = None, skip
     errors = list(errors or [])
     units, partial = _by_unit(orders, episodes)
     err_units = {unit_of(e) for e in errors}
-    out = {"version": __version__, "protocol": PAIRED, "config": cfg,
-           "branch_rule": next((e.get("branch_rule") for e in episodes), BRANCH_RULE),
-           "errors": len(err_units), "error_messages": sorted({e.get("error", "") for e in errors})[:10],
-           "skipped_records": dict(skipped or {}), "units": len(units), "excluded": partial,
-           "orders": {}, "scenes": {}}
+    out: dict[str, Any] = {"version": __version__, "protocol": PAIRED, "config": cfg,
+                          "branch_rule": next((e.get("branch_rule") for e in episodes), BRANCH_RULE),
+                          "errors": len(err_units), "error_messages": sorted({e.get("error", "") for e in errors})[:10],
+                          "skipped_records": dict(skipped or {}), "units": len(units), "excluded": partial,
+                          "orders": {}, "scenes": {}}
     first = [r[orders[0]] for r in units.values()]
     out["cost"] = {"observations": sum(len(e["attempts"]) for e in first),
                    "decisions": sum(len(e["attempts"]) for e in first) * len(orders),

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from grare_sim.probe.physics import OUTCOMES
@@ -43,15 +45,16 @@ def summarise(records: list, top_k: int | None = None, selection=None) -> dict:
     of ``selection``, a set of (suite, frame), when given)."""
     from grare_sim.labels import LABEL_MODES
 
-    cfg = next((r for r in records if r.get("kind") == "config"), {})
+    cfg: dict = next((r for r in records if r.get("kind") == "config"), {})
     top_k = int(top_k or cfg.get("top_k", 50))
     frames, grasps = _complete_frames(records, selection)
     suites = sorted({f["suite"] for f in frames})
-    out = {"top_k": top_k, "suites": {}}
+    out: dict[str, Any] = {"top_k": top_k, "suites": {}}
     for suite in suites + (["all"] if len(suites) > 1 else []):
         fr = [f for f in frames if suite in ("all", f["suite"])]
         recs = [grasps[(f["suite"], f["frame"], int(c))] for f in fr for c in f["weights"]]
         reach = [r for r in recs if r["outcome"] != "unreachable"]
+        s: dict[str, Any]
         s = {"frames": len(fr), "grasps": len(recs), "unreachable": len(recs) - len(reach),
              "scenes": {d: sorted(f["scene"] for f in fr if f.get("difficulty") == d)
                         for d in ("easy", "medium", "hard")},

@@ -234,7 +234,7 @@ def fig_gain_loop(cfg: dict, episodes: list, seed: int = 0):
 
 def pick_scene(cfg: dict, episodes: list) -> int | None:
     """The scene whose orders part most: largest spread of GSR over the orders (ties: most cycles)."""
-    by = {}
+    by: dict[int, dict[str, dict]] = {}
     for e in episodes:
         if e["episode"] == 0:
             by.setdefault(e["scene"], {})[e["order"]] = e
