@@ -27,7 +27,7 @@ CONFIDENCE_NORMS = ("zscore", "raw")
 
 
 #: Ablation variants (paper Table ablation): the config fields each one changes.
-VARIANT_PRESETS = {
+VARIANT_PRESETS: dict[str, dict[str, object]] = {
     "full": {},
     "no_candidate": {"use_candidate": False},
     "no_local": {"use_local": False},

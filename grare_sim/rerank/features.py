@@ -107,8 +107,8 @@ def local_shells(scene_points: np.ndarray, rotations: np.ndarray, translations: 
     r_out = cfg.local_radius
     slots = cfg.shell_slots()
     shell_of_slot = np.repeat(np.arange(n_sh), np.diff([0] + [b for _, b in slots])).astype(np.int64)
-    offsets = np.zeros((k * p_slots, 3), dtype=np.float32)
-    valid = np.zeros(k * p_slots, dtype=bool)
+    offsets: np.ndarray = np.zeros((k * p_slots, 3), dtype=np.float32)  # flat here, (K, P, 3) below
+    valid: np.ndarray = np.zeros(k * p_slots, dtype=bool)
     counts = np.zeros((k, n_sh), dtype=np.int64)
     if k == 0 or len(scene_points) == 0:
         return {"points": offsets.reshape(k, p_slots, 3), "valid": valid.reshape(k, p_slots),

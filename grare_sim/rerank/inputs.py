@@ -46,6 +46,8 @@ def sample_object_sets(point_sets: list, cfg: GraReConfig) -> list:
         list of ((512, 3) float32 points, number of distinct leading rows).
     """
     n_keep = cfg.object_points
+    out: list[tuple[np.ndarray, int] | None]
+    big: list[tuple[int, np.ndarray]]
     out, big = [None] * len(point_sets), []
     for i, pts in enumerate(point_sets):
         pts = np.asarray(pts, dtype=np.float64).reshape(-1, 3)
@@ -124,7 +126,7 @@ def _object_inputs(scene: np.ndarray, labels: np.ndarray, cand_label: np.ndarray
     """
     cand_label = np.asarray(cand_label, dtype=np.int64).reshape(-1)
     index = np.full(len(cand_label), -1, dtype=np.int64)
-    groups = []
+    groups: list[np.ndarray] = []
     for lab in np.unique(cand_label[cand_label >= 0]):
         pts = scene[labels == lab]
         if len(pts):

@@ -77,7 +77,7 @@ _TYPES = ("candidate", "local", "object")
 # --- Building blocks -------------------------------------------------------
 def _mlp(widths, dropout: float = 0.0, final_act: bool = False, act=nn.GELU) -> nn.Sequential:
     """Linear layers with ``act`` (GELU by default; and dropout) between them."""
-    layers = []
+    layers: list[nn.Module] = []
     for i, (a, b) in enumerate(zip(widths[:-1], widths[1:])):
         layers.append(nn.Linear(a, b))
         if i < len(widths) - 2 or final_act:

@@ -15,7 +15,7 @@ from grare_sim.rerank.recipes import TrainRecipe
 class _FeatureCache:
     """Feature dicts per frame index, rebuilt on demand, kept while under a byte budget."""
 
-    def __init__(self, frames, cfg, budget_bytes: int):
+    def __init__(self, frames, cfg, budget_bytes: float):  # bytes, truncated to an int
         self.frames, self.cfg, self.budget = frames, cfg, int(budget_bytes)
         self.store: dict[int, dict] = {}
         self.used = 0
