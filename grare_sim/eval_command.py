@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from grare_sim.version import __version__
 from grare_sim.cli_options import add_common, add_detector_kwargs, add_masks
 
@@ -99,7 +101,8 @@ def cmd_eval(args) -> int:
         for name in swept:
             base = orders.get(name) or make_order(name, **context)
             for lam in _float_list(args.lams, "--lams"):
-                variant = copy.copy(base)  # shares the model; only the fusion weight differs
+                # shares the model; only the fusion weight differs (lam: an optional role, not in Order)
+                variant: Any = copy.copy(base)
                 variant.lam = lam
                 orders[f"{name}@{lam:g}"] = variant
     from grare_sim.environment import environment
@@ -113,10 +116,13 @@ def cmd_eval(args) -> int:
     payload = {"version": __version__, "detector": args.detector, "seed": args.seed,
                "detector_kwargs": _detector_kwargs(args), "lambda": args.lam, "labels": args.labels,
                "masks": args.masks, "suites": results, "environment": environment()}
-    weights = {n: str(p.fingerprint) for n, p in orders.items() if "@" not in n and getattr(p, "fingerprint", None)}
+    # fingerprint and path: optional roles of an order (orders.base), read with getattr
+    weights = {n: str(getattr(p, "fingerprint", None)) for n, p in orders.items()
+               if "@" not in n and getattr(p, "fingerprint", None)}
     if weights:  # which weights each learned order scored with (the checkpoint's path alone can change)
         payload["weights"] = weights
-        payload["checkpoints"] = {n: str(orders[n].path) for n in weights if getattr(orders[n], "path", None)}
+        payload["checkpoints"] = {n: str(getattr(orders[n], "path", None)) for n in weights
+                                  if getattr(orders[n], "path", None)}
     if len(results) > 1:
         payload["average"] = average_over_splits(results)
         print("Average AP: " + ", ".join(f"{n} {v['AP']:.2f}" + (f" +-{v['AP_floor']:.2f}" if "AP_floor" in v else "")

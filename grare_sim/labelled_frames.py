@@ -21,6 +21,7 @@ from grare_sim.sim import cell as cellmod
 if TYPE_CHECKING:
     from grare_sim.sim.camera import WristCamera
     from grare_sim.sim.scene import Scene
+    from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame
 
 # Per-joint view jitter [rad]: a few cm / degrees of camera motion at the observe pose.
 VIEW_JITTER = np.array([0.06, 0.05, 0.05, 0.08, 0.08, 0.4])
@@ -33,9 +34,9 @@ class LabelledFrame:
     scene_seed: int
     view: int
     difficulty: str
-    frame: object  # RGBDFrame
-    candidates: object  # GraspCandidates
-    labels: object  # GraspLabels
+    frame: RGBDFrame
+    candidates: GraspCandidates
+    labels: GraspLabels
     object_points: tuple  # ((N, 3) points in the camera frame, (N,) object index)
     class_index: np.ndarray  # (n_objects,) object-library class of each scene object
     timings: dict

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
@@ -11,6 +12,10 @@ from gymnasium import spaces
 from grare_sim.errors import ConfigError, EnvStateError
 from grare_sim.gym_env.checks import SEED_MAX, check_action, flag, whole
 from grare_sim.sim import forksafe  # noqa: F401  (fork hooks: vector envs fork their workers)
+
+if TYPE_CHECKING:
+    from grare_sim.loop.pick_loop import PickLoop
+    from grare_sim.loop.records import Observation
 
 IMAGE_SHAPE = (480, 640)
 
@@ -38,7 +43,7 @@ class WallTimes(Mapping):
     def __eq__(self, other):
         return isinstance(other, WallTimes) and self._s.keys() == other._s.keys()
 
-    __hash__ = None
+    __hash__ = None  # type: ignore[assignment]  # unhashable, as Python's data model spells it
 
     def __repr__(self):
         return f"WallTimes({self._s!r})"
@@ -169,10 +174,10 @@ class GraRePickEnv(gym.Env):
             "valid": spaces.MultiBinary(n),
         })
         self.action_space = spaces.Box(-1.0, 1.0, (n,), np.float32)
-        self.loop = None
-        self.obs_internal = None
+        self.loop: PickLoop | None = None
+        self.obs_internal: Observation | None = None
         self._scene_cache: dict = {}
-        self._stale = "step() called before reset()"  # why step() cannot run now; None when it can
+        self._stale: str | None = "step() called before reset()"  # why step() cannot run now; None when it can
 
     # --- gym API ----------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -307,6 +312,7 @@ class GraRePickEnv(gym.Env):
 
     def _obs(self) -> dict:
         o = self.obs_internal
+        assert o is not None  # called after reset() or step() observed
         c = self.candidates
         n, k = self.n, len(c)
         out = {
@@ -331,6 +337,7 @@ class GraRePickEnv(gym.Env):
 
     def _info(self, rec) -> dict:
         loop = self.loop
+        assert loop is not None  # called after reset() or step(), which need the loop
         info = {
             "scene": {"suite": self.suite.name, "index": loop.scene.recipe.index, "seed": loop.scene.recipe.seed,
                       "difficulty": loop.scene.recipe.difficulty, "objects": list(loop.scene.recipe.object_ids)},
