@@ -106,7 +106,8 @@ def cmd_bench(args) -> int:
                       seed=args.seed, episodes_per_scene=args.episodes_per_scene,
                       scenes=_int_list(args.scenes, "--scenes") if args.scenes is not None else (),
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
-                      detector_kwargs=parse_detector_kwargs(args.detector_kwargs), checkpoint=args.checkpoint, lam=args.lam, masks=args.masks, rerun=args.rerun,
+                      detector_kwargs=parse_detector_kwargs(args.detector_kwargs), checkpoint=args.checkpoint,
+                      lam=args.lam, masks=args.masks, rerun=args.rerun,
                       max_cycles=args.max_cycles, protocol=args.protocol,
                       **({"robot": args.robot} if args.robot else {}))
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
@@ -312,8 +313,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_masks(b)
     b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget (default 300)")
     add_detector_kwargs(b)
-    b.add_argument("--max-cycles", type=int, default=MAX_CYCLES, help=f"cycles per episode (default {MAX_CYCLES}, the paper's "
-                   "stopping rule; fewer only for quick checks)")
+    b.add_argument("--max-cycles", type=int, default=MAX_CYCLES,
+                   help=f"cycles per episode (default {MAX_CYCLES}, the paper's stopping rule; fewer only for "
+                   "quick checks)")
     b.add_argument("--no-noise", action="store_true", help="exact depth (no D435 noise model)")
     b.add_argument("--rerun", action="store_true", help="write one Rerun .rrd per episode under the run dir")
     b.add_argument("--repair", action="store_true", help="only check and repair the run directory --out: keep "

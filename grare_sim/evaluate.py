@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 
@@ -85,15 +86,15 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
     variants = N.perturbations(N.NOISE_VARIANTS if noise_variants is None else noise_variants, seed)
     src = FrameSource(suite, seed, detector, label_modes=("graspnet", "pad"))
     slots = sorted(frame_slots(src.suite.num_scenes, frames))
-    prec = {o: [] for o in orders}
-    frame_ap = {o: [] for o in orders}
-    prec_pad = {o: [] for o in orders}
-    ap_variants = {o: [] for o in orders}  # per frame: the AP under each perturbation
-    frame_ap_pad = {o: [] for o in orders}
+    prec: dict[str, list] = {o: [] for o in orders}
+    frame_ap: dict[str, list] = {o: [] for o in orders}
+    prec_pad: dict[str, list] = {o: [] for o in orders}
+    ap_variants: dict[str, list] = {o: [] for o in orders}  # per frame: the AP under each perturbation
+    frame_ap_pad: dict[str, list] = {o: [] for o in orders}
     t_label_pad = []
-    ranked_success = {o: [] for o in orders}
-    order_time = {o: [] for o in orders}
-    segment_time = {o: [] for o in orders}
+    ranked_success: dict[str, list] = {o: [] for o in orders}
+    order_time: dict[str, list] = {o: [] for o in orders}
+    segment_time: dict[str, list] = {o: [] for o in orders}
     n_cands, t_label, t_detect = [], [], []
     for index, view in tqdm(slots, desc=f"eval {suite}", disable=not progress, unit="frame"):
         lf = src.get(index, view)
@@ -101,7 +102,9 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
         t_label.append(lf.timings["label"])
         t_label_pad.append(lf.timings["label_pad"])
         t_detect.append(lf.timings["detect"])
-        chosen = lf.label_modes[labels]
+        modes = lf.label_modes
+        assert modes is not None  # FrameSource.get labels every mode it was asked for
+        chosen = modes[labels]
         noisy = N.perturbed_labels(lf.candidates, src.scene, src._data, lf.frame.T_world_cam, variants) \
             if variants and len(lf.candidates) else []
         for name, policy in orders.items():
@@ -112,17 +115,17 @@ def evaluate_suite(suite: str, detector, orders: dict, frames: int, seed: int, p
             if seg is not None:
                 segment_time[name].append(float(seg))
             # graspnet labels carry the evaluator's nearest-model-point object of every grasp
-            res = M.graspnet_ap_frame(lf.candidates, s, lf.label_modes["graspnet"])
+            res = M.graspnet_ap_frame(lf.candidates, s, modes["graspnet"])
             prec[name].append(res["precision"])
             frame_ap[name].append(res["AP"])
             ap_variants[name].append([M.graspnet_ap_frame(lf.candidates, s, lab)["AP"] for lab in noisy]
                                      if noisy else [res["AP"]] * len(variants))
-            res = M.graspnet_ap_frame(lf.candidates, s, lf.label_modes["pad"], object_points=lf.object_points)
+            res = M.graspnet_ap_frame(lf.candidates, s, modes["pad"], object_points=lf.object_points)
             prec_pad[name].append(res["precision"])
             frame_ap_pad[name].append(res["AP"])
             ranked_success[name].append(M.success_in_order(chosen, s))
     src.close()
-    out = {"suite": suite, "frames": len(slots), "candidates_per_frame": float(np.mean(n_cands)),
+    out: dict[str, Any] = {"suite": suite, "frames": len(slots), "candidates_per_frame": float(np.mean(n_cands)),
            "label_seconds_per_frame": float(np.mean(t_label)),
            "label_pad_seconds_per_frame": float(np.mean(t_label_pad)),
            "detect_seconds_per_frame": float(np.mean(t_detect)),
@@ -237,7 +240,7 @@ def paired_offline(results: list, seed: int = 0) -> dict:
     return out
 
 
-def format_paired(paired: dict, where: str) -> list:
+def format_paired(paired: dict | None, where: str) -> list:
     from grare_sim.metrics.stats import format_interval
 
     if not paired or not paired.get("units"):

@@ -154,6 +154,11 @@ def block() -> str:
         parts += group_section(names, command) + [""]
     for name, command in figures.EVAL:
         parts += [f"### `{command}`", ""] + figures.eval_table(name, command) + [""]
+    for names, command in figures.PAIRED:
+        parts += [f"### Paired-state: results/bench/{names[0]}", ""] + figures.paired_table(names, command) + [""]
+    for name, command in figures.VALIDITY:
+        parts += [f"### The two protocols on the same scenes: results/validity/{name}", ""] \
+            + figures.validity_table(name, command) + [""]
     return "\n".join([BEGIN, ""] + parts + [END])
 
 

@@ -4,7 +4,8 @@
     python scripts/readme_figures.py --check  # exit 1 when README.md's block differs from the results
 
 Inputs: ``results/bench/<name>/`` (a bench run directory's config.json, episodes.jsonl and
-attempts.jsonl, as ``grare-sim bench`` wrote them) and ``results/eval/<name>.json`` (``grare-sim eval
+attempts.jsonl, as ``grare-sim bench`` wrote them, under either protocol), ``results/validity/<name>/``
+(``benchmarks/paired_validity.py``'s two run directories) and ``results/eval/<name>.json`` (``grare-sim eval
 --json``). Each table names the command that made its results and the lock they were made under.
 """
 
@@ -26,6 +27,11 @@ BENCH = [
 ]
 #: (results/eval name, command) of the offline tables (none stored yet in this environment).
 EVAL: list = []
+#: (results/bench names, command) of the paired-state verdicts (seed picked once, before the run).
+PAIRED = [(["paper10-ps-s811"], "grare-sim bench --protocol paired-state --orders detector,grare,oracle --seed 811")]
+#: (results/validity name, command) of the two protocols on the same scenes (seed picked once, before the run).
+VALIDITY = [("sim100-s812", "python benchmarks/paired_validity.py --suite sim100 --seed 812 "
+                            "--out results/validity/sim100-s812")]
 
 
 def _runs(names):
@@ -78,6 +84,50 @@ def bench_table(names, command) -> list[str]:
     return lines
 
 
+def paired_table(names, command) -> list[str]:
+    """A paired-state run: each order's decisions from the shared states, and its difference to the detector's."""
+    from grare_sim.bench.report import summarize_run
+
+    runs = _runs(names)
+    if len(runs) != len(names):
+        return [f"(results/bench/{names[0]} missing: run `{command}` and store the run directory)"]
+    r = runs[0]
+    s = summarize_run(r.config, r.episodes, errors=r.errors)
+    orders, base = list(r.config["orders"]), r.config["orders"][0]
+    c = s["cost"]
+    lines = [f"`{command}` ({r.config['suite']}, seed {r.config['seed']}, {s['units']} scene-episodes, {s['errors']} "
+             f"errored; {c['observations']} observations, {c['decisions']} decisions, {c['executions']} executions; "
+             f"lock {_lock_of([r.config])}). Every order decides from the same saved state each cycle:", "",
+             f"| order | success % of its decisions | {'difference to ' + base + ', pts [95 %]'} "
+             f"| same grasp as {base} |", "|---|---|---|---|"]
+    for name in orders:
+        x, q = s["orders"][name], s["paired"].get(name)
+        if q is not None:
+            d = q["success"]
+            decided = "significant" if d["low"] > 0 or d["high"] < 0 else "not significant"
+        diff = "-" if q is None else f"{d['mean']:+.1f} [{d['low']:+.1f}, {d['high']:+.1f}] {decided}"
+        agree = "-" if q is None else f"{100 * q['agreement']:.0f} % ({q['agree']} / {q['either']})"
+        lines.append(f"| {name} | {x['GSR']:.1f} ({x['successes']} / {x['attempts']}) | {diff} | {agree} |")
+    f = s["followed"]
+    lines += ["", f"The followed branch (a seeded draw among the orders each cycle, a mix of their choices): GSR "
+              f"{f['GSR']:.1f} % ({f['successes']} / {f['attempts']}), MCF {f['MCF']}. CR is the episodes protocol's "
+              "figure and is not measured here."]
+    return lines
+
+
+def validity_table(name, command) -> list[str]:
+    out = RESULTS / "validity" / name
+    if not all((out / p).is_dir() for p in ("episodes", "paired-state")):
+        return [f"(results/validity/{name} missing: run `{command}`)"]
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("paired_validity", ROOT / "benchmarks" / "paired_validity.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return [f"`{command}`: both protocols on the same scenes and seed (worker wall time summed over episodes):",
+            "", "```text", *mod.table(out), "```"]
+
+
 def eval_table(name, command) -> list[str]:
     path = RESULTS / "eval" / f"{name}.json"
     if not path.is_file():
@@ -105,6 +155,10 @@ def block() -> str:
         parts += bench_table(names, command) + [""]
     for name, command in EVAL:
         parts += eval_table(name, command) + [""]
+    for names, command in PAIRED:
+        parts += paired_table(names, command) + [""]
+    for name, command in VALIDITY:
+        parts += validity_table(name, command) + [""]
     return "\n".join([BEGIN, ""] + parts + [END])
 
 

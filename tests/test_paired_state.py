@@ -177,8 +177,8 @@ def test_cluster_bootstrap_edge_cases():
         cluster_bootstrap([[1.0]], level=1.0)
 
 
-def test_protocol_option_is_checked_and_kept_out_of_an_episodes_config():
-    assert "protocol" not in BenchConfig().to_dict() and "protocol_code" not in BenchConfig().to_dict()
+def test_protocol_option_is_checked_and_named_in_the_config():
+    assert BenchConfig().to_dict()["protocol"] == "episodes" and not BenchConfig().to_dict()["protocol_code"]
     assert CFG.to_dict()["protocol"] == PAIRED
     with pytest.raises(ConfigError, match="unknown protocol 'pairs'; valid choices: episodes, paired-state"):
         replace(CFG, protocol="pairs").validate()

@@ -12,7 +12,8 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Mapping
+from typing import Any
+from collections.abc import Callable, Mapping
 
 import numpy as np
 
@@ -222,7 +223,7 @@ def convert_state_dict(source: Mapping, target: Mapping, rename: Rename | Mappin
             doubled.append(f"{key}->{name}")
             continue
         want = tuple(target[name].shape)
-        value = relayout(name, tensor, want) if relayout is not None else tensor
+        value: Any = relayout(name, tensor, want) if relayout is not None else tensor
         if tuple(value.shape) != want:
             shapes.append(f"{key} {tuple(tensor.shape)} vs {name} {want}")
             continue

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from grare_sim.geometry.pointcloud import pca_normals, ransac_plane, unit
@@ -66,7 +68,7 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
     height above the support of its highest inliers (inf without a support).
     """
     n = len(cloud)
-    out = {"up": np.array([0.0, 0.0, -1.0]), "offset": None, "object": np.ones(n, bool)}
+    out: dict[str, Any] = {"up": np.array([0.0, 0.0, -1.0]), "offset": None, "object": np.ones(n, bool)}
     # 512 hypotheses: under a full pile the floor can be a fifth of the cloud (1 % of 3-point samples)
     plane = ransac_plane(cloud, rng, 512, 0.008, normal_ok=lambda m: np.abs(m[:, 2]) > 0.5, tight=0.004)
     noise = 0.0
@@ -87,7 +89,7 @@ def split_support(cloud: np.ndarray, rng: np.random.Generator, plane_clearance: 
     up = out["up"]
     has_support = out["offset"] is not None
     obj = cloud[out["object"]]
-    obj_h = out["height"][out["object"]] if has_support else None
+    obj_h: Any = out["height"][out["object"]] if has_support else None
     for _ in range(6):
         idx = np.flatnonzero(pool)
         if len(idx) < 150:

@@ -92,7 +92,9 @@ def probe_config(detector: str, seed: int, top_k: int, per_frame: int, checkpoin
 
 def _rank_and_sample(orders: dict, lf, seed: int, index: int, view: int, top_k: int, per_frame: int):
     """Each order's top ``top_k`` of a frame, and the stratified sample of candidates to probe (row -> weight)."""
-    gn, pad = lf.label_modes["graspnet"], lf.label_modes["pad"]
+    modes = lf.label_modes
+    assert modes is not None  # FrameSource.get labels every mode it was asked for
+    gn, pad = modes["graspnet"], modes["pad"]
     cands = lf.candidates
     n = len(cands)
     orders["random"].reset([seed, index, view, 29])  # each frame its own draw, resumable
@@ -190,6 +192,7 @@ def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal
                 src = sources[suite]
                 index, view = frame_slots(src.suite.num_scenes, fi + 1)[fi]
                 lf = src.get(index, view)
+                assert lf.label_modes is not None
                 gn, pad = lf.label_modes["graspnet"], lf.label_modes["pad"]
                 cands = lf.candidates
                 n = len(cands)

@@ -50,6 +50,7 @@ import time
 from collections import defaultdict
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -267,9 +268,8 @@ def _checked_producer(detector_name: str, frames: int, workers: int, labels: str
 
     if detector_name not in available_detectors():
         raise unknown("detector", detector_name, available_detectors())
-    import functools
-
-    return functools.partial(_default_producer, labels=labels)  # picklable for spawn
+    from functools import partial
+    return partial(_default_producer, labels=labels)  # picklable for spawn
 
 
 def _run_scenes(tasks: list, workers: int, init_args: tuple, collect) -> None:
@@ -377,11 +377,11 @@ def generate_dataset(detector_name: str, suite: str, frames: int, out_dir, seed:
     run["complete"] = not failed
     run["shards"] = skipped + written
     _update_manifest(out_dir, detector_name, run, labels, masks)
-    stages = defaultdict(float)
+    stages: defaultdict[str, float] = defaultdict(float)
     for r in results:
         for k, v in r.get("timings", {}).items():
             stages[k] += v
-    summary = {"frames": len(slots), "written": written, "skipped": skipped, "failed": len(failed),
+    summary: dict[str, Any] = {"frames": len(slots), "written": written, "skipped": skipped, "failed": len(failed),
                "candidates": n_cands, "seconds": seconds,
                "seconds_per_frame": seconds / written if written else 0.0,
                "stage_seconds": dict(stages),  # summed over workers (CPU-side wall time per stage)
