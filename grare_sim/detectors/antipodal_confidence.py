@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..robots import robotiq_2f85 as G
+from ..robots.spec import GripperSpec, RobotSpec, get_gripper
 from ..types import RGBDFrame
 from .common import DEPTH_MAX
 
@@ -19,17 +19,20 @@ _WEIGHTS = {"jaws": 0.40, "occupancy": 0.15, "align": 0.10, "centred": 0.05, "de
 
 
 def occluded_fraction(frame: RGBDFrame, a: np.ndarray, y: np.ndarray, z: np.ndarray,
-                      tcp: np.ndarray, width: np.ndarray, behind: float = 0.005) -> np.ndarray:
+                      tcp: np.ndarray, width: np.ndarray, behind: float = 0.005, *,
+                      gripper: GripperSpec | RobotSpec | str | None = None) -> np.ndarray:
     """Share of sample points on the two fingers that lie in unseen space.
 
     A point is unseen when it projects outside the image or lies more than
     ``behind`` metres beyond the observed surface at its pixel: the observed
     cloud cannot rule out a collision there (the occluded side of an object).
-    Inputs are camera-frame (K, 3) axes / TCPs and (K,) widths.
+    Inputs are camera-frame (K, 3) axes / TCPs and (K,) widths; the fingers are ``gripper``'s
+    (None: the default robot's).
     """
+    g = get_gripper(gripper)
     xs = np.array([0.0, -0.015, -0.03])
-    zs = np.array([-0.8, 0.0, 0.8]) * G.FINGER_HEIGHT / 2
-    off_y = (width / 2 + G.FINGER_THICKNESS / 2)[:, None] * np.array([1.0, -1.0])[None, :]
+    zs = np.array([-0.8, 0.0, 0.8]) * g.finger_height / 2
+    off_y = (width / 2 + g.finger_thickness / 2)[:, None] * np.array([1.0, -1.0])[None, :]
     p = (tcp[:, None, None, None, :]
          + xs[None, :, None, None, None] * a[:, None, None, None, :]
          + off_y[:, None, :, None, None] * y[:, None, None, None, :]
@@ -46,7 +49,7 @@ def occluded_fraction(frame: RGBDFrame, a: np.ndarray, y: np.ndarray, z: np.ndar
 
 
 def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, normals, nb, a_f, y_f, z_f, p_seed, v,
-                     width_margin: float) -> np.ndarray:
+                     width_margin: float, gripper: GripperSpec) -> np.ndarray:
     """(h,) confidence in [0, 1] of the kept hypotheses ``hv`` (rows of the flattened (M, O) grid).
 
     Args:
@@ -57,9 +60,10 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
         normals: (N, 3) object-cloud normals; nb: (M, P) neighbour indices (N = padding).
         a_f, y_f, z_f: (M * O, 3) grasp axes; p_seed: (M, 3) seeds; v: (3,) "down".
         width_margin: free space left on each side of the enclosed points [m].
+        gripper: the hand the hypotheses are for.
     """
     H, P = X.shape[0] * X.shape[1], X.shape[2]
-    hf = G.FINGER_HEIGHT / 2
+    hf = gripper.finger_height / 2
     Xv = X.reshape(H, P)[hv]
     Yv = Y.reshape(H, P)[hv] - yc[:, None].astype(np.float32)
     Zv = Z.reshape(H, P)[hv]
@@ -87,11 +91,11 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     ext_l = np.full(nh * nz, np.inf, np.float32)
     np.maximum.at(ext_r, cell[close], Yv[close])
     np.minimum.at(ext_l, cell[close], Yv[close])
-    ext_r, ext_l = ext_r.reshape(nh, nz), ext_l.reshape(nh, nz)
-    seen = np.isfinite(ext_r)
+    ext_r2, ext_l2 = ext_r.reshape(nh, nz), ext_l.reshape(nh, nz)
+    seen = np.isfinite(ext_r2)
     n_seen = seen.sum(1)
-    drift_r = np.where(seen, ext_r, -np.inf).max(1) - np.where(seen, ext_r, np.inf).min(1)
-    drift_l = np.where(seen, ext_l, -np.inf).max(1) - np.where(seen, ext_l, np.inf).min(1)
+    drift_r = np.where(seen, ext_r2, -np.inf).max(1) - np.where(seen, ext_r2, np.inf).min(1)
+    drift_l = np.where(seen, ext_l2, -np.inf).max(1) - np.where(seen, ext_l2, np.inf).min(1)
     slice_h = 2 * hf * np.maximum(n_seen - 1, 1) / nz
     tilt_r = np.degrees(np.arctan2(drift_r, slice_h))
     tilt_l = np.degrees(np.arctan2(drift_l, slice_h))
@@ -109,7 +113,8 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     mean_y = (Yv * close).sum(1) / np.maximum(n_close, 1)
     centred = 1.0 - np.clip(np.abs(mean_y) / np.maximum(half_in[:, 0], 1e-3), 0.0, 1.0)
     clear = 1.0 - occluded_fraction(frame, a_f[hv], y_f[hv], z_f[hv],
-                                    p_seed[mi] + (tcp[:, None] * a_f[hv] + yc[:, None] * y_f[hv]), width)
+                                    p_seed[mi] + (tcp[:, None] * a_f[hv] + yc[:, None] * y_f[hv]), width,
+                                    gripper=gripper)
     feats = {"jaws": jaws, "occupancy": np.clip(occupancy, 0, 1), "align": align, "centred": centred,
              "depth": depth / DEPTH_MAX, "clear": clear}
-    return sum(_WEIGHTS[k] * feats[k] for k in _WEIGHTS)
+    return np.asarray(sum(_WEIGHTS[k] * feats[k] for k in _WEIGHTS))

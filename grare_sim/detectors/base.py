@@ -20,12 +20,13 @@ from __future__ import annotations
 
 import importlib.metadata  # noqa: F401  (tests patch importlib.metadata.entry_points through it)
 import time
-from typing import Callable, Protocol, runtime_checkable
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from ..errors import ConfigError, DetectorError, unknown
-from ..robots.robotiq_2f85 import MAX_WIDTH
+from ..robots.spec import GripperSpec, RobotSpec, get_gripper
 from ..registry import Registry, one_line
 from ..types import GraspCandidates, RGBDFrame
 
@@ -34,10 +35,10 @@ ENTRY_POINT_GROUP = "grare_sim.detectors"
 
 #: Tolerances of :func:`validate_candidates`.
 ORTHONORMAL_TOL = 1e-4  # max |R R^T - I| entry
-WIDTH_TOL = 1e-3  # widths in (MAX_WIDTH, MAX_WIDTH + tol] are clipped, beyond rejected [m]
+WIDTH_TOL = 1e-3  # widths in (max_width, max_width + tol] are clipped, beyond rejected [m]
 MIN_WIDTH = 1e-3  # m: a narrower grasp closes on nothing (every built-in detector adds a jaw margin)
 REACH_LIMIT = 5.0  # m: a grasp point farther from the camera on any axis is outside the cell (the obs box)
-JAW_LIMIT = 0.1  # m: |height| or |depth| beyond this is no 2F-85 grasp (and overflowed the labeller)
+JAW_LIMIT = 0.1  # m: |height| or |depth| beyond this is no parallel-jaw grasp (and overflowed the labeller)
 
 
 @runtime_checkable
@@ -161,21 +162,24 @@ def _scalar(text: str):
     return text
 
 
-def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[str, int]]:
-    """Drop unusable rows; return the clean set and counts of rejected rows by reason.
+def validate_candidates(cands: GraspCandidates, *, gripper: GripperSpec | RobotSpec | str | None = None
+                        ) -> tuple[GraspCandidates, dict[str, int]]:
+    """Drop unusable rows for ``gripper`` (see :func:`grare_sim.robots.spec.get_gripper`; None: the default
+    robot's); return the clean set and counts of rejected rows by reason.
 
     Each rejected row is counted once, under the first failing check:
 
     * ``"nonfinite"``: NaN/inf in rotation, translation, width, height, depth
       or score;
     * ``"non_orthonormal"``: ``max |R R^T - I| > 1e-4`` or ``det R < 0``;
-    * ``"width_out_of_range"``: width ``< MIN_WIDTH`` (1 mm) or ``> MAX_WIDTH + 1e-3``;
+    * ``"width_out_of_range"``: width ``< MIN_WIDTH`` (1 mm) or ``> max_width + 1e-3`` (the stroke);
     * ``"geometry_out_of_range"``: a translation component beyond ``REACH_LIMIT``
       (5 m) or a height or depth beyond ``JAW_LIMIT`` (0.1 m) in magnitude.
 
-    Widths up to 1 mm beyond ``MAX_WIDTH`` are clipped, not rejected.
+    Widths up to 1 mm beyond ``max_width`` are clipped, not rejected.
     An empty set is valid. The detector order of the kept rows is preserved.
     """
+    max_width = get_gripper(gripper).max_width
     k = len(cands)
     reasons: dict[str, int] = {}
     if k == 0:
@@ -192,7 +196,7 @@ def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[s
     ok &= ortho
 
     w = np.where(finite, cands.widths, 0.0)
-    wide = ok & ((w < MIN_WIDTH) | (w > MAX_WIDTH + WIDTH_TOL))
+    wide = ok & ((w < MIN_WIDTH) | (w > max_width + WIDTH_TOL))
     ok &= ~wide
 
     far = ok & ((np.abs(cands.translations).max(axis=1) > REACH_LIMIT) | (np.abs(cands.heights) > JAW_LIMIT)
@@ -205,12 +209,17 @@ def validate_candidates(cands: GraspCandidates) -> tuple[GraspCandidates, dict[s
         if n:
             reasons[key] = n
     clean = cands.subset(ok)  # a copy, also when every row is kept
-    clean.widths = np.clip(clean.widths, 0.0, MAX_WIDTH)
+    clean.widths = np.clip(clean.widths, 0.0, max_width)
     return clean, reasons
 
 
-def detect_checked(detector: Detector, frame: RGBDFrame) -> tuple[GraspCandidates, dict[str, int], float]:
-    """Run ``detector`` on ``frame``, validate the output, time the run.
+def detect_checked(detector: Detector, frame: RGBDFrame, *, gripper: GripperSpec | RobotSpec | str | None = None
+                   ) -> tuple[GraspCandidates, dict[str, int], float]:
+    """Run ``detector`` on ``frame``, validate the output for ``gripper``, time the run.
+
+    ``gripper`` None: the detector's own ``gripper`` attribute where that is a
+    :class:`~grare_sim.robots.spec.GripperSpec` (the built-in ``antipodal`` and ``cgn``
+    detectors have one), else the default robot's.
 
     Returns:
         (clean candidates, rejected-row counts by reason (see
@@ -231,7 +240,10 @@ def detect_checked(detector: Detector, frame: RGBDFrame) -> tuple[GraspCandidate
     seconds = time.perf_counter() - t0
     if not isinstance(out, GraspCandidates):
         raise DetectorError(f"detector {name!r} returned {type(out).__name__}, expected GraspCandidates")
-    clean, reasons = validate_candidates(out)
+    own = getattr(detector, "gripper", None)
+    if gripper is None and isinstance(own, GripperSpec):
+        gripper = own
+    clean, reasons = validate_candidates(out, gripper=gripper)
     return clean, reasons, seconds
 
 
@@ -269,11 +281,11 @@ def _make_sbg(**kwargs) -> Detector:
 
 
 # the class behind each lazy factory, for the options an unknown-option error lists
-_make_antipodal.detector_class = "grare_sim.detectors.antipodal:AntipodalDetector"
-_make_cgn.detector_class = "grare_sim.detectors.cgn:CGNDetector"
-_make_gn.detector_class = "grare_sim.detectors.gn:GNDetector"
-_make_sbg.detector_class = "grare_sim.detectors.sbg:SBGDetector"
-_make_eg.detector_class = "grare_sim.detectors.eg:EGDetector"
+_make_antipodal.detector_class = "grare_sim.detectors.antipodal:AntipodalDetector"  # type: ignore[attr-defined]
+_make_cgn.detector_class = "grare_sim.detectors.cgn:CGNDetector"  # type: ignore[attr-defined]
+_make_gn.detector_class = "grare_sim.detectors.gn:GNDetector"  # type: ignore[attr-defined]
+_make_sbg.detector_class = "grare_sim.detectors.sbg:SBGDetector"  # type: ignore[attr-defined]
+_make_eg.detector_class = "grare_sim.detectors.eg:EGDetector"  # type: ignore[attr-defined]
 
 register("antipodal", _make_antipodal)
 register("cgn", _make_cgn)

@@ -11,20 +11,21 @@ Input, as its README asks: the scene cloud in a gravity-aligned world frame
 random (seeded per frame), 2048 farthest-point seeds. Output: one Panda-hand
 grasp per seed with a confidence and a width.
 
-Mapping onto the GraspNet convention on the 2F-85 (see :mod:`grare_sim.types`):
+Mapping onto the GraspNet convention on our gripper (the detector's ``gripper``, by default
+the default robot's 2F-85; see :mod:`grare_sim.types`):
 
 * Contact-GraspNet's hand frame has x = baseline (closing), z = approach,
   y = z cross x, origin at the hand base; the fingertip centre line lies at
   ``base + 0.112204 * z`` (panda_gripper_coords.yaml, "tip_flat") and the
   predicted contact at ``0.1034 * z`` (its ``gripper_depth``).
 * ours: approach = their z, closing = their x, height = their y (a proper
-  rotation: z x x = y). The 2F-85 TCP (fingertip centre) goes where the Panda
+  rotation: z x x = y). Our TCP (fingertip centre) goes where the Panda
   fingertips were, so the hand reaches exactly as deep as the network meant.
 * depth: the GraspNet depth is measured from the observed surface: the
   shallowest cloud point between the jaws along the approach, clipped to
   [0.01, 0.04] m; ``translation = TCP - depth * approach``.
-* width: predicted width + ``width_margin``, clipped to the 2F-85's 0.085 m
-  (the Panda opens 0.08 m, so this rarely clips).
+* width: predicted width + ``width_margin``, clipped to the gripper's stroke
+  (0.085 m on the 2F-85; the Panda opens 0.08 m, so this rarely clips).
 """
 
 from __future__ import annotations
@@ -33,8 +34,8 @@ import importlib.util
 
 import numpy as np
 
-from ..robots import robotiq_2f85 as G
 from ..errors import ConfigError, DetectorError
+from ..robots.spec import GripperSpec, RobotSpec, get_gripper
 from ..geometry.pointcloud import voxel_centroids, workspace_mask
 from ..types import GraspCandidates, RGBDFrame
 from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, frame_rng
@@ -64,7 +65,7 @@ def cgn_available() -> bool:
     return find("cgn_pytorch") is not None and find("yaml") is not None
 
 
-def make_cgn(**kwargs) -> "CGNDetector":
+def make_cgn(**kwargs) -> CGNDetector:
     """Registry factory: a :class:`CGNDetector`, or DetectorError naming the install command."""
     if not cgn_available():
         raise DetectorError(
@@ -122,18 +123,21 @@ def load_model(checkpoint: str | None = None, device: str = "cpu"):
 
 
 def surface_depth(cloud: np.ndarray, tree, approach: np.ndarray, closing: np.ndarray,
-                  tcp: np.ndarray, widths: np.ndarray, k: int = 256) -> np.ndarray:
+                  tcp: np.ndarray, widths: np.ndarray, k: int = 256, *,
+                  gripper: GripperSpec | RobotSpec | str | None = None) -> np.ndarray:
     """GraspNet depth of each grasp: TCP minus the shallowest point between the jaws.
 
     Points count when they lie between the jaws (|y| < width / 2, within the
-    pad height) and at most one finger length before the TCP. Where none
-    does, the nominal 0.02 m is used. Clipped to [DEPTH_MIN, DEPTH_MAX].
+    finger height) and at most one finger length before the TCP, for ``gripper``
+    (None: the default robot's). Where none does, the nominal 0.02 m is used.
+    Clipped to [DEPTH_MIN, DEPTH_MAX].
     """
+    g = get_gripper(gripper)
     n = len(tcp)
     if n == 0 or len(cloud) == 0:
         return np.full(n, 0.02)
     kk = min(k, len(cloud))
-    centre = tcp - 0.5 * G.FINGER_LENGTH * approach
+    centre = tcp - 0.5 * g.finger_length * approach
     _, nb = tree.query(centre, k=kk, distance_upper_bound=0.09)
     nb = nb.reshape(n, kk)
     pad = np.vstack([cloud, np.full((1, 3), 1e3)])
@@ -142,14 +146,14 @@ def surface_depth(cloud: np.ndarray, tree, approach: np.ndarray, closing: np.nda
     x = np.einsum("npk,nk->np", rel, approach)
     y = np.einsum("npk,nk->np", rel, closing)
     z = np.einsum("npk,nk->np", rel, height_ax)
-    between = (np.abs(y) < widths[:, None] / 2) & (np.abs(z) < G.FINGER_HEIGHT / 2) & (x <= 0) & (x >= -G.FINGER_LENGTH)
+    between = (np.abs(y) < widths[:, None] / 2) & (np.abs(z) < g.finger_height / 2) & (x <= 0) & (x >= -g.finger_length)
     top = np.where(between, x, np.inf).min(axis=1)
     depth = np.where(np.isfinite(top), -top, 0.02)
     return np.clip(depth, DEPTH_MIN, DEPTH_MAX)
 
 
 class CGNDetector:
-    """Contact-GraspNet (cgn-pytorch 0.4.3) on the observed cloud, mapped to the 2F-85.
+    """Contact-GraspNet (cgn-pytorch 0.4.3) on the observed cloud, mapped to our gripper.
 
     Args:
         seed: base seed; combined with a hash of each frame's depth bytes
@@ -160,13 +164,16 @@ class CGNDetector:
         width_margin: added to the predicted width [m].
         device: torch device for the network ("cpu").
         checkpoint: a different checkpoint file (default: the one in the wheel).
+        gripper: the gripper the grasps are for (a spec, or a registered robot's gripper by
+            name, e.g. ``"2f85"``; None: the default robot's).
     """
 
     name = "cgn"
 
     def __init__(self, seed: int = 0, max_candidates: int = 300, *, min_confidence: float = 0.0,
                  min_range: float = 0.1, max_range: float = 1.5, width_margin: float = 0.01,
-                 device: str = "cpu", checkpoint: str | None = None):
+                 device: str = "cpu", checkpoint: str | None = None,
+                 gripper: GripperSpec | RobotSpec | str | None = None):
         if not (1 <= int(max_candidates) <= NUM_SEEDS):
             raise ConfigError(f"max_candidates must be in [1, {NUM_SEEDS}], got {max_candidates!r}")
         self.seed = int(seed)
@@ -176,6 +183,7 @@ class CGNDetector:
         self.max_range = float(max_range)
         self.width_margin = float(width_margin)
         self.device = device
+        self.gripper = get_gripper(gripper)
         self.model = load_model(checkpoint, device)
 
     def __repr__(self) -> str:
@@ -233,9 +241,9 @@ class CGNDetector:
         T_c = T_cw[None] @ T_w[keep]
         closing, height_ax, approach = T_c[:, :3, 0], T_c[:, :3, 1], T_c[:, :3, 2]
         tcp = T_c[:, :3, 3] + PANDA_TIP_DEPTH * approach
-        width = np.clip(w[keep] + self.width_margin, 0.0, G.MAX_WIDTH)
+        width = np.clip(w[keep] + self.width_margin, 0.0, self.gripper.max_width)
         cloud = voxel_centroids(pts_cam, 0.004)
-        depth = surface_depth(cloud, cKDTree(cloud), approach, closing, tcp, width)
+        depth = surface_depth(cloud, cKDTree(cloud), approach, closing, tcp, width, gripper=self.gripper)
         R = np.stack([approach, closing, height_ax], axis=2)
         return GraspCandidates(
             rotations=R, translations=tcp - depth[:, None] * approach, widths=width,

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..robots import robotiq_2f85 as G
 from ..errors import DetectorError
+from ..robots.spec import GripperSpec, RobotSpec, get_gripper
 from ..grasps import grasp_nms
 from ..types import GRASPNET_COLUMNS, GraspCandidates, RGBDFrame
 from ..geometry.pointcloud import voxel_down_sample_open3d as voxel_down_sample, workspace_mask
@@ -76,13 +76,15 @@ def voxel_coords(points: np.ndarray, voxel_size: float) -> np.ndarray:
 # --------------------------------------------------------------------------
 def candidates_from_grasp_array(arr: np.ndarray, max_candidates: int = MAX_CANDIDATES_LIMIT, *, nms: bool = True,
                                 trans_thresh: float = NMS_TRANS,
-                                rot_thresh_deg: float = NMS_ROT_DEG) -> GraspCandidates:
+                                rot_thresh_deg: float = NMS_ROT_DEG,
+                                gripper: GripperSpec | RobotSpec | str | None = None) -> GraspCandidates:
     """Upstream's (K, 17) GraspGroup array -> our candidates (see the module docstring).
 
     Rows with a non-finite score are dropped first (NMS cannot order them).
     Then ``GraspGroup.nms()`` (if ``nms``), ``sort_by_score()``, the first
-    ``max_candidates``, widths clipped to ``[0, MAX_WIDTH]``. Rotation,
-    translation, height and depth are kept as they are; object ids too.
+    ``max_candidates``, widths clipped to ``[0, max_width]`` of ``gripper`` (None:
+    the default robot's). Rotation, translation, height and depth are kept as
+    they are; object ids too.
     """
     arr = np.asarray(arr, dtype=np.float64)
     if arr.ndim != 2 or arr.shape[1] != GRASPNET_COLUMNS:
@@ -97,7 +99,7 @@ def candidates_from_grasp_array(arr: np.ndarray, max_candidates: int = MAX_CANDI
         order = np.argsort(-cands.scores, kind="stable")
     order = order[: int(max_candidates)]
     out = cands.subset(order)
-    out.widths = np.clip(out.widths, 0.0, G.MAX_WIDTH)
+    out.widths = np.clip(out.widths, 0.0, get_gripper(gripper).max_width)
     out.detector_rank = np.arange(len(out), dtype=np.int64)
     return out
 

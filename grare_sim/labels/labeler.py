@@ -1,27 +1,29 @@
 """Analytic ground-truth labels (collision, empty, force-closure mu, object).
 
 The check follows the official GraspNet evaluator (see
-``shared/reference/graspnet_eval_protocol.md``) with the Robotiq 2F-85's real
-dimensions from :mod:`grare_sim.robots.robotiq_2f85`, and with these deliberate changes:
+``shared/reference/graspnet_eval_protocol.md``) with the real dimensions of the
+gripper it is given (a :class:`~grare_sim.robots.spec.GripperSpec`; by default the
+default robot's Robotiq 2F-85, :mod:`grare_sim.robots.robotiq_2f85`), and with these
+deliberate changes (the names are the gripper's fields):
 
-* Geometry is the 2F-85's: fingers are boxes from the TCP (``t + depth * x``)
-  back ``FINGER_LENGTH`` along -x at ``|y|`` in (w/2, w/2 + FINGER_THICKNESS),
-  ``|z| < FINGER_HEIGHT / 2``; the palm is a box behind them. The candidate's
-  ``heights`` column is ignored (the evaluator also ignores it). Widths are
-  clipped to [0, MAX_WIDTH] (85 mm, the 2F-85 stroke; the evaluator uses 0.1).
+* Geometry is the gripper's (:mod:`grare_sim.robots.gripper_boxes`): fingers are boxes
+  from the TCP (``t + depth * x``) back ``finger_length`` along -x at ``|y|`` in
+  (w/2, w/2 + finger_thickness), ``|z| < finger_height / 2``; the palm is a box behind
+  them. The candidate's ``heights`` column is ignored (the evaluator also ignores it).
+  Widths are clipped to [0, max_width] (the stroke: 85 mm on the 2F-85; the evaluator uses 0.1).
 * Collision also covers the approach as the executor runs it
   (:func:`grare_sim.loop.grasp_and_lift`): the jaws are pre-shaped to
-  ``w' = min(MAX_WIDTH, w + PRESHAPE_MARGIN)`` and the palm box is swept back
-  ``PREGRASP_OFFSET`` along -x (the straight pre-grasp -> grasp motion). The
-  pre-shaped fingers at ``|y|`` in (w'/2, w'/2 + FINGER_THICKNESS) are
+  ``w' = min(max_width, w + preshape_margin)`` and the palm box is swept back
+  ``pregrasp_offset`` along -x (the straight pre-grasp -> grasp motion). The
+  pre-shaped fingers at ``|y|`` in (w'/2, w'/2 + finger_thickness) are
   collision boxes beside the closing fingers at w; their sweep lies behind
   the palm face, inside the swept palm box, which is widened to
-  ``w'/2 + FINGER_THICKNESS`` when that exceeds ``PALM_HALF_Y``.
+  ``w'/2 + finger_thickness`` when that exceeds ``palm_half_y``.
 * The approach is guarded: it halts where the gripper first presses on the
   cell (fingertips on the floor) and closes there if that is within
-  ``GUARD_SLACK`` of the grasp pose. So a grasp whose gripper overlaps a
+  ``guard_slack`` of the grasp pose. So a grasp whose gripper overlaps a
   static box is moved back along -x by the smallest shift that clears it
-  (bisection, ``GUARD_TOL``); up to ``GUARD_SLACK`` it is labelled at that
+  (bisection, ``GUARD_TOL``); up to ``guard_slack`` it is labelled at that
   halted pose (sweep shortened by the shift), beyond it is a collision.
 * A cell box between the pre-shaped pads (a finger beyond a bin wall, the
   object inside it) is a collision: no finger touches the wall on the way
@@ -30,7 +32,7 @@ dimensions from :mod:`grare_sim.robots.robotiq_2f85`, and with these deliberate 
   (plus its vertices); static cell boxes (table, bin) are tested analytically
   (separating-axis test), not as point slabs.
 * Empty / contacts use the pad region between the jaws: x in
-  (depth - PAD_LENGTH, depth), ``|z| < PAD_HEIGHT / 2``, ``|y| <= w/2``.
+  (depth - pad_length, depth), ``|z| < pad_height / 2``, ``|y| <= w/2``.
   ``EMPTY_MIN_POINTS`` is the evaluator's 10 points at 8 mm voxels rescaled
   to the same surface area at our sampling density.
 * Contacts: each flat jaw closes along y and stops at the object's outermost
@@ -49,8 +51,8 @@ dimensions from :mod:`grare_sim.robots.robotiq_2f85`, and with these deliberate 
 * ``object_id`` is the object with the most samples between the pads; force
   closure is judged on the jaws' first contacts, whichever object they hit.
 
-The surface samples are in :mod:`grare_sim.labels.surface`, the gripper boxes
-and the cell tests in :mod:`grare_sim.labels.pad_geometry`, the contact test in
+The surface samples are in :mod:`grare_sim.labels.surface`, the gripper boxes in
+:mod:`grare_sim.robots.gripper_boxes`, the cell tests in :mod:`grare_sim.labels.pad_geometry`, the contact test in
 :mod:`grare_sim.labels.pad_contacts`; this module runs the point tests and labels.
 """
 
@@ -60,20 +62,16 @@ import math
 
 import numpy as np
 
-from grare_sim.robots import robotiq_2f85 as g
-from grare_sim.loop.execution import GUARD_SLACK
-from grare_sim.errors import ConfigError, unknown
+from grare_sim.errors import ConfigError
 from grare_sim.labels.pad_contacts import _contacts_mu
-from grare_sim.labels.pad_geometry import (COLLISION_TOL, _gripper_boxes, _guard_shift, _static_collision,
-                                           preshape_width)
+from grare_sim.labels.pad_geometry import COLLISION_TOL, _guard_shift, _static_collision
+from grare_sim.robots.gripper_boxes import fingers_box, gripper_boxes, jaws_box, pad_region
+from grare_sim.robots.spec import GripperSpec, RobotSpec, get_gripper
 from grare_sim.labels.surface import SAMPLE_SPACING, _ScenePoints
 from grare_sim.types import GraspCandidates, GraspLabels, SceneGeometry
 
 #: Evaluator: fewer than 10 points of an 8 mm voxel grid = empty; same area here.
 EMPTY_MIN_POINTS = int(math.ceil(10 * (0.008 / SAMPLE_SPACING) ** 2))
-
-_GRIPPERS = ("2f85",)
-
 
 # --------------------------------------------------------------------------
 # Point tests
@@ -121,21 +119,17 @@ def _palm_collision(sp: _ScenePoints, rot_w, t_w, palm, skip) -> np.ndarray:
     return hit_k
 
 
-def _jaws_enclose_cell(rot_w, t_w, widths, depths, static_boxes) -> np.ndarray:
+def _jaws_enclose_cell(gripper: GripperSpec, rot_w, t_w, widths, depths, static_boxes) -> np.ndarray:
     """(K,) bool: a cell box (a bin wall, its rim) lies between the pre-shaped pads.
 
     The guarded approach does not halt on it (no finger touches it on the way) and the pads then
     close on the wall, whatever object lies beyond it. Checked at the pose where the gripper
     closes, not in the guard: backing off does not take the wall out of the jaws.
     """
-    k = len(t_w)
-    open_w = preshape_width(widths)
-    c = np.stack([depths - g.FINGER_LENGTH / 2, np.zeros(k), np.zeros(k)], axis=1)
-    h = np.stack([np.full(k, g.FINGER_LENGTH / 2), open_w / 2, np.full(k, g.FINGER_HEIGHT / 2)], axis=1)
-    return _static_collision(rot_w, t_w, {"jaws": (c, h)}, static_boxes)
+    return _static_collision(rot_w, t_w, {"jaws": jaws_box(gripper, widths, depths)}, static_boxes)
 
 
-def _closing_region(sp: _ScenePoints, rot_w, t_w, widths, depths, boxes):
+def _closing_region(gripper: GripperSpec, sp: _ScenePoints, rot_w, t_w, widths, depths, boxes):
     """Finger collisions, samples between the pads, and the contact mu.
 
     Returns:
@@ -147,15 +141,7 @@ def _closing_region(sp: _ScenePoints, rot_w, t_w, widths, depths, boxes):
     counts = np.zeros((k, max(n_obj, 1)), dtype=np.int64)
     mu = np.full(k, np.inf)
     # One box enclosing both fingers and the closing region.
-    near_c = np.stack([depths - g.FINGER_LENGTH / 2, np.zeros(k), np.zeros(k)], axis=1)
-    near_h = np.stack(
-        [
-            np.full(k, g.FINGER_LENGTH / 2),
-            preshape_width(widths) / 2 + g.FINGER_THICKNESS,
-            np.full(k, max(g.FINGER_HEIGHT, g.PAD_HEIGHT) / 2),
-        ],
-        axis=1,
-    )
+    near_c, near_h = fingers_box(gripper, widths, depths)
     cand, chunk = sp.pairs_near_boxes(t_w + (rot_w @ near_c[:, :, None])[..., 0], rot_w, near_h)
     if len(cand) == 0:
         return finger_hit, counts, mu
@@ -166,7 +152,7 @@ def _closing_region(sp: _ScenePoints, rot_w, t_w, widths, depths, boxes):
         finger_hit[cand[hit]] = True
     x, y, z = q[..., 0], q[..., 1], q[..., 2]
     dep, wh = depths[cand, None], widths[cand, None] / 2
-    foot = (x > dep - g.PAD_LENGTH) & (x < dep) & (np.abs(z) < g.PAD_HEIGHT / 2)
+    foot = pad_region(gripper, x, z, dep)
     # Contact candidates may touch the open jaw faces (within tol); inner ones lie between them.
     pi, gi = np.nonzero(foot & (np.abs(y) <= wh + tol))
     ct, qt = cand[pi], q[pi, gi]
@@ -188,9 +174,9 @@ def label_grasps(
     T_world_cam: np.ndarray,
     scene: SceneGeometry,
     *,
-    gripper: str = "2f85",
+    gripper: GripperSpec | RobotSpec | str | None = None,
     spacing: float = SAMPLE_SPACING,
-    floor_slack: float = GUARD_SLACK,
+    floor_slack: float | None = None,
 ) -> GraspLabels:
     """Analytic ground truth of every candidate against the exact scene.
 
@@ -198,12 +184,13 @@ def label_grasps(
         cands: K candidates in the camera frame.
         T_world_cam: (4, 4) camera pose in the world.
         scene: object meshes and static cell boxes, world frame.
-        gripper: gripper model; only ``"2f85"``.
+        gripper: the gripper (a spec, a robot's, or the name of a registered robot's
+            gripper, e.g. ``"2f85"``); None: the default robot's.
         spacing: surface sample spacing [m]. ``EMPTY_MIN_POINTS`` assumes the
             default; other spacings rescale it to the same surface area.
         floor_slack: how far short of the grasp pose a guarded approach that
-            halts on the cell still closes [m] (the executor's GUARD_SLACK;
-            0 makes any overlap with the cell a collision).
+            halts on the cell still closes [m] (None: the gripper's ``guard_slack``,
+            which the executor uses; 0 makes any overlap with the cell a collision).
 
     Returns:
         GraspLabels with (K,) ``mu`` (smallest of MU_LEVELS in force closure,
@@ -211,28 +198,27 @@ def label_grasps(
         ``object_id`` (object with the most samples between the pads, -1 when
         empty).
     """
-    if gripper not in _GRIPPERS:
-        raise unknown("gripper", gripper, _GRIPPERS)
+    g = get_gripper(gripper)
     k = len(cands)
     if k == 0:
         z = np.zeros(0)
         return GraspLabels(z, z.astype(bool), z.astype(bool), z.astype(np.int64))
     rot_w, t_w = _to_world(cands, T_world_cam)
-    widths = np.clip(cands.widths, 0.0, g.MAX_WIDTH)
+    widths = np.clip(cands.widths, 0.0, g.max_width)
     depths = cands.depths
     # the guarded approach halts on the cell: label each grasp where it would close
-    shift = _guard_shift(rot_w, t_w, widths, depths, scene.boxes, floor_slack)
+    shift = _guard_shift(g, rot_w, t_w, widths, depths, scene.boxes, floor_slack)
     collision = ~np.isfinite(shift)
     shift[collision] = 0.0
     t_w = t_w - shift[:, None] * rot_w[:, :, 0]
-    boxes = _gripper_boxes(widths, depths, g.PREGRASP_OFFSET - shift)
+    boxes = gripper_boxes(g, widths, depths, g.pregrasp_offset - shift)
     sp = _ScenePoints(scene, spacing)
 
     collision |= _palm_collision(sp, rot_w, t_w, boxes["palm"], skip=collision)
     collision |= _palm_collision(sp, rot_w, t_w, boxes["camera"], skip=collision)
-    finger_hit, counts, mu = _closing_region(sp, rot_w, t_w, widths, depths, boxes)
+    finger_hit, counts, mu = _closing_region(g, sp, rot_w, t_w, widths, depths, boxes)
     collision |= finger_hit
-    collision |= _jaws_enclose_cell(rot_w, t_w, widths, depths, scene.boxes)
+    collision |= _jaws_enclose_cell(g, rot_w, t_w, widths, depths, scene.boxes)
 
     empty = counts.sum(axis=1) < EMPTY_MIN_POINTS * (SAMPLE_SPACING / spacing) ** 2
     object_id = np.full(k, -1, dtype=np.int64)

@@ -1,11 +1,12 @@
-"""The 2F-85's collision boxes in the grasp frame and their tests against the static cell (``pad`` labels)."""
+"""The gripper's collision boxes against the static cell (``pad`` labels): the guarded approach's halt and
+the separating-axis test. The boxes themselves are :mod:`grare_sim.robots.gripper_boxes`'s."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from grare_sim.robots import robotiq_2f85 as g
-from grare_sim.loop.execution import GUARD_SLACK, PRESHAPE_MARGIN
+from grare_sim.robots.gripper_boxes import gripper_boxes
+from grare_sim.robots.spec import GripperSpec
 
 #: Penetration below which a point or box touching the gripper is not a collision [m].
 COLLISION_TOL = 0.001
@@ -13,70 +14,22 @@ COLLISION_TOL = 0.001
 GUARD_TOL = 1.0e-4
 
 
-def preshape_width(widths) -> np.ndarray:
-    """(K,) jaw opening during the approach: the candidate's width plus PRESHAPE_MARGIN, at most the stroke."""
-    return np.minimum(g.MAX_WIDTH, np.asarray(widths, dtype=np.float64) + PRESHAPE_MARGIN)
-
-
-def _gripper_boxes(widths, depths, sweep=None):
-    """Collision boxes of the 2F-85 in the grasp frame.
-
-    Args:
-        widths, depths: (K,) closing width and depth [m].
-        sweep: (K,) approach length the palm and camera are swept back over
-            [m]; PREGRASP_OFFSET when None (a halted approach is shorter).
-
-    Returns:
-        dict name -> (centre (K, 3), half extents (K, 3)) [m] for
-        ``finger_pos`` (+y), ``finger_neg`` (-y) at the closing width,
-        ``preshape_pos`` / ``preshape_neg`` at the pre-shaped opening of the
-        approach, ``palm`` (palm swept back over the approach) and ``camera``
-        (the D435 housing, swept too).
-    """
-    k = len(widths)
-    sweep = np.full(k, g.PREGRASP_OFFSET) if sweep is None else np.asarray(sweep, dtype=np.float64)
-    open_w = preshape_width(widths)
-    fx = depths - g.FINGER_LENGTH / 2
-    f_half = np.tile([g.FINGER_LENGTH / 2, g.FINGER_THICKNESS / 2, g.FINGER_HEIGHT / 2], (k, 1))
-    palm_len = g.PALM_LENGTH + sweep
-    palm_half = np.stack(
-        [
-            palm_len / 2,
-            np.maximum(g.PALM_HALF_Y, open_w / 2 + g.FINGER_THICKNESS),
-            np.full(k, g.PALM_HALF_Z),
-        ],
-        axis=1,
-    )
-    palm_c = np.stack([depths - g.FINGER_LENGTH - palm_len / 2, np.zeros(k), np.zeros(k)], axis=1)
-    zero = np.zeros(k)
-    # the wrist camera's housing, swept back over the approach like the palm
-    cam_half = np.stack([g.CAMERA_HALF[0] + sweep / 2, np.full(k, g.CAMERA_HALF[1]), np.full(k, g.CAMERA_HALF[2])],
-                        axis=1)
-    cam_c = np.stack([depths - g.CAMERA_BACK - sweep / 2, zero, np.full(k, -g.CAMERA_SIDE)], axis=1)
-    out = {}
-    for name, w in (("finger", widths), ("preshape", open_w)):
-        fy = w / 2 + g.FINGER_THICKNESS / 2
-        out[f"{name}_pos"] = (np.stack([fx, fy, zero], axis=1), f_half)
-        out[f"{name}_neg"] = (np.stack([fx, -fy, zero], axis=1), f_half)
-    out["palm"] = (palm_c, palm_half)
-    out["camera"] = (cam_c, cam_half)
-    return out
-
-
-def _guard_shift(rot_w, t_w, widths, depths, static_boxes, slack: float = GUARD_SLACK) -> np.ndarray:
+def _guard_shift(gripper: GripperSpec, rot_w, t_w, widths, depths, static_boxes,
+                 slack: float | None = None) -> np.ndarray:
     """(K,) how far back along -x a guarded approach halts on the static cell [m].
 
     0 where the gripper clears the cell at the grasp pose; the smallest shift
     (to within GUARD_TOL, rounded up) that clears it where that is at most
-    ``slack``; inf where even ``slack`` does not (a collision). The swept
-    palm and camera keep their back end (the pre-grasp pose): their sweep
-    shortens by the shift.
+    ``slack`` (the gripper's ``guard_slack`` when None); inf where even ``slack``
+    does not (a collision). The swept palm and camera keep their back end (the
+    pre-grasp pose): their sweep shortens by the shift.
     """
+    slack = gripper.guard_slack if slack is None else slack
     k = len(t_w)
     shift = np.zeros(k)
 
     def hits(idx, s):
-        boxes = _gripper_boxes(widths[idx], depths[idx], g.PREGRASP_OFFSET - s)
+        boxes = gripper_boxes(gripper, widths[idx], depths[idx], gripper.pregrasp_offset - s)
         return _static_collision(rot_w[idx], t_w[idx] - s[:, None] * rot_w[idx, :, 0], boxes, static_boxes)
 
     idx = np.flatnonzero(hits(np.arange(k), np.zeros(k)))

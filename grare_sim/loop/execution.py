@@ -11,10 +11,8 @@ import numpy as np
 
 APPROACH_FORCE_LIMIT = 20.0  # N against the cell during the approach counts as a collision
 GUARD_FORCE = 5.0  # N against the cell halts the straight approach (a guarded move)
-GUARD_SLACK = 0.015  # m: halted this close to the grasp pose, the gripper closes there
-PRESHAPE_MARGIN = 0.01  # m of jaw opening beyond the candidate's width during the approach
 # The transfer with the held object and the way back use RRTConnect: its first solution, then
-# shortcutting (issue #14); the paper's RRT* stays for the grasp motion. A failed transfer falls
+# shortcutting; the paper's RRT* stays for the grasp motion. A failed transfer falls
 # back to a straight joint move.
 TRANSFER_PLANNER = "rrtconnect"
 TRANSFER_SEEDS = (0, 1)
@@ -66,14 +64,14 @@ def grasp_and_lift(ex, hand: Hand, geom_to_object: dict, line, lift, width: floa
 
     Nothing is undone on failure: the caller retreats or goes home.
     """
-    ex.open_gripper(min(hand.spec.gripper.max_width, width + PRESHAPE_MARGIN))
+    ex.open_gripper(min(hand.spec.gripper.max_width, width + hand.spec.gripper.preshape_margin))
     if path is not None:
         ex.move_path(path[1:])
     # a guarded approach: it halts where the robot first presses on the cell (fingertips on the
     # floor); close enough to the grasp pose it closes there, otherwise the approach collided
     res = ex.move_polyline(line, stop_force=GUARD_FORCE)
     short = float(np.linalg.norm(ex.data.site_xpos[hand.tcp_site] - tcp)) if res.stopped else 0.0
-    if short > GUARD_SLACK or (not res.stopped and res.watched_force > APPROACH_FORCE_LIMIT):
+    if short > hand.spec.gripper.guard_slack or (not res.stopped and res.watched_force > APPROACH_FORCE_LIMIT):
         return GraspResult("collision_approach", short=short)
     gap = ex.close_gripper()
     obj = hand.held_object(ex.data, geom_to_object)

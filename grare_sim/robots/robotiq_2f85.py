@@ -1,9 +1,13 @@
-"""Robotiq 2F-85 dimensions shared by the MJCF model, the labeler, the planner and the robot spec.
+"""Robotiq 2F-85 dimensions: the values the MJCF model mirrors and :data:`GRIPPER` carries.
 
 All lengths in metres, in the grasp frame of :mod:`grare_sim.types`
 (x = approach, y = closing, z = height), measured from the TCP, which is the
-centre of the fingertip ends (the grasp frame's ``t + depth * x``).
+centre of the fingertip ends (the grasp frame's ``t + depth * x``). The labels,
+detectors, cloud filter and viewer read them from a :class:`~grare_sim.robots.spec.GripperSpec`
+(the default robot's is :data:`GRIPPER`), never from here.
 """
+
+from grare_sim.robots.spec import GripperSpec
 
 # Robotiq 2F-85 datasheet: stroke 85 mm, grip force 20-235 N, closing speed
 # 20-150 mm/s, mass 0.925 kg.
@@ -39,3 +43,18 @@ CAMERA_HALF = (0.0135, 0.046, 0.0135)  # along x, y, z
 PREGRASP_OFFSET = 0.10
 # Jaws closer than this after closing hold nothing [m].
 EMPTY_GAP = 0.002
+# The executor's margins, which the labels assume too (ours): jaw opening beyond the candidate's width
+# during the approach, and how far short of the grasp pose a guarded approach may halt and still close.
+PRESHAPE_MARGIN = 0.01
+GUARD_SLACK = 0.015
+
+#: The 2F-85 as a gripper spec (the default robot's gripper).
+GRIPPER = GripperSpec(
+    name="2f85", max_width=MAX_WIDTH,
+    finger_length=FINGER_LENGTH, finger_thickness=FINGER_THICKNESS, finger_height=FINGER_HEIGHT,
+    pad_length=PAD_LENGTH, pad_height=PAD_HEIGHT, pad_thickness=PAD_THICKNESS,
+    palm_length=PALM_LENGTH, palm_half_y=PALM_HALF_Y, palm_half_z=PALM_HALF_Z,
+    camera_back=CAMERA_BACK, camera_side=CAMERA_SIDE, camera_half=CAMERA_HALF,
+    pregrasp_offset=PREGRASP_OFFSET, flange_to_tcp=FLANGE_TO_TCP, empty_gap=EMPTY_GAP,
+    preshape_margin=PRESHAPE_MARGIN, guard_slack=GUARD_SLACK, grip_force=GRIP_FORCE,
+)

@@ -8,7 +8,8 @@ and geoms of the compiled cell (:func:`grare_sim.sim.cell.cell_geometry`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -17,13 +18,56 @@ import numpy as np
 @dataclass(frozen=True, kw_only=True)
 class GripperSpec:
     """A parallel-jaw gripper's geometry [m], in the grasp frame of :mod:`grare_sim.types`
-    (x = approach, y = closing, z = height), measured from the TCP (the fingertip ends' centre)."""
+    (x = approach, y = closing, z = height), measured from the TCP (the fingertip ends' centre).
 
-    max_width: float  # stroke
+    The fingers, pads, palm and camera housing are boxes; :mod:`grare_sim.robots.gripper_boxes`
+    places them for given widths and depths (the labels, the detectors, the cloud filter and the
+    viewer read the gripper from there or from these fields, never from a module of constants).
+    """
+
+    name: str  # what ``label_grasps(gripper=...)`` and a detector's ``gripper`` option call it
+    max_width: float  # stroke: the widest jaw opening
+    # each finger: a box from the TCP back finger_length along -x, finger_thickness beyond the jaw
+    # opening along y (pad included), finger_height along z
+    finger_length: float
+    finger_thickness: float
+    finger_height: float
+    # the pads: the fingertips' contact faces, ending at the TCP (the closing region)
+    pad_length: float
+    pad_height: float
+    pad_thickness: float  # along y, behind the contact face (within finger_thickness)
+    # the palm: a box behind the fingers, palm_length along -x from the palm face
+    palm_length: float
+    palm_half_y: float
+    palm_half_z: float
+    # the wrist camera's housing: a box centred camera_back behind the TCP along -x and camera_side
+    # along -z (the camera side), half extents camera_half along x, y, z
+    camera_back: float
+    camera_side: float
+    camera_half: tuple[float, float, float]
     pregrasp_offset: float  # stand-off along -approach before the straight approach
     flange_to_tcp: float
     empty_gap: float  # jaws closer than this hold nothing
+    preshape_margin: float  # jaw opening beyond the candidate's width during the approach
+    guard_slack: float  # a guarded approach halted this close to the grasp pose closes there
     grip_force: float = float("nan")  # N
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "camera_half", tuple(self.camera_half))  # a list would make the spec unhashable
+        skip = ("name", "camera_half", "grip_force")
+        values = [(f.name, getattr(self, f.name)) for f in fields(self) if f.name not in skip]
+        values += [(f"camera_half[{i}]", h) for i, h in enumerate(self.camera_half)]
+        bad = [k for k, v in values if isinstance(v, bool) or not isinstance(v, (int, float))
+               or not math.isfinite(v) or v < 0]
+        why = f"{', '.join(bad)} must be finite and >= 0" if bad else None
+        if why is None and (len(self.camera_half) != 3 or self.max_width <= 0):
+            why = "it needs max_width > 0 and three camera_half extents"
+        if why is None and self.pad_length > self.finger_length:
+            why = "its pads (pad_length) are longer than its fingers (finger_length)"
+        if why is not None:
+            from grare_sim.errors import ConfigError
+
+            raise ConfigError(f"gripper {self.name!r}: {why}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -160,3 +204,20 @@ def get_robot(name: str | RobotSpec | None = None) -> RobotSpec:
 
         raise unknown("robot", name, tuple(_ROBOTS))
     return _ROBOTS[name]
+
+
+def get_gripper(gripper: GripperSpec | RobotSpec | str | None = None) -> GripperSpec:
+    """A gripper spec: ``gripper`` itself, a robot's gripper, the gripper of that name on a registered
+    robot, or (None) the default robot's gripper."""
+    if isinstance(gripper, GripperSpec):
+        return gripper
+    if gripper is None or isinstance(gripper, RobotSpec):
+        return get_robot(gripper).gripper
+    found = {repr(r.gripper): r.gripper for r in _ROBOTS.values() if r.gripper.name == gripper}  # nan != nan
+    if len(found) != 1:
+        from grare_sim.errors import ConfigError, unknown
+
+        if found:
+            raise ConfigError(f"registered robots carry different grippers named {gripper!r}: pass the GripperSpec")
+        raise unknown("gripper", gripper, sorted({r.gripper.name for r in _ROBOTS.values()}))
+    return next(iter(found.values()))

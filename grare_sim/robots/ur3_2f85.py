@@ -5,7 +5,7 @@ from __future__ import annotations
 from grare_sim.paths import ASSETS
 from grare_sim.robots import robotiq_2f85 as g
 from grare_sim.robots import ur3
-from grare_sim.robots.spec import GripperSpec, RobotSpec
+from grare_sim.robots.spec import RobotSpec
 
 _R = "ur3/"  # the robot's prefix in the cell
 _G = _R + "2f85/"  # the gripper's, inside the robot
@@ -38,8 +38,7 @@ UR3_2F85 = RobotSpec(
     velocity_limits=_floats(ur3.VELOCITY_LIMITS),
     acceleration_limits=_floats(ur3.ACCELERATION_LIMITS),
     keyframes=(("home", _floats(ur3.HOME_Q)), ("observe", _floats(ur3.OBSERVE_Q))),
-    gripper=GripperSpec(max_width=g.MAX_WIDTH, pregrasp_offset=g.PREGRASP_OFFSET, flange_to_tcp=g.FLANGE_TO_TCP,
-                        empty_gap=g.EMPTY_GAP, grip_force=g.GRIP_FORCE),
+    gripper=g.GRIPPER,
     static_bodies=("table", "grasp_bin", "place_bin"),
     grasp_bin_site="grasp_bin",
     grasp_bin_walls=("grasp_bin_wall_px", "grasp_bin_wall_nx", "grasp_bin_wall_py", "grasp_bin_wall_ny"),

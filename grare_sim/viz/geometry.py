@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from grare_sim.robots import robotiq_2f85 as gspec
+from grare_sim.robots.spec import GripperSpec, RobotSpec, get_gripper
 
 VISUAL_GROUP = 2  # MuJoCo geom group of every visual geom in our MJCF (collision geoms are group 3)
 APPROACH_TAIL = 0.02  # m of approach axis drawn behind the palm line, to show direction
@@ -83,7 +83,8 @@ def body_visual_mesh(model, body: int, T_extra: np.ndarray | None = None) -> dic
         tri = mesh.vertices[mesh.faces] @ T[:3, :3].T + T[:3, 3]  # (F, 3, 3), faces unshared
         n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
-        parts.append((tri.reshape(-1, 3), np.repeat(n, 3, axis=0), np.tile(geom_rgba(model, int(g)), (tri.size // 3, 1))))
+        colors = np.tile(geom_rgba(model, int(g)), (tri.size // 3, 1))
+        parts.append((tri.reshape(-1, 3), np.repeat(n, 3, axis=0), colors))
     if not parts:
         return None
     pos = np.concatenate([p[0] for p in parts]).astype(np.float32)
@@ -101,19 +102,21 @@ def score_colors(scores: np.ndarray) -> np.ndarray:
     return np.concatenate([(rgb * 255).astype(np.uint8), np.full((len(s), 1), 255, np.uint8)], axis=1)
 
 
-def gripper_outlines(cands, T_world_cam: np.ndarray, idx=None) -> np.ndarray:
+def gripper_outlines(cands, T_world_cam: np.ndarray, idx=None, *,
+                     gripper: GripperSpec | RobotSpec | str | None = None) -> np.ndarray:
     """Gripper outlines of candidates in the world frame.
 
     Each grasp is one 7-point strip: approach tail -> palm centre -> left
     finger base -> left fingertip -> back to the left base -> right base ->
     right fingertip (retracing one finger keeps it a single strip, so one
     colour per grasp). The fingertips lie at the TCP ``t + depth * x`` ±
-    width/2 along y; the palm line is FINGER_LENGTH behind them.
+    width/2 along y; the palm line is the gripper's ``finger_length`` behind them.
 
     Args:
         cands: GraspCandidates in the camera frame.
         T_world_cam: (4, 4) camera pose.
         idx: rows to draw (default all).
+        gripper: the gripper drawn (see :func:`grare_sim.robots.spec.get_gripper`; None: the default robot's).
 
     Returns:
         (N, 7, 3) float32 strips.
@@ -123,7 +126,7 @@ def gripper_outlines(cands, T_world_cam: np.ndarray, idx=None) -> np.ndarray:
     x, y = R[:, :, 0], R[:, :, 1]
     tcp = cands.tcp_positions()[idx]
     half = 0.5 * cands.widths[idx, None] * y
-    base = tcp - gspec.FINGER_LENGTH * x
+    base = tcp - get_gripper(gripper).finger_length * x
     tail = base - APPROACH_TAIL * x
     pts = np.stack([tail, base, base + half, tcp + half, base + half, base - half, tcp - half], axis=1)
     pts = pts @ T_world_cam[:3, :3].T + T_world_cam[:3, 3]
