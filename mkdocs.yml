@@ -40,7 +40,7 @@ nav:
       - grare_sim.gym_env.pick_env: api/pick_env.md
       - grare_sim.detectors.base: api/detectors.md
       - grare_sim.orders.base: api/orders.md
-      - grare_sim.robots.spec: api/robots.md
+      - grare_sim.robots: api/robots.md
       - grare_sim.types: api/types.md
       - grare_sim.sim.suites: api/suites.md
       - grare_sim.errors: api/errors.md

@@ -115,13 +115,13 @@ class FrameSource:
         t = time.perf_counter()
         frame = self._camera.render(data, rng=rng)
         timings["render"] = time.perf_counter() - t
-        cands, _, timings["detect"] = detect_checked(self.detector, frame)
+        cands, _, timings["detect"] = detect_checked(self.detector, frame, gripper=self.spec.gripper)
         geometry = scene.geometry(data)
         modes = {}
         for mode in self.label_modes:
             t = time.perf_counter()
             if mode == "pad":
-                modes[mode] = label_grasps(cands, frame.T_world_cam, geometry)
+                modes[mode] = label_grasps(cands, frame.T_world_cam, geometry, gripper=self.spec.gripper)
             else:
                 from grare_sim.labels.graspnet import label_graspnet, scene_from_sim
 

@@ -1,3 +1,3 @@
 """The package version (its own module, so that records can name it without importing the package's API)."""
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

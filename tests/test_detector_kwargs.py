@@ -33,7 +33,7 @@ def test_unknown_option_names_the_option():
 
 def test_bench_config_checks_and_hashes_the_options():
     base = BenchConfig(suite="smoke", physics="p")
-    assert "detector_kwargs" not in base.to_dict()  # runs recorded before the option keep their hash
+    assert base.to_dict()["detector_kwargs"] == {}
     cfg = BenchConfig(suite="smoke", physics="p", detector_kwargs={"checkpoint": "a.tar"})
     cfg.validate()
     assert cfg.to_dict()["detector_kwargs"] == {"checkpoint": "a.tar"}

@@ -225,16 +225,10 @@ def test_a_smoke_episode_with_the_wide_gripper(robot, tmp_path):
     assert all(a["outcome"] != "physics" for a in ep["attempts"])
 
 
-#: What the call sites outside the gripper's components still do.
-_DEFAULT_AT_CALL_SITES = ("PickLoop.observe and FrameSource.get label (and PickLoop.attempt filters) with the default "
-                          "robot's gripper: they pass no gripper to label_grasps / gripper_collides")
-
-
 def _same_labels(a, b) -> bool:
     return bool(np.array_equal(a.collision, b.collision) and np.array_equal(a.mu, b.mu))
 
 
-@pytest.mark.xfail(strict=True, reason=_DEFAULT_AT_CALL_SITES)
 def test_the_loop_labels_with_its_robots_gripper(robot):
     from grare_sim.bench.worker import scene_seed
     from grare_sim.loop.pick_loop import PickLoop
@@ -253,7 +247,6 @@ def test_the_loop_labels_with_its_robots_gripper(robot):
         loop.close()
 
 
-@pytest.mark.xfail(strict=True, reason=_DEFAULT_AT_CALL_SITES)
 def test_labelled_frames_label_with_their_robots_gripper(robot):
     from grare_sim.labelled_frames import FrameSource
 

@@ -130,7 +130,7 @@ class PickLoop:
         inside = set(self.remaining())  # ground truth: only for the privileged labels below
         from grare_sim.detectors.base import detect_checked
 
-        cands, reasons, seconds = detect_checked(self.detector, frame)
+        cands, reasons, seconds = detect_checked(self.detector, frame, gripper=self.spec.gripper)
         timings["detect"] = seconds
         labels = None
         if self.label and not len(cands):
@@ -139,7 +139,8 @@ class PickLoop:
             from grare_sim.labels.labeler import label_grasps
 
             t = time.perf_counter()
-            labels = label_grasps(cands, frame.T_world_cam, self.scene.geometry(self.data, objects=sorted(inside)))
+            labels = label_grasps(cands, frame.T_world_cam, self.scene.geometry(self.data, objects=sorted(inside)),
+                                  gripper=self.spec.gripper)
             timings["label"] = time.perf_counter() - t
         return Observation(frame, cands, labels, visible, timings, reasons)
 
@@ -173,7 +174,7 @@ class PickLoop:
 
         t = time.perf_counter()
         points, _ = obs.frame.point_cloud(stride=4)  # ~4 mm pixel spacing at 0.4 m: the filter voxelises at 4 mm anyway
-        colliding = gripper_collides(points, cands)
+        colliding = gripper_collides(points, cands, gripper=self.spec.gripper)
         rec.num_filtered = int(colliding.sum())
         rec.timings["filter"] = time.perf_counter() - t
 

@@ -85,6 +85,7 @@ class EpisodeRecorder:
         self.stream.save(self.path, default_blueprint=episode_blueprint([self.root]) if blueprint else None)
         self._closed = False
         self._body_ids: np.ndarray | None = None  # object bodies, from the scene or 'obj<i>' names
+        self._gripper = None  # the scene's robot's hand (None: the default robot's)
         self._links: list | None = None  # (body id, entity path) of robot links with visual geoms
         self._samples: list = []  # buffered physics samples, see log_physics
         self._cycle: int | None = None  # current cycle, stamped on buffered physics samples
@@ -119,6 +120,7 @@ class EpisodeRecorder:
         rr, s = self._rr, self.stream
         model = model if model is not None else getattr(scene, "model", None)
         if scene is not None:
+            self._gripper = getattr(getattr(scene, "robot", None), "gripper", None)
             self._body_ids = np.asarray(scene.body_ids, dtype=np.int64)
             for i, asset in enumerate(scene.assets):
                 mesh = asset.visual_mesh()
@@ -192,7 +194,7 @@ class EpisodeRecorder:
                 raise OrderError(f"order {name!r}: {len(scores)} scores for {len(cands)} candidates")
             top = np.argsort(-scores, kind="stable")[:TOP_K]
             s.log(e(f"world/candidates/{name}"), rr.LineStrips3D(
-                gripper_outlines(cands, T, top), colors=score_colors(scores[top]), radii=0.0006))
+                gripper_outlines(cands, T, top, gripper=self._gripper), colors=score_colors(scores[top]), radii=0.0006))
         s.log(e("world/selected"), rr.Clear(recursive=False))  # last cycle's pick is not in this frame
         s.log(e("log/observation"), rr.TextLog(
             f"cycle {cycle}: {len(cands)} candidates, objects in bin {list(obs.objects_in_bin)}; "
@@ -214,7 +216,8 @@ class EpisodeRecorder:
             s.log(self._e("world/selected"), rr.Clear(recursive=False))
             return
         s.log(self._e("world/selected"), rr.LineStrips3D(
-            gripper_outlines(obs.candidates, obs.frame.T_world_cam, [slot]), colors=(40, 140, 255, 255),
+            gripper_outlines(obs.candidates, obs.frame.T_world_cam, [slot], gripper=self._gripper),
+            colors=(40, 140, 255, 255),
             radii=0.0025, labels=[f"executed: {order} slot {slot}".strip()], show_labels=True))
 
     # --- physics ------------------------------------------------------------
