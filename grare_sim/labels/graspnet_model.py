@@ -22,7 +22,7 @@ SDF_FILE_DIGITS = 6
 SDF_CLAMP_CELLS = 6.0
 #: Spacing of the dense surface samples that stand in for GraspNet's model vertices [m].
 MODEL_SPACING = 0.0015
-_VERSION = b"gn-model-2"
+_VERSION = b"gn-model-3"  # 3: inside, the distance to the union's boundary
 
 _MODEL_CACHE: OrderedDict[bytes, GraspnetModel] = OrderedDict()
 _MODEL_CACHE_MAX = 48
@@ -191,7 +191,87 @@ def _build_sdf(parts, shift=None):
             val[s : s + step] = _part_sdf(pts[s : s + step], tri, nrm, off, clamp)
         sub = data[a[0] : b[0], a[1] : b[1], a[2] : b[2]]
         np.minimum(sub, val.reshape(sub.shape), out=sub)
+    if len(parts) > 1:  # inside, the minimum is the deepest part's depth: correct it to the union's
+        idx = np.nonzero(data < 0)
+        pts = np.stack([axes[0][idx[0]], axes[1][idx[1]], axes[2][idx[2]]], axis=1)
+        data[idx] = _union_inside(parts, pts, data[idx], res)
     return file_value(data), origin, res
+
+
+def _union_triangles(parts):
+    """Triangles (F, 3, 3) of the boundary of the union of the convex parts (manifold3d's union of their hulls)."""
+    import manifold3d
+
+    solids = [manifold3d.Manifold.hull_points(pv) for pv, *_ in parts]
+    mesh = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).to_mesh64()
+    v = np.asarray(mesh.vert_properties, dtype=np.float64)[:, :3]
+    return v[np.asarray(mesh.tri_verts, dtype=np.int64)]
+
+
+def _lattice(tri, step):
+    """Points (P, 3) on triangles (F, 3, 3) and their triangle (P,), each point of a triangle within ``step``
+    of one of its own: the vertices of its n^2 copies scaled by 1 / n, longest edge / n <= step."""
+    edges = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    cuts = np.maximum(1, np.ceil(edges / step)).astype(np.int64)
+    pts, own = [], []
+    for n in np.unique(cuts):
+        f = np.flatnonzero(cuts == n)
+        i, j = np.nonzero(np.add.outer(np.arange(n + 1), np.arange(n + 1)) <= n)
+        w = np.stack([n - i - j, i, j], axis=1) / n
+        pts.append(np.einsum("pk,fkj->fpj", w, tri[f]).reshape(-1, 3))
+        own.append(np.repeat(f, len(w)))
+    return np.concatenate(pts), np.concatenate(own)
+
+
+def _highest_plane(pts, nrm, off):
+    """Per point, the largest signed plane distance of a convex part and its face (chunked)."""
+    m, f = np.empty(len(pts)), np.empty(len(pts), dtype=np.int64)
+    step = max(1, 4_000_000 // max(len(nrm), 1))
+    for s in range(0, len(pts), step):
+        plane = np.einsum("nj,fj->nf", pts[s : s + step], nrm) - off
+        m[s : s + step], f[s : s + step] = plane.max(axis=1), plane.argmax(axis=1)
+    return m, f
+
+
+def _union_inside(parts, pts, val, res):
+    """Minus the distance to the boundary of the union at points inside it, whose deepest part's depth
+    is ``val`` (< 0). Where that part's nearest face point lies outside every other part it is on the
+    union's boundary and ``val`` is exact; elsewhere (``tol`` from another part or inside it), the
+    distance to the union's triangles."""
+    best, q, own = np.zeros(len(pts)), np.zeros_like(pts), np.full(len(pts), -1)
+    tol = 1e-3 * res  # parts cut along one plane touch there to within their files' float32 rounding
+    boxes = [(pv.min(axis=0) - res, pv.max(axis=0) + res) for pv, *_ in parts]  # a cell wider than needed
+    for i, ((lo, hi), (_, _, nrm, off)) in enumerate(zip(boxes, parts)):
+        rows = np.flatnonzero(np.all((pts >= lo) & (pts <= hi), axis=1))
+        m, f = _highest_plane(pts[rows], nrm, off)
+        deeper = m < best[rows]
+        rows, m, f = rows[deeper], m[deeper], f[deeper]
+        best[rows], own[rows] = m, i
+        q[rows] = pts[rows] - m[:, None] * nrm[f]
+    covered = np.zeros(len(pts), dtype=bool)
+    for i, ((lo, hi), (_, _, nrm, off)) in enumerate(zip(boxes, parts)):
+        rows = np.flatnonzero((own != i) & np.all((q >= lo) & (q <= hi), axis=1))
+        covered[rows[_highest_plane(q[rows], nrm, off)[0] <= tol]] = True
+    rows = np.flatnonzero(covered)
+    if len(rows) == 0:
+        return val
+    from scipy.spatial import cKDTree
+
+    tri = _union_triangles(parts)
+    samples, owner = _lattice(tri, res)
+    tree, out = cKDTree(samples), val.copy()
+    for s in range(0, len(rows), 4096):
+        r = rows[s : s + 4096]
+        p = pts[r]
+        upper, _ = tree.query(p)  # a boundary point: no farther than the nearest
+        near = tree.query_ball_point(p, upper + res * (1 + 1e-9) + 1e-12)  # holds the nearest triangle's
+        node = np.repeat(np.arange(len(r)), [len(x) for x in near])
+        pair = np.unique(node * len(tri) + owner[np.concatenate(near).astype(np.int64)])
+        node, t = pair // len(tri), pair % len(tri)
+        d2 = np.full(len(r), np.inf)
+        np.minimum.at(d2, node, _point_triangle_d2(p[node], tri[t, 0], tri[t, 1], tri[t, 2]))
+        out[r] = -np.maximum(np.sqrt(d2), -val[r])
+    return out
 
 
 def _face_samples(mesh, spacing, seed):
