@@ -66,18 +66,15 @@ def test_a_resume_with_another_label_mode_is_refused_in_one_line(tmp_path):
     assert (s["written"], s["skipped"]) == (2, 2)
 
 
-def test_an_old_dataset_without_the_field_holds_pad_labels(tmp_path):
+def test_an_old_dataset_without_the_field_is_refused_in_one_line(tmp_path):
     out = tmp_path / "old"
     D.generate_dataset("fake", "train", 3, out, workers=1, progress=False, _producer=TwoModeSource, labels="pad")
     strip_dataset_field(out, "labels", "label_mode")
-    assert D.LEGACY_LABELS == "pad"
-    ds = D.ShardDataset(out)
-    assert ds.labels == "pad" and len(ds) == 3
-    with pytest.raises(D.DatasetError, match="holds pad labels, not graspnet"):
-        D.generate_dataset("fake", "train", 3, out, workers=1, progress=False, _producer=TwoModeSource,
-                           labels="graspnet")
-    s = D.generate_dataset("fake", "train", 3, out, workers=1, progress=False, _producer=TwoModeSource, labels="pad")
-    assert s["skipped"] == 3  # the old shards still load as current ones
+    with pytest.raises(ConfigError) as err:
+        D.ShardDataset(out)
+    assert "\n" not in str(err.value) and "before grare-sim 0.2.0" in str(err.value)
+    with pytest.raises(D.DatasetError, match="before grare-sim 0.2.0"):
+        D.generate_dataset("fake", "train", 3, out, workers=1, progress=False, _producer=TwoModeSource, labels="pad")
 
 
 def test_shard_arrays_take_the_requested_mode_and_shards_of_two_modes_do_not_mix(tmp_path):

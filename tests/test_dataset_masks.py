@@ -6,6 +6,8 @@ import json
 
 import numpy as np
 import pytest
+
+from grare_sim.errors import ConfigError
 from test_dataset_labels import TwoModeSource
 
 from grare_sim.rerank import commands as C
@@ -44,10 +46,13 @@ def test_the_provider_changes_the_stored_context_and_a_mixed_resume_is_refused(t
         _make(tmp_path / "x", 1, "sam")
 
 
-def test_a_dataset_without_the_field_holds_truth_masks(tmp_path):
+def test_a_dataset_without_the_field_is_refused_in_one_line(tmp_path):
     out = tmp_path / "old"
     _make(out, 2, "truth")
     strip_dataset_field(out, "masks", "mask_source")
-    assert D.ShardDataset(out).masks == D.LEGACY_MASKS == "truth"
-    s = _make(out, 3, "truth")  # resumes as truth
-    assert (s["written"], s["skipped"]) == (1, 2)
+    with pytest.raises(ConfigError) as err:
+        D.ShardDataset(out)
+    assert "\n" not in str(err.value) and "before grare-sim 0.2.0" in str(err.value)
+    with pytest.raises(D.DatasetError) as err:
+        _make(out, 3, "truth")
+    assert "\n" not in str(err.value) and "before grare-sim 0.2.0" in str(err.value)

@@ -17,7 +17,7 @@ from pathlib import Path
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.labels import LABEL_MODES
 from grare_sim.perception import MASK_PROVIDERS
-from grare_sim.rerank.shards import DEFAULT_LABELS, DEFAULT_MASKS, LEGACY_LABELS, LEGACY_MASKS
+from grare_sim.rerank.shards import DEFAULT_LABELS, DEFAULT_MASKS
 
 __all__ = ["add_parsers", "cmd_dataset", "cmd_train", "DEVIATIONS"]
 
@@ -132,8 +132,7 @@ def _dataset_commands(manifest: dict, data_dir) -> list[str]:
     for r in manifest.get("runs", []):
         cmd = ["grare-sim", "dataset", "--detector", str(manifest.get("detector")), "--suite", str(r["suite"]),
                "--frames", str(r["frames"]), "--seed", str(r["seed"]), "--out", str(data_dir),
-               "--labels", str(manifest.get("labels", LEGACY_LABELS)),
-               "--masks", str(manifest.get("masks", LEGACY_MASKS))]
+               "--labels", str(manifest["labels"]), "--masks", str(manifest["masks"])]
         kw = dict(r.get("detector_kwargs", {}))
         if kw.get("max_candidates"):
             cmd += ["--max-candidates", str(kw.pop("max_candidates"))]

@@ -19,15 +19,12 @@ scene index, scene seed, view, difficulty, detector). About 85 KB a frame.
 Label mode (``--labels``, :data:`grare_sim.labels.LABEL_MODES`): ``pad`` (the 2F-85 pad model,
 :mod:`grare_sim.labels.labeler`) or ``graspnet`` (the official evaluator's fingertip-line model). One mode per
 directory: the manifest's ``labels`` (and every shard's ``label_mode``) names it, a rerun with another mode is
-refused, and the training data hands it to the checkpoint's meta and model card. A manifest (or shard) without
-the field predates the option and holds ``pad`` labels (:data:`LEGACY_LABELS`: the frame source's only mode
-then).
+refused, and the training data hands it to the checkpoint's meta and model card.
 
 Object masks (``--masks``, :data:`grare_sim.perception.MASK_PROVIDERS`): the object context stored in a shard
 is cut by our RGB-D segmenter (``own``, the default: what GraRe sees at inference) or by the simulator's
 segmentation (``truth``). One provider per directory, like the label mode (manifest ``masks``, shard
-``mask_source``); a directory without the field predates the option and holds ``truth`` masks
-(:data:`LEGACY_MASKS`).
+``mask_source``). A dataset without these fields (written before 0.2.0) is refused in one line.
 
 Crash safety: every shard is written to a temporary name in ``out_dir`` and moved into place with
 ``os.replace``; a rerun skips shards that exist and load completely and regenerates missing or unreadable
@@ -56,22 +53,22 @@ import numpy as np
 
 from grare_sim.errors import ConfigError, DataError
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.shards import (DATASET_VERSION, DEFAULT_LABELS, DEFAULT_MASKS, LEGACY_LABELS,
-                                     LEGACY_MASKS, MANIFEST, PREPARE_FIELDS, SHARD_KEYS, SHARD_VERSION, SPLIT_SEED,
-                                     VAL_FRACTION, DatasetError, FrameRecord, ShardDataset, _one_line,
+from grare_sim.rerank.shards import (DATASET_VERSION, DEFAULT_LABELS, DEFAULT_MASKS, MANIFEST, PREPARE_FIELDS,
+                                     SHARD_KEYS, SHARD_VERSION, SPLIT_SEED, VAL_FRACTION, DatasetError,
+                                     FrameRecord, ShardDataset, _one_line,
                                      read_manifest, scene_split, shard_name, shard_ok, write_shard)
 
 __all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "VAL_FRACTION", "SPLIT_SEED",
            "shard_name", "shard_arrays", "write_shard", "shard_ok", "generate_dataset", "FrameRecord",
-           "ShardDataset", "scene_split", "read_manifest", "DatasetError", "DEFAULT_LABELS", "LEGACY_LABELS",
-           "DEFAULT_MASKS", "LEGACY_MASKS"]
+           "ShardDataset", "scene_split", "read_manifest", "DatasetError", "DEFAULT_LABELS",
+           "DEFAULT_MASKS"]
 
 
 # ---------------------------------------------------------------------------
 # Shards
 # ---------------------------------------------------------------------------
-def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels: str = LEGACY_LABELS,
-                 masks: str = LEGACY_MASKS) -> dict:
+def shard_arrays(lf, detector_name: str, cfg: GraReConfig | None = None, labels: str = DEFAULT_LABELS,
+                 masks: str = "truth") -> dict:
     """One :class:`~grare_sim.labelled_frames.LabelledFrame` -> the shard's arrays (see :data:`SHARD_KEYS`).
 
     ``labels``: the label mode stored; the frame's labels of that mode when it carries several
@@ -128,8 +125,8 @@ def _default_producer(suite: str, seed: int, detector_name: str, detector_kwargs
 _WORKER: dict = {}
 
 
-def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir, labels=LEGACY_LABELS,
-                 masks=LEGACY_MASKS):
+def _worker_init(producer, suite, seed, detector_name, detector_kwargs, out_dir, labels=DEFAULT_LABELS,
+                 masks="truth"):
     try:
         import torch
 
@@ -216,12 +213,15 @@ def _update_manifest(out_dir: Path, detector_name: str, run: dict, labels: str =
     if manifest.get("detector") != detector_name:
         raise DatasetError(f"dataset {out_dir} holds frames of detector {manifest.get('detector')!r}, "
                            f"not {detector_name!r}; use another --out")
-    held = manifest.get("labels", LEGACY_LABELS)
+    if "labels" not in manifest or "masks" not in manifest:
+        raise DatasetError(f"dataset {out_dir}'s manifest names no label mode or mask source (written before "
+                           f"grare-sim 0.2.0); use another --out")
+    held = manifest["labels"]
     if held != labels:
         raise DatasetError(f"dataset {out_dir} holds {held} labels, not {labels}; use --labels {held} "
                            f"to resume it or another --out")
     manifest["labels"] = labels
-    held = manifest.get("masks", LEGACY_MASKS)
+    held = manifest["masks"]
     if held != masks:
         raise DatasetError(f"dataset {out_dir} holds {held} object masks, not {masks}; use --masks {held} "
                            f"to resume it or another --out")

@@ -24,7 +24,7 @@ from grare_sim.rerank.config import GraReConfig
 
 __all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "VAL_FRACTION", "SPLIT_SEED",
            "shard_name", "write_shard", "shard_ok", "FrameRecord", "ShardDataset", "scene_split", "read_manifest",
-           "DatasetError", "DEFAULT_LABELS", "LEGACY_LABELS", "DEFAULT_MASKS", "LEGACY_MASKS"]
+           "DatasetError", "DEFAULT_LABELS", "DEFAULT_MASKS"]
 
 #: Version of the manifest / directory layout.
 DATASET_VERSION = 1
@@ -35,12 +35,8 @@ VAL_FRACTION = 0.10
 SPLIT_SEED = 7
 #: Label mode of ``grare-sim dataset`` unless ``--labels`` says otherwise.
 DEFAULT_LABELS = "pad"
-#: What a manifest or shard without a label mode holds: pad labels (written before the option existed).
-LEGACY_LABELS = "pad"
 #: Object masks of ``grare-sim dataset`` unless ``--masks`` says otherwise: what inference sees.
 DEFAULT_MASKS = "own"
-#: What a manifest or shard without a mask source holds: the simulator's segmentation.
-LEGACY_MASKS = "truth"
 
 #: GraReConfig fields that :func:`prepare_frame` uses: a model trained on a
 #: dataset must agree with the dataset on these (the others only act in
@@ -217,8 +213,11 @@ class ShardDataset:
             cands = GraspCandidates.from_graspnet_array(grasps.reshape(-1, 17))
             cands.detector_rank = np.asarray(d["detector_rank"], np.int64)
             detectors.add(str(d["detector"]))
-            modes.add(str(d["label_mode"]) if "label_mode" in d else LEGACY_LABELS)
-            sources.add(str(d["mask_source"]) if "mask_source" in d else LEGACY_MASKS)
+            if "label_mode" not in d or "mask_source" not in d:
+                raise ConfigError(f"shard {p} names no label mode or mask source (written before grare-sim "
+                                  f"0.2.0); regenerate the dataset with grare-sim dataset into another --out")
+            modes.add(str(d["label_mode"]))
+            sources.add(str(d["mask_source"]))
             self.frames.append(FrameRecord(
                 name=p.name, key=(str(d["suite"]), int(d["scene_index"]), int(d["scene_seed"])),
                 view=int(d["view"]), difficulty=str(d["difficulty"]), detector=str(d["detector"]),
@@ -228,16 +227,16 @@ class ShardDataset:
         if len(detectors) > 1:
             raise ConfigError(f"dataset {self.data_dir} mixes detectors {sorted(detectors)}; one detector per dataset")
         self.detector = detectors.pop()
-        held = self.manifest.get("labels", LEGACY_LABELS)
+        held = self.manifest.get("labels", next(iter(modes)))
         if modes != {held}:
             raise ConfigError(f"dataset {self.data_dir} mixes label modes (manifest {held}, shards "
                               f"{', '.join(sorted(modes))}); one label mode per dataset")
-        self.labels = held  # label mode of the training targets (manifest without it: pad)
-        held = self.manifest.get("masks", LEGACY_MASKS)
+        self.labels = held  # label mode of the training targets
+        held = self.manifest.get("masks", next(iter(sources)))
         if sources != {held}:
             raise ConfigError(f"dataset {self.data_dir} mixes object masks (manifest {held}, shards "
                               f"{', '.join(sorted(sources))}); one mask provider per dataset")
-        self.masks = held  # object masks of the stored context (manifest without it: truth)
+        self.masks = held  # object masks of the stored context
         self.val_scenes = scene_split([f.key for f in self.frames], val_fraction, split_seed)
         self.val_idx = [i for i, f in enumerate(self.frames) if f.key in self.val_scenes]
         self.train_idx = [i for i, f in enumerate(self.frames) if f.key not in self.val_scenes]
