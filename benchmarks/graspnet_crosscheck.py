@@ -14,7 +14,8 @@ on them in a separate virtual environment, twice:
   ours is compared with the frame's noise floor (:mod:`grare_sim.labels.graspnet_noise`: the
   spread of our AP under sub-cell grid offsets, re-sampled surfaces and float32 poses).
 
-    python benchmarks/graspnet_crosscheck.py --sdfgen /tmp/SDFGen [--frames 8] [--seed 0] [--json out.json]
+    python benchmarks/graspnet_crosscheck.py --sdfgen /tmp/SDFGen [--frames 8] [--seed 0] [--json out.json] \\
+        [--only test-novel-s001-v0,...]
 
 Install (the venv is built by the script on first use, into ``~/.cache/grare-sim/venv-graspnetapi``;
 ``--venv`` moves it):
@@ -259,8 +260,9 @@ def union_obj(asset, folder: Path) -> Path:
     return path
 
 
-def export(split: str, slots, seed: int, work: Path, noise_variants: int) -> dict:
-    """Both inputs of every frame (``work/same``, ``work/independent``) and grare-sim's side of it."""
+def export(split: str, slots, seed: int, work: Path, noise_variants: int, only=None) -> dict:
+    """Both inputs of every frame (``work/same``, ``work/independent``) and grare-sim's side of it;
+    with ``only`` (frame names), the other frames only draw their random order (the same draws)."""
     import grare_sim  # noqa: F401  (sets MUJOCO_GL)
     from grare_sim.detectors import make_detector
     from grare_sim.labelled_frames import FrameSource
@@ -276,8 +278,13 @@ def export(split: str, slots, seed: int, work: Path, noise_variants: int) -> dic
     variants = N.perturbations(noise_variants, seed)
     ours = {}
     rng = np.random.default_rng([seed, 4242])
-    for index, view in slots:
+    names = [f"{split}-s{index:03d}-v{view}" for index, view in slots]
+    last = max([k for k, n in enumerate(names) if only is None or n in only], default=-1)
+    for (index, view), name in zip(slots[: last + 1], names):
         lf = src.get(index, view)
+        if only is not None and name not in only:
+            rng.random(len(lf.candidates))
+            continue
         gs = scene_from_sim(src.scene, src._data, lf.frame.T_world_cam)
         cands = lf.candidates
         labels = label_graspnet(cands, gs)
@@ -293,7 +300,6 @@ def export(split: str, slots, seed: int, work: Path, noise_variants: int) -> dic
         pad = label_grasps(cands, lf.frame.T_world_cam, src.scene.geometry(src._data))
         pad32 = label_grasps(cands, T32, src.scene.geometry(src._data))
         orders = {"detector": cands.scores, "random": rng.random(len(cands))}
-        name = f"{split}-s{index:03d}-v{view}"
         same = {"n_objects": np.array(len(gs.models)), "table": gs.table}
         indep = {"n_objects": np.array(len(gs.models)), "table": gs.table, "sample_seed": np.array(seed)}
         for i, (m, p, a) in enumerate(zip(gs.models, gs.poses, src.scene.assets)):
@@ -426,6 +432,8 @@ def main(argv=None) -> int:
     ap.add_argument("--venv", type=Path, default=VENV)
     ap.add_argument("--work", type=Path, default=None, help="export folder (default: a temporary one)")
     ap.add_argument("--json", type=Path, default=None, help="write the per-frame table here")
+    ap.add_argument("--only", default=None, help="comma-separated frame names (e.g. test-novel-s001-v0): "
+                    "check these of the picked frames only (the others' random orders drawn as in a full run)")
     args = ap.parse_args(argv)
     if args.runner:
         run_official(Path(args.runner[0]), Path(args.runner[1]), str(args.sdfgen))
@@ -447,9 +455,12 @@ def main(argv=None) -> int:
         record_fixtures(py, work, args.record_fixtures)
         return 0
     table = []
+    only = None if args.only is None else set(args.only.split(","))
     for split in args.splits.split(","):
+        if only is not None and not any(n.startswith(split + "-s") for n in only):
+            continue
         t = time.perf_counter()
-        ours = export(split, pick_frames(split, args.frames), args.seed, work / split, args.noise_variants)
+        ours = export(split, pick_frames(split, args.frames), args.seed, work / split, args.noise_variants, only)
         official = {}
         for kind in ("same", "independent"):
             out = work / f"{split}-{kind}.json"
