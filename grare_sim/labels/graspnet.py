@@ -33,8 +33,9 @@ What the evaluator does, and what we feed it (the ``pad`` mode in
   is within arctan(mu) of both normals. The label is the smallest such mu.
 * **SDF**: GraspNet's models come with SDFGen grids of 100^3 nodes, 5 cells
   of padding. Ours: the same 100^3 grid around the object's box, the exact
-  signed distance to the union of convex parts (min over parts; exact
-  outside, each part's exact depth inside), values beyond ``SDF_CLAMP_CELLS``
+  signed distance to the union of convex parts (outside: the nearest part;
+  inside: the distance to the union's boundary, as SDFGen measures it on the
+  union mesh; :mod:`grare_sim.labels.graspnet_model`), values beyond ``SDF_CLAMP_CELLS``
   cells outside clamped (no test reads them: contacts and normals read
   nodes within 4 cells of the surface), stored as float32 like SDFGen.
 
