@@ -57,7 +57,7 @@ def test_cli_passes_the_options_to_the_detector(capsys):
 def test_dataset_reproduce_command_carries_the_options():
     from grare_sim.rerank.commands import _dataset_commands
 
-    manifest = {"detector": "eg", "labels": "pad", "runs": [
+    manifest = {"detector": "eg", "labels": "pad", "masks": "own", "runs": [
         {"suite": "train", "frames": 4, "seed": 0, "detector_kwargs": {"max_candidates": 50, "checkpoint": "w.tar"}}]}
     (cmd,) = _dataset_commands(manifest, "data/eg")
     assert "--max-candidates 50" in cmd and "--detector-kwargs checkpoint=w.tar" in cmd

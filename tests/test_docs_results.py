@@ -22,6 +22,6 @@ def test_every_stored_run_is_on_the_page():
         import readme_figures
     finally:
         sys.path.pop(0)
-    shown = {name for names, _ in readme_figures.BENCH for name in names}
+    shown = {name for names, _ in readme_figures.BENCH + readme_figures.PAIRED for name in names}
     stored = {p.name for p in (ROOT / "results" / "bench").iterdir() if p.is_dir()}
     assert stored <= shown, f"stored runs on no page: {sorted(stored - shown)}"
