@@ -163,22 +163,7 @@ def block() -> str:
 
 
 def main(argv: list[str]) -> int:
-    text = PAGE.read_text()
-    if BEGIN not in text or END not in text:
-        print(f"docs/results.md lacks the markers {BEGIN!r} ... {END!r}", file=sys.stderr)
-        return 2
-    head, rest = text.split(BEGIN, 1)
-    tail = rest.split(END, 1)[1]
-    new = head + block() + tail
-    if "--check" in argv:
-        if new != text:
-            print("docs/results.md differs from results/: run python scripts/docs_results.py", file=sys.stderr)
-            return 1
-        print("docs/results.md matches results/")
-        return 0
-    PAGE.write_text(new)
-    print("wrote docs/results.md from results/")
-    return 0
+    return figures.rewrite(PAGE, BEGIN, END, block, argv)
 
 
 if __name__ == "__main__":

@@ -162,23 +162,28 @@ def block() -> str:
     return "\n".join([BEGIN, ""] + parts + [END])
 
 
-def main(argv: list[str]) -> int:
-    text = README.read_text()
-    if BEGIN not in text or END not in text:
-        print(f"README.md lacks the markers {BEGIN!r} ... {END!r}", file=sys.stderr)
+def rewrite(path: Path, begin: str, end: str, make_block, argv: list[str]) -> int:
+    """Replace the text between ``begin`` and ``end`` in ``path`` with ``make_block()``; ``--check`` only compares."""
+    name = path.relative_to(ROOT)
+    text = path.read_text()
+    if begin not in text or end not in text:
+        print(f"{name} lacks the markers {begin!r} ... {end!r}", file=sys.stderr)
         return 2
-    head, rest = text.split(BEGIN, 1)
-    tail = rest.split(END, 1)[1]
-    new = head + block() + tail
+    head, rest = text.split(begin, 1)
+    new = head + make_block() + rest.split(end, 1)[1]
     if "--check" in argv:
         if new != text:
-            print("README.md's figures differ from results/: run python scripts/readme_figures.py", file=sys.stderr)
+            print(f"{name} differs from results/: run python scripts/{Path(sys.argv[0]).name}", file=sys.stderr)
             return 1
-        print("README.md's figures match results/")
+        print(f"{name} matches results/")
         return 0
-    README.write_text(new)
-    print("wrote README.md's figures from results/")
+    path.write_text(new)
+    print(f"wrote {name} from results/")
     return 0
+
+
+def main(argv: list[str]) -> int:
+    return rewrite(README, BEGIN, END, block, argv)
 
 
 if __name__ == "__main__":
