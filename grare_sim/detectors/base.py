@@ -25,7 +25,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from ..errors import ConfigError, DetectorError, unknown
+from ..errors import CheckpointError, ConfigError, DetectorError, unknown
 from ..robots.spec import GripperSpec, RobotSpec, get_gripper
 from ..registry import Registry, one_line
 from ..types import GraspCandidates, RGBDFrame
@@ -60,7 +60,7 @@ _REGISTRY: dict[str, Factory] = {}
 def _registry() -> Registry:
     # a view over the module's _REGISTRY as it is now (tests swap in an isolated copy)
     return Registry("detector", ENTRY_POINT_GROUP, _REGISTRY, error=DetectorError,
-                    passthrough=(DetectorError, ConfigError))
+                    passthrough=(DetectorError, ConfigError, CheckpointError))
 
 
 def register(name: str, factory: Factory, *, overwrite: bool = False) -> None:
