@@ -12,9 +12,9 @@ the same process (the machine is shared: only ratios measured side by side mean 
     python benchmarks/bench_loop.py --compare af3143e --scenes 8,9,10 --order oracle
 
 ``--compare-transfer`` does the same with this tree's physics for both, the transfer and the way
-back planned once with the grasp motion's planner (RRT*, six seeds of 40,000 checks, as before
-issue #14) and once with ``episode.transfer_planner`` (RRTConnect, TRANSFER_SEEDS and
-TRANSFER_CHECK_BUDGET). Every mode also prints CPU-time ratios
+back planned once with the grasp motion's planner (RRT*, six seeds of 40,000 checks) and once
+with the loop's transfer planner (``LoopConfig.transfer_planner``: RRTConnect, its seeds and check
+budget). Every mode also prints CPU-time ratios
 (``time.process_time``), which a loaded machine distorts far less than wall time.
 """
 
@@ -33,7 +33,7 @@ import numpy as np
 
 import grare_sim  # noqa: F401
 import mujoco
-from grare_sim.loop import execution as transfer_mod
+from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
 from grare_sim.loop.pick_loop import PickLoop
 from grare_sim.bench.worker import scene_seed
 from grare_sim.detectors.base import make_detector
@@ -144,17 +144,17 @@ def _cpu_ratio(rec) -> float:
 
 
 def compare_transfer(args, det, pol, scenes):
-    """Every attempt from the same state with the transfer planned by RRT* (old) and by
-    episode.TRANSFER_PLANNER (new), alternating which goes first."""
-    new_planner = transfer_mod.TRANSFER_PLANNER
-    new_cfg = (transfer_mod.TRANSFER_PLANNER, transfer_mod.TRANSFER_SEEDS, transfer_mod.TRANSFER_CHECK_BUDGET)
-    old_cfg = (args.planner, motion.SEEDS, 40000)  # before issue #14: the grasp motion's planner
+    """Every attempt from the same state with the transfer planned by RRT* (old) and by the loop's
+    transfer planner (new), alternating which goes first."""
+    new_planner = DEFAULT_LOOP.transfer_planner
+    # old: the grasp motion's planner, six seeds, 40,000 checks
+    old_cfg = LoopConfig(transfer_planner=args.planner, transfer_seeds=tuple(motion.SEEDS), transfer_check_budget=40000)
     pairs = []
     t_total = {"old": 0.0, "new": 0.0}
     for idx in scenes:
         scene = build_scene(recipe(args.suite, idx, scene_seed(args.seed, idx, 0)))
         new = PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
-        old = PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles)
+        old = PickLoop(scene, det, planner=args.planner, seed=0, max_cycles=args.cycles, config=old_cfg)
         state = np.empty(mujoco.mj_stateSize(new.model, STATE))
         while not new.done:
             obs = new.observe()
@@ -167,12 +167,9 @@ def compare_transfer(args, det, pol, scenes):
             order = (old, new) if len(pairs) % 2 == 0 else (new, old)
             recs = {}
             for loop in order:
-                (transfer_mod.TRANSFER_PLANNER, transfer_mod.TRANSFER_SEEDS,
-                 transfer_mod.TRANSFER_CHECK_BUDGET) = new_cfg if loop is new else old_cfg
                 c = time.process_time()
                 recs[loop is new] = _attempt(loop, obs, scores)
                 t_total["new" if loop is new else "old"] += time.process_time() - c
-            transfer_mod.TRANSFER_PLANNER, transfer_mod.TRANSFER_SEEDS, transfer_mod.TRANSFER_CHECK_BUDGET = new_cfg
             r_old, r_new = recs[False], recs[True]
             if r_new.timings.get("execute_wall", 0) > 0 and r_old.timings.get("execute_wall", 0) > 0:
                 pairs.append((idx, scene.recipe.difficulty, r_old, r_new))
@@ -276,7 +273,7 @@ def main():
     ap.add_argument("--compare", default=None, metavar="REV",
                     help="also run each attempt with the physics of git revision REV and print both")
     ap.add_argument("--compare-transfer", action="store_true",
-                    help="run each attempt with the transfer planned by --planner and by episode.TRANSFER_PLANNER")
+                    help="run each attempt with the transfer planned by --planner and by the loop's transfer planner")
     args = ap.parse_args()
     det = make_detector(args.detector)
     pol = make_order(args.order, detector=args.detector)

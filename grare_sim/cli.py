@@ -8,8 +8,10 @@ from pathlib import Path
 
 from grare_sim.version import __version__
 from grare_sim.errors import GrareSimError, StorageError
-from grare_sim.cli_options import add_common, add_detector_kwargs, add_masks
+from grare_sim.cli_options import add_common, add_detector_kwargs, add_lam, add_masks
+from grare_sim.detectors.common import DEFAULT_MAX_CANDIDATES
 from grare_sim.loop.episode import MAX_CYCLES
+from grare_sim.planning.motion import DEFAULT_PLANNER, PLANNERS
 
 
 def cmd_assets(args) -> int:
@@ -76,6 +78,14 @@ def _int_list(text: str, option: str) -> tuple:
     return out
 
 
+def _loop_config(args):
+    """The loop's parameters: the defaults, a --loop-config file over them, --loop items over that."""
+    from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
+
+    base = LoopConfig.from_toml(args.loop_config) if args.loop_config else DEFAULT_LOOP
+    return base.override(args.loop) if args.loop else base
+
+
 def cmd_bench(args) -> int:
     from pathlib import Path
 
@@ -108,7 +118,7 @@ def cmd_bench(args) -> int:
                       planner=args.planner, depth_noise=not args.no_noise, max_candidates=args.max_candidates,
                       detector_kwargs=parse_detector_kwargs(args.detector_kwargs), checkpoint=args.checkpoint,
                       lam=args.lam, masks=args.masks, rerun=args.rerun,
-                      max_cycles=args.max_cycles, protocol=args.protocol,
+                      max_cycles=args.max_cycles, protocol=args.protocol, loop=_loop_config(args),
                       **({"robot": args.robot} if args.robot else {}))
     out = Path(args.out or f"runs/{cfg.detector}-{cfg.suite}-s{cfg.seed}")
     if args.json is not None:
@@ -303,19 +313,25 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", default=None, help="run directory (default runs/<detector>-<suite>-s<seed>); "
                    "rerunning with the same --out resumes")
     b.add_argument("--json", default=None, help="write the summary figures to this JSON file")
-    b.add_argument("--planner", default="rrtstar", choices=["rrtstar", "rrtconnect"],
-                   help="OMPL planner of the grasp motion (default: rrtstar, the paper's); the transfer with the "
-                   "held object and the way back always use RRTConnect")
+    b.add_argument("--planner", default=DEFAULT_PLANNER, choices=PLANNERS,
+                   help=f"OMPL planner of the grasp motion (default: {DEFAULT_PLANNER}, the paper's); the transfer "
+                   "with the held object and the way back use the loop's transfer_planner (RRTConnect)")
     b.add_argument("--robot", default=None, help="registered robot spec (default: ur3_2f85, the UR3 + 2F-85, "
                    "as grare_sim.robots.DEFAULT_ROBOT); see docs/extending.md")
     b.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
-    b.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
+    add_lam(b)
     add_masks(b)
-    b.add_argument("--max-candidates", type=int, default=300, help="detector candidate budget (default 300)")
+    b.add_argument("--max-candidates", type=int, default=DEFAULT_MAX_CANDIDATES,
+                   help=f"detector candidate budget (default {DEFAULT_MAX_CANDIDATES})")
     add_detector_kwargs(b)
     b.add_argument("--max-cycles", type=int, default=MAX_CYCLES,
                    help=f"cycles per episode (default {MAX_CYCLES}, the paper's stopping rule; fewer only for "
                    "quick checks)")
+    b.add_argument("--loop", action="append", default=[], metavar="KEY=VALUE",
+                   help="set one of the loop's parameters (repeatable; e.g. --loop max_ik_tries=20); the names, "
+                   "defaults and units are in docs/cell.md and grare_sim.loop.config.LoopConfig")
+    b.add_argument("--loop-config", default=None, metavar="FILE.toml",
+                   help="the loop's parameters from a TOML file of key = value lines (--loop items apply on top)")
     b.add_argument("--no-noise", action="store_true", help="exact depth (no D435 noise model)")
     b.add_argument("--rerun", action="store_true", help="write one Rerun .rrd per episode under the run dir")
     b.add_argument("--repair", action="store_true", help="only check and repair the run directory --out: keep "

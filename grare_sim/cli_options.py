@@ -2,19 +2,31 @@
 
 from __future__ import annotations
 
+from grare_sim.detectors.common import DEFAULT_DETECTOR
 from grare_sim.perception import DEFAULT_MASKS, MASK_PROVIDERS
+from grare_sim.sim.suites import DEFAULT_SUITE
 
 
-def add_common(p, detector=True, suite="paper10", seed=True):
+def add_common(p, detector=True, suite=DEFAULT_SUITE, seed=True):
     if detector:
-        p.add_argument("--detector", default="antipodal",
-                       help="frozen grasp detector: antipodal (built in, default), gn, sbg, eg (the paper's, with "
-                       "their published weights), cgn (optional) or one registered through the grare_sim.detectors "
-                       "entry points")
+        add_detector(p, f"frozen grasp detector: {DEFAULT_DETECTOR} (built in, default), gn, sbg, eg (the paper's, "
+                     "with their published weights), cgn (optional) or one registered through the grare_sim.detectors "
+                     "entry points")
     if suite is not None:
         p.add_argument("--suite", default=suite, help=f"scene suite from envs/*.toml (default: {suite})")
     if seed:
         p.add_argument("--seed", type=int, default=0, help="base seed of scenes and noise (default: 0)")
+
+
+def add_detector(p, help: str = f"frozen grasp detector (default: {DEFAULT_DETECTOR})") -> None:
+    p.add_argument("--detector", default=DEFAULT_DETECTOR, help=help)
+
+
+def add_lam(p) -> None:
+    from grare_sim.rerank.fusion import DEFAULT_LAM
+
+    p.add_argument("--lam", type=float, default=DEFAULT_LAM, help=f"score-fusion weight lambda (default {DEFAULT_LAM}, "
+                   "the paper's)")
 
 
 def add_detector_kwargs(p) -> None:

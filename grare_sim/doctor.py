@@ -204,11 +204,41 @@ def read_reference(path: Path = REFERENCE) -> dict:
     return json.loads(path.read_text())
 
 
+def code_versions() -> dict:
+    """The versions of the code behind the settling and loop layers (what a run's physics fingerprint holds)."""
+    from grare_sim.loop.config import LOOP_VERSION
+    from grare_sim.sim.scene import SETTLE_VERSION
+
+    return {"loop": LOOP_VERSION, "settling": SETTLE_VERSION}
+
+
+#: The constant to bump when a layer's code changes its records at an unchanged environment.
+VERSION_NAMES = {"loop": "grare_sim.loop.config.LOOP_VERSION", "settling": "grare_sim.sim.scene.SETTLE_VERSION"}
+
+
+def check_versions(reference: dict, measured: dict, env: dict) -> None:
+    """Refuse a new reference whose settling or loop layer moved in the reference's own environment
+    while the code version behind it stayed: runs recorded by the old code would pass for the new."""
+    from grare_sim.environment import differences
+    from grare_sim.errors import ConfigError
+
+    if not reference or differences(reference.get("environment"), env):
+        return  # a new environment (a lock refresh) moves layers by itself; its versions are in the fingerprint
+    old, new = reference.get("versions", {}), code_versions()
+    for layer, (verdict, first) in compare(reference, measured).items():
+        if layer in VERSION_NAMES and verdict == "differs" and old.get(layer) == new[layer]:
+            raise ConfigError(f"the {layer} layer moved ({first}) at {VERSION_NAMES[layer]} = {new[layer]}: "
+                              f"bump it, then write the reference again")
+
+
 def write_reference(measured: dict, path: Path = REFERENCE) -> None:
     from grare_sim.environment import environment
 
+    env = environment()
+    check_versions(read_reference(path) if path.is_file() else {}, measured, env)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps({"environment": environment(), "layers": measured}, indent=1, sort_keys=True) + "\n")
+    blob = {"environment": env, "layers": measured, "versions": code_versions()}
+    path.write_text(json.dumps(blob, indent=1, sort_keys=True) + "\n")
 
 
 # --------------------------------------------------------------------------- the command

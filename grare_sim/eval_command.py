@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from grare_sim.version import __version__
-from grare_sim.cli_options import add_common, add_detector_kwargs, add_masks
+from grare_sim.cli_options import add_common, add_detector_kwargs, add_lam, add_masks
 
 
 def add_parser(sub, order_names: str) -> None:
@@ -16,7 +16,7 @@ def add_parser(sub, order_names: str) -> None:
     e.add_argument("--orders", default="detector,oracle,random",
                    help=f"comma list of {order_names} (default: detector,oracle,random)")
     e.add_argument("--checkpoint", default=None, help="GraRe checkpoint (default: policies/grare-<detector>.pt)")
-    e.add_argument("--lam", type=float, default=1.0, help="score-fusion weight lambda (paper: 1.0)")
+    add_lam(e)
     e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
     add_masks(e)
     e.add_argument("--labels", choices=("graspnet", "pad"), default="graspnet",

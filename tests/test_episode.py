@@ -36,13 +36,14 @@ def test_small_episode_clears_objects_end_to_end():
 
 
 def test_release_footprint_must_fit_inside_the_placement_bin():
-    from grare_sim.loop.placement import PLACE_SPOTS, PLACE_WALL_MARGIN
+    from grare_sim.loop.config import DEFAULT_LOOP
+    from grare_sim.loop.placement import PLACE_SPOTS
     from grare_sim.loop.placement import inside_xy as _inside_xy
 
     x0, x1, y0, y1, _ = cellmod.PLACE_BIN
     centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.1])
     wrench = np.array([[-0.10, -0.02, 0.0], [0.10, 0.02, 0.0]])  # a 20 cm tool held level along x
-    fits = [_inside_xy(wrench + centre + [dx, dy, 0.0], cellmod.PLACE_BIN, PLACE_WALL_MARGIN)
+    fits = [_inside_xy(wrench + centre + [dx, dy, 0.0], cellmod.PLACE_BIN, DEFAULT_LOOP.place_wall_margin)
             for dx, dy in PLACE_SPOTS]
     assert fits[0]  # over the centre it lies inside the walls
     assert not any(fits[1:])  # over a corner spot one end overhangs a wall

@@ -9,7 +9,8 @@ import pytest
 from grare_sim.errors import OrderError
 from grare_sim.loop.records import AttemptRecord
 from grare_sim.loop.episode import Episode
-from grare_sim.loop.episode import EMPTY_OBSERVATIONS_TO_STOP, MAX_CYCLES
+from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
+from grare_sim.loop.episode import MAX_CYCLES
 
 
 def _cycle(ep, seen=True, executed=True, outcome="success", obj=-1, before=(), after=(), placed=()):
@@ -31,8 +32,17 @@ def test_the_episode_stops_after_its_cycle_limit():
     assert ep.cycle == 3
 
 
+def test_the_empty_views_to_stop_come_from_the_loop_config():
+    ep = Episode(config=LoopConfig(empty_observations_to_stop=3))
+    for _ in range(2):
+        _cycle(ep, seen=False, executed=False, outcome="bin_empty")
+    assert not ep.done
+    _cycle(ep, seen=False, executed=False, outcome="bin_empty")
+    assert (ep.done, ep.end_reason) == (True, "bin empty")
+
+
 def test_two_empty_views_in_a_row_end_the_episode_and_a_sighting_resets_the_count():
-    assert EMPTY_OBSERVATIONS_TO_STOP == 2
+    assert DEFAULT_LOOP.empty_observations_to_stop == 2
     ep = Episode()
     _cycle(ep, seen=False, executed=False, outcome="bin_empty")
     _cycle(ep, seen=True)
@@ -76,7 +86,7 @@ def test_one_cycle_limit_for_loop_bench_and_env():
 
 
 def test_grasp_motion_reaches_a_grasp_over_the_tray_and_refuses_one_out_of_reach():
-    from grare_sim.loop.grasp_motion import APPROACH_STEPS, LIFT_HEIGHT, LIFT_STEPS, grasp_poses
+    from grare_sim.loop.grasp_motion import grasp_poses
     from grare_sim.planning.ik import IKSolver
     from grare_sim.robots import UR3_2F85 as S
     from grare_sim.sim.cell import cell_geometry
@@ -88,10 +98,15 @@ def test_grasp_motion_reaches_a_grasp_over_the_tray_and_refuses_one_out_of_reach
     poses = grasp_poses(ik, R, tcp, S.observe_q, S.gripper.pregrasp_offset)
     assert poses is not None
     q_pre, line, lift = poses
-    assert len(line) == APPROACH_STEPS and len(lift) == LIFT_STEPS
+    assert len(line) == DEFAULT_LOOP.approach_steps and len(lift) == DEFAULT_LOOP.lift_steps
     assert np.linalg.norm(ik.fk(q_pre)[:3, 3] - (tcp - S.gripper.pregrasp_offset * R[:, 0])) < 1e-3
     assert np.linalg.norm(ik.fk(line[-1])[:3, 3] - tcp) < 1e-3
-    assert ik.fk(lift[-1])[2, 3] == pytest.approx(tcp[2] + LIFT_HEIGHT, abs=1e-3)
+    assert ik.fk(lift[-1])[2, 3] == pytest.approx(tcp[2] + DEFAULT_LOOP.lift_height, abs=1e-3)
+    # the loop's parameters shape the motion
+    cfg = LoopConfig(approach_steps=3, lift_steps=2, lift_height=0.08)
+    _, line3, lift2 = grasp_poses(ik, R, tcp, S.observe_q, S.gripper.pregrasp_offset, cfg)
+    assert (len(line3), len(lift2)) == (3, 2) and np.allclose(line3[-1], line[-1], atol=1e-3)
+    assert ik.fk(lift2[-1])[2, 3] == pytest.approx(tcp[2] + 0.08, abs=1e-3)
     assert grasp_poses(ik, R, tcp + [1.5, 0.0, 0.0], S.observe_q, S.gripper.pregrasp_offset) is None
 
 
@@ -105,7 +120,7 @@ def test_the_probe_executes_the_loops_grasp_not_its_privates():
 def test_the_descent_into_the_placement_bin_is_vertical_and_starts_above_its_rim():
     from types import SimpleNamespace
 
-    from grare_sim.loop.placement import DESCENT_STEPS, PRE_PLACE_CLEARANCE, descent_line, solve_place
+    from grare_sim.loop.placement import descent_line, solve_place
     from grare_sim.planning.ik import IKSolver
     from grare_sim.robots import UR3_2F85 as S
     from grare_sim.sim.cell import cell_geometry
@@ -121,11 +136,14 @@ def test_the_descent_into_the_placement_bin_is_vertical_and_starts_above_its_rim
     cube = T[:3, 3] + np.array([[sx, sy, sz] for sx in (-0.02, 0.02) for sy in (-0.02, 0.02)
                                 for sz in (-0.07, -0.03)])
     line = descent_line(ik, hand, 0, cube, q_release, bins.place_bin_wall_top)
-    assert len(line) == DESCENT_STEPS + 1 and np.array_equal(line[-1], q_release)
+    assert len(line) == DEFAULT_LOOP.descent_steps + 1 and np.array_equal(line[-1], q_release)
     tops = np.array([ik.fk(q)[:3, 3] for q in line])
     assert np.abs(tops[:, :2] - T[:2, 3]).max() < 1e-3  # straight down
     assert np.all(np.diff(tops[:, 2]) < 0)
     lowest_at_top = tops[0, 2] - T[2, 3] + cube[:, 2].min()
-    assert lowest_at_top == pytest.approx(bins.place_bin_wall_top + PRE_PLACE_CLEARANCE, abs=1e-3)
+    assert lowest_at_top == pytest.approx(bins.place_bin_wall_top + DEFAULT_LOOP.pre_place_clearance, abs=1e-3)
+    higher = descent_line(ik, hand, 0, cube, q_release, bins.place_bin_wall_top,
+                          LoopConfig(descent_steps=2, pre_place_clearance=0.05))
+    assert len(higher) == 3 and ik.fk(higher[0])[2, 3] == pytest.approx(tops[0, 2] + 0.02, abs=1e-3)
     # released high enough already: no descent
     assert len(descent_line(ik, hand, 0, cube + [0, 0, 0.2], q_release, bins.place_bin_wall_top)) == 1

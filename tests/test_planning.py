@@ -142,18 +142,21 @@ def test_plans_depend_on_the_seed_only(ik_solver):
 
 
 def test_transfer_planner_stops_at_its_first_solution(ik_solver):
-    """Issue #14: the transfer is planned by RRTConnect (first solution, then shortcutting) on the
+    """The transfer is planned by RRTConnect (first solution, then shortcutting) on the
     grasp motion's checker, not by RRT* refining until its whole check budget is spent."""
-    from grare_sim.loop.execution import TRANSFER_CHECK_BUDGET, TRANSFER_PLANNER, TRANSFER_SEEDS, transfer_planner
+    from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
+    from grare_sim.loop.execution import transfer_planner
 
     model, data, _, _ = primitive_cell(pos=[0.22, -0.08, 0.036], extra=_pillar)
     goal = ik_solver.solve(pose(R_DOWN, [0.30, 0.32, 0.15]), ur3.OBSERVE_Q, symmetric=True)
     checker = CollisionChecker(model, data, margin=0.01)
     grasp_motion = MotionPlanner(checker, "rrtstar", check_budget=12000)
     transfer = transfer_planner(grasp_motion)
-    assert TRANSFER_PLANNER == "rrtconnect" and transfer.planner == "rrtconnect"
+    assert DEFAULT_LOOP.transfer_planner == "rrtconnect" and transfer.planner == "rrtconnect"
     assert transfer.checker is checker and transfer.resolution == grasp_motion.resolution
-    assert (transfer.seeds, transfer.check_budget) == (tuple(TRANSFER_SEEDS), TRANSFER_CHECK_BUDGET)
+    assert (transfer.seeds, transfer.check_budget) == (DEFAULT_LOOP.transfer_seeds, DEFAULT_LOOP.transfer_check_budget)
+    other = transfer_planner(grasp_motion, LoopConfig(transfer_seeds=(3,), transfer_check_budget=500))
+    assert (other.planner, other.seeds, other.check_budget) == ("rrtconnect", (3,), 500)
     assert grasp_motion.seeds == (0, 1, 2, 3, 4, 5)  # the grasp motion keeps its six seeds
     assert transfer_planner(transfer) is transfer
     used = {}

@@ -8,40 +8,53 @@ from pathlib import Path
 
 from grare_sim.version import __version__
 from grare_sim.errors import ConfigError
-from grare_sim.loop.episode import MAX_CYCLES
-from grare_sim.loop.episode import EPISODES, PAIRED, PROTOCOLS
+from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
+from grare_sim.loop.episode import EPISODES, MAX_CYCLES, PAIRED, PROTOCOLS
+from grare_sim.detectors.common import DEFAULT_DETECTOR, DEFAULT_MAX_CANDIDATES
+from grare_sim.perception import DEFAULT_MASKS
+from grare_sim.planning.motion import DEFAULT_PLANNER
+from grare_sim.rerank.fusion import DEFAULT_LAM
 from grare_sim.robots import DEFAULT_ROBOT
+from grare_sim.sim.suites import DEFAULT_SUITE
 
 
 @dataclass(frozen=True, kw_only=True)
 class BenchConfig:
-    detector: str = "antipodal"
-    suite: str = "paper10"
+    detector: str = DEFAULT_DETECTOR
+    suite: str = DEFAULT_SUITE
     orders: tuple = ("detector", "grare")
     seed: int = 0
     episodes_per_scene: int = 1
     scenes: tuple = ()  # 1-based indices; empty = all scenes of the suite
-    planner: str = "rrtstar"
+    planner: str = DEFAULT_PLANNER
     depth_noise: bool = True
-    max_candidates: int = 300
+    max_candidates: int = DEFAULT_MAX_CANDIDATES
     detector_kwargs: dict = field(default_factory=dict)  # the detector's own options (e.g. checkpoint=PATH)
     checkpoint: str | None = None
-    lam: float = 1.0
-    masks: str = "own"  # GraRe's object masks: the RGB-D segmenter (own) or the simulator's (truth, an upper bound)
+    lam: float = DEFAULT_LAM  # paper: 1.0
+    masks: str = DEFAULT_MASKS  # GraRe's masks: the RGB-D segmenter (own) or the simulator's (truth, an upper bound)
     rerun: bool = False
     max_cycles: int = MAX_CYCLES  # paper's stopping rule; smaller only for quick checks
     robot: str = DEFAULT_ROBOT  # a registered robot spec (grare_sim.robots)
     version: str = field(default=__version__)
-    physics: str = field(default_factory=lambda: physics_fingerprint())  # a run never mixes physics versions
+    loop: LoopConfig = DEFAULT_LOOP  # the loop's parameters (--loop KEY=VALUE, --loop-config FILE)
+    physics: str = ""  # physics_fingerprint(robot), filled in when empty: a run never mixes physics versions
     weights: dict = field(default_factory=dict)  # order -> fingerprint of its weights (run_bench fills it in)
     suite_sha: str = ""  # the suite file's contents (run_bench fills it in): an edited suite is another run
     environment: dict = field(default_factory=dict)  # packages, GL, SIMD, lock (run_bench fills it in)
     protocol: str = EPISODES  # 'episodes' (the paper's) or 'paired-state' (grare_sim.bench.paired)
     protocol_code: str = ""  # paired-state: a hash of its module (run_bench fills it in), beside ``physics``
 
+    def __post_init__(self) -> None:
+        if isinstance(self.loop, dict):  # as config.json stores it
+            object.__setattr__(self, "loop", LoopConfig.from_dict(self.loop, source="config loop"))
+        if not self.physics:
+            object.__setattr__(self, "physics", physics_fingerprint(self.robot))
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["orders"], d["scenes"] = list(self.orders), list(self.scenes)
+        d["loop"] = self.loop.to_dict()
         return d
 
     def validate(self) -> None:
@@ -105,25 +118,30 @@ class BenchConfig:
                                   f"1-{suite.num_scenes}")
 
 
-def physics_fingerprint() -> str:
-    """Hash of what decides an episode's outcome: the cell and robot models, MuJoCo's version, and the code
-    of the loop (its stopping rule included), the robot specs, the planners and executor, the cell, the
-    settling and the worker; code by its syntax tree (:func:`grare_sim.environment.code_digest`), so a
-    comment or docstring edit leaves it."""
+def physics_fingerprint(robot: str = DEFAULT_ROBOT) -> str:
+    """Hash of what decides an episode's outcome besides the run's options: MuJoCo's version, the cell
+    and robot models (XML bytes), the robot spec's values (gripper geometry included), and the code
+    that turns them into episodes by its version: :data:`grare_sim.loop.config.LOOP_VERSION` (the
+    loop, its stopping rule, execution, placement, the planners' use and the worker's driver) and
+    :data:`grare_sim.sim.scene.SETTLE_VERSION` (how a pile is dropped and settled). The loop's
+    parameters are hashed by their values with the rest of the run's configuration (``loop``)."""
+    import dataclasses
     import hashlib
+    import json
 
     import mujoco
 
-    from grare_sim.environment import code_digest
+    from grare_sim.loop.config import LOOP_VERSION
     from grare_sim.paths import ROOT
+    from grare_sim.robots import get_robot
+    from grare_sim.sim.scene import SETTLE_VERSION
 
-    h = hashlib.sha1(mujoco.__version__.encode())
+    spec = get_robot(robot)
+    h = hashlib.sha1(json.dumps([mujoco.__version__, LOOP_VERSION, SETTLE_VERSION]).encode())
     files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
+    files += [spec.arm_xml, spec.gripper_xml, spec.cell_xml]
     for f in files:
-        h.update(f.read_bytes())
-    pkg = Path(__file__).resolve().parent.parent
-    mods = ["grare_sim.sim.cell", "grare_sim.sim.settle", "grare_sim.bench.worker"]
-    for sub in ("loop", "robots", "planning"):
-        mods += [f"grare_sim.{sub}.{f.stem}" for f in sorted((pkg / sub).glob("*.py")) if f.stem != "__init__"]
-    h.update(code_digest(*mods).encode())
+        h.update(Path(f).read_bytes())
+    values = {k: v for k, v in dataclasses.asdict(spec).items() if not isinstance(v, Path)}
+    h.update(json.dumps(values, sort_keys=True, default=str).encode())
     return h.hexdigest()[:12]

@@ -216,7 +216,7 @@ def run_paired_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None 
     sseed = scene_seed(cfg.seed, task.scene_index, task.episode)
     scene = build_scene(recipe(cfg.suite, task.scene_index, sseed), robot=cfg.robot)
     loop = BranchingLoop(scene, detector, planner=cfg.planner, seed=sseed, depth_noise=cfg.depth_noise,
-                         max_cycles=cfg.max_cycles)
+                         max_cycles=cfg.max_cycles, config=cfg.loop)
     draw = branch_rng(cfg.seed, task.scene_index, task.episode)
     decisions: dict[str, list[dict]] = {o: [] for o in cfg.orders}
     executions, sim_all = 0, 0.0

@@ -110,7 +110,8 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
         rec_path.parent.mkdir(parents=True, exist_ok=True)
     recorder = make_recorder(str(rec_path) if rec_path else None, scene=scene, model=scene.model)
     loop = PickLoop(scene, detector, planner=cfg.planner, seed=sseed, depth_noise=cfg.depth_noise,
-                    on_step=recorder.log_physics if rec_path else None, max_cycles=cfg.max_cycles)
+                    on_step=recorder.log_physics if rec_path else None, max_cycles=cfg.max_cycles,
+                    config=cfg.loop)
     det_order = make_order("detector")
     while not loop.done:
         obs = loop.observe()

@@ -69,7 +69,7 @@ from ..types import GraspCandidates, RGBDFrame
 from .antipodal_confidence import grasp_confidence
 from .antipodal_profiles import _BIN, _C0, _OFFSETS, _Y_HALF, closing_profiles, hand_bins, window_min
 from .antipodal_walls import clear_of_walls
-from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, frame_rng
+from .common import DEFAULT_MAX_CANDIDATES, DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, frame_rng
 
 #: Shallowest depth [m] where the support, not the cloud, stops the fingers (a thin object lying
 #: on the floor: the fingertips close 1 mm above the floor, on its sides).
@@ -113,7 +113,7 @@ class AntipodalDetector:
 
     name = "antipodal"
 
-    def __init__(self, seed: int = 0, max_candidates: int = 300, *, num_seeds: int | None = None,
+    def __init__(self, seed: int = 0, max_candidates: int = DEFAULT_MAX_CANDIDATES, *, num_seeds: int | None = None,
                  voxel_size: float = 0.005, stride: int = 2, max_depth: float = 1.5,
                  plane_clearance: float = 0.003, width_margin: float = 0.005,
                  neighbours: int = 512, normal_k: int = 10, gripper: GripperSpec | RobotSpec | str | None = None):

@@ -38,7 +38,7 @@ from ..errors import ConfigError, DetectorError
 from ..robots.spec import GripperSpec, RobotSpec, get_gripper
 from ..geometry.pointcloud import voxel_centroids, workspace_mask
 from ..types import GraspCandidates, RGBDFrame
-from .common import DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, frame_rng
+from .common import DEFAULT_MAX_CANDIDATES, DEPTH_MAX, DEPTH_MIN, GRASP_HEIGHT, frame_rng
 
 #: The install command that works with torch 2.13 (no dependency resolution:
 #: the package pins torch-cluster / torch-geometric / old numpy).
@@ -170,7 +170,7 @@ class CGNDetector:
 
     name = "cgn"
 
-    def __init__(self, seed: int = 0, max_candidates: int = 300, *, min_confidence: float = 0.0,
+    def __init__(self, seed: int = 0, max_candidates: int = DEFAULT_MAX_CANDIDATES, *, min_confidence: float = 0.0,
                  min_range: float = 0.1, max_range: float = 1.5, width_margin: float = 0.01,
                  device: str = "cpu", checkpoint: str | None = None,
                  gripper: GripperSpec | RobotSpec | str | None = None):

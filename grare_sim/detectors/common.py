@@ -6,7 +6,13 @@ import hashlib
 
 import numpy as np
 
-__all__ = ["GRASP_HEIGHT", "DEPTH_MIN", "DEPTH_MAX", "depth_hash", "frame_rng"]
+__all__ = ["GRASP_HEIGHT", "DEPTH_MIN", "DEPTH_MAX", "DEFAULT_DETECTOR", "DEFAULT_MAX_CANDIDATES", "depth_hash",
+           "frame_rng"]
+
+#: The detector used unless ``--detector`` / ``detector=`` says otherwise: the built-in one, no weights needed.
+DEFAULT_DETECTOR = "antipodal"
+#: N, the candidate slots a detector fills per frame unless ``--max-candidates`` says otherwise.
+DEFAULT_MAX_CANDIDATES = 300
 
 #: GraspNet candidate height (graspnetAPI GraspGroup default) [m].
 GRASP_HEIGHT = 0.02

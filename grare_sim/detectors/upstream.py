@@ -54,6 +54,7 @@ import numpy as np
 
 from ..errors import ConfigError, DetectorError
 from ..types import GraspCandidates, RGBDFrame
+from .common import DEFAULT_MAX_CANDIDATES
 # the adapter's names, one import point for the ports, tests and benchmarks (``from . import upstream as U``)
 from .upstream_io import (COLLISION_THRESH, MAX_CANDIDATES_LIMIT, MIN_POINTS, candidates_from_grasp_array,
                           collision_mask, crop_cloud, sample_points, sampling_rng)
@@ -82,7 +83,7 @@ class UpstreamDetector:
     name = "upstream"
     num_points = 20000
 
-    def __init__(self, seed: int = 0, max_candidates: int = 300, *, nms: bool = True,
+    def __init__(self, seed: int = 0, max_candidates: int = DEFAULT_MAX_CANDIDATES, *, nms: bool = True,
                  collision_thresh: float = COLLISION_THRESH, min_range: float = 0.1, max_range: float = 1.5):
         if not (1 <= int(max_candidates) <= MAX_CANDIDATES_LIMIT):
             raise ConfigError(f"max_candidates must be in [1, {MAX_CANDIDATES_LIMIT}], got {max_candidates!r}")
@@ -139,7 +140,8 @@ class PublishedNetDetector(UpstreamDetector, metaclass=ABCMeta):
 
     weights: PublishedWeights
 
-    def __init__(self, seed: int = 0, max_candidates: int = 300, *, checkpoint: str | os.PathLike | None = None,
+    def __init__(self, seed: int = 0, max_candidates: int = DEFAULT_MAX_CANDIDATES, *,
+                 checkpoint: str | os.PathLike | None = None,
                  camera: str = "realsense", threads: int | None = None, **kwargs):
         super().__init__(seed, max_candidates, **kwargs)
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):

@@ -9,9 +9,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from grare_sim.detectors.common import DEFAULT_DETECTOR, DEFAULT_MAX_CANDIDATES
 from grare_sim.errors import ConfigError, EnvStateError
 from grare_sim.gym_env.checks import SEED_MAX, check_action, flag, whole
+from grare_sim.planning.motion import DEFAULT_PLANNER
 from grare_sim.sim import forksafe  # noqa: F401  (fork hooks: vector envs fork their workers)
+from grare_sim.sim.suites import DEFAULT_SUITE
 
 if TYPE_CHECKING:
     from grare_sim.loop.pick_loop import PickLoop
@@ -90,6 +93,8 @@ class GraRePickEnv(gym.Env):
     Robot:
         ``robot=`` names a registered :class:`~grare_sim.robots.RobotSpec` (default: the
         paper's UR3 + 2F-85, ``ur3_2f85``); the scene is built in its cell.
+        ``loop_config=`` (a :class:`~grare_sim.loop.config.LoopConfig` or a dict of
+        its parameters) sets the loop's parameters; default: the bench's.
 
     Vector envs:
         ``gym.make_vec("GraRePick-v0", num_envs=N, vectorization_mode="async")``
@@ -121,10 +126,11 @@ class GraRePickEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 2}
 
-    def __init__(self, detector: str = "antipodal", suite: str = "paper10", scene_index: int | None = None,
-                 scene_seed: int | None = None, planner: str = "rrtstar", max_candidates: int = 300,
+    def __init__(self, detector: str = DEFAULT_DETECTOR, suite: str = DEFAULT_SUITE, scene_index: int | None = None,
+                 scene_seed: int | None = None, planner: str = DEFAULT_PLANNER,
+                 max_candidates: int = DEFAULT_MAX_CANDIDATES,
                  depth_noise: bool = True, detector_kwargs: dict | None = None, render_mode: str | None = None,
-                 privileged_labels: bool = False, robot: str | None = None):
+                 privileged_labels: bool = False, robot: str | None = None, loop_config=None):
         from grare_sim.detectors.base import make_detector
         from grare_sim.planning.motion import PLANNERS
         from grare_sim.sim.suites import load_suite
@@ -146,6 +152,14 @@ class GraRePickEnv(gym.Env):
         from grare_sim.robots import get_robot
 
         self.robot = get_robot(robot)  # an unknown robot is one line naming the registered ones
+        from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
+
+        if isinstance(loop_config, Mapping):
+            loop_config = LoopConfig.from_dict(dict(loop_config), source="loop_config")
+        if loop_config is not None and not isinstance(loop_config, LoopConfig):
+            raise ConfigError(f"loop_config must be a LoopConfig, a dict of its parameters or None, "
+                              f"got {loop_config!r}")
+        self.loop_config = loop_config or DEFAULT_LOOP
         self.suite = load_suite(suite)
         self._suite_arg = suite  # a suite file is read again by its path, never looked up by its name
         if scene_index is not None:
@@ -202,7 +216,8 @@ class GraRePickEnv(gym.Env):
         if self.loop is not None:
             self.loop.close()
         self.loop = PickLoop(self._scene_cache[key], self.detector, planner=self.planner, seed=loop_seed,
-                             depth_noise=self.depth_noise, label=self.privileged, max_cycles=self._max_cycles())
+                             depth_noise=self.depth_noise, label=self.privileged, max_cycles=self._max_cycles(),
+                             config=self.loop_config)
         self.obs_internal = self._observe()
         self._stale = None
         return self._obs(), self._info(None)

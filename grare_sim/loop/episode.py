@@ -7,11 +7,10 @@ and summary from here; nothing else counts cycles or decides when an episode end
 from __future__ import annotations
 
 from grare_sim.errors import OrderError
+from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
 
 #: Paper (real-robot protocol): an episode ends after at most 30 grasp attempts.
 MAX_CYCLES = 30
-#: Paper: an episode ends after two consecutive observations with no object in the bin.
-EMPTY_OBSERVATIONS_TO_STOP = 2
 #: The bench's protocols: the paper's (each order its own episodes) and the paired-state one
 #: (every order decides from the same saved state each cycle); records name the one that wrote them.
 EPISODES, PAIRED = "episodes", "paired-state"
@@ -23,14 +22,15 @@ BRANCH_RULE = "seeded uniform draw over the orders, each cycle"
 class Episode:
     """Stopping rule and bookkeeping of one episode.
 
-    An episode ends after ``max_cycles`` cycles ('max cycles'), after EMPTY_OBSERVATIONS_TO_STOP
+    An episode ends after ``max_cycles`` cycles ('max cycles'), after ``config.empty_observations_to_stop``
     consecutive observations with nothing seen in the bin ('bin empty'), when objects are seen
     but no candidate could be executed ('no candidate remains'), or when :meth:`stop` is called
     (e.g. 'physics instability').
     """
 
-    def __init__(self, max_cycles: int = MAX_CYCLES):
+    def __init__(self, max_cycles: int = MAX_CYCLES, config: LoopConfig = DEFAULT_LOOP):
         self.max_cycles = int(max_cycles)
+        self.empty_to_stop = config.empty_observations_to_stop
         self.cycle = 0
         self.empty_streak = 0
         self.done = False
@@ -62,7 +62,7 @@ class Episode:
             return
         if self.cycle >= self.max_cycles:
             self.stop("max cycles")
-        elif self.empty_streak >= EMPTY_OBSERVATIONS_TO_STOP:
+        elif self.empty_streak >= self.empty_to_stop:
             self.stop("bin empty")
         elif rec.executed_slot < 0 and self.empty_streak == 0:
             # objects are still seen but no candidate could be executed

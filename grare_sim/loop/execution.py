@@ -9,14 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-APPROACH_FORCE_LIMIT = 20.0  # N against the cell during the approach counts as a collision
-GUARD_FORCE = 5.0  # N against the cell halts the straight approach (a guarded move)
-# The transfer with the held object and the way back use RRTConnect: its first solution, then
-# shortcutting; the paper's RRT* stays for the grasp motion. A failed transfer falls
-# back to a straight joint move.
-TRANSFER_PLANNER = "rrtconnect"
-TRANSFER_SEEDS = (0, 1)
-TRANSFER_CHECK_BUDGET = 20000
+from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
 
 
 class Hand:
@@ -58,9 +51,10 @@ class GraspResult:
 
 
 def grasp_and_lift(ex, hand: Hand, geom_to_object: dict, line, lift, width: float, tcp: np.ndarray,
-                   path=None) -> GraspResult:
+                   path=None, config: LoopConfig = DEFAULT_LOOP) -> GraspResult:
     """Pre-shape the jaws to ``width`` (plus a margin, as the labels assume), drive ``path`` (to the
-    pre-grasp pose, if given), approach along ``line`` guarded, close, and lift along ``lift``.
+    pre-grasp pose, if given), approach along ``line`` guarded (``config.guard_force``), close at
+    ``config.close_speed``, and lift along ``lift``.
 
     Nothing is undone on failure: the caller retreats or goes home.
     """
@@ -69,11 +63,11 @@ def grasp_and_lift(ex, hand: Hand, geom_to_object: dict, line, lift, width: floa
         ex.move_path(path[1:])
     # a guarded approach: it halts where the robot first presses on the cell (fingertips on the
     # floor); close enough to the grasp pose it closes there, otherwise the approach collided
-    res = ex.move_polyline(line, stop_force=GUARD_FORCE)
+    res = ex.move_polyline(line, stop_force=config.guard_force)
     short = float(np.linalg.norm(ex.data.site_xpos[hand.tcp_site] - tcp)) if res.stopped else 0.0
-    if short > hand.spec.gripper.guard_slack or (not res.stopped and res.watched_force > APPROACH_FORCE_LIMIT):
+    if short > hand.spec.gripper.guard_slack or (not res.stopped and res.watched_force > config.approach_force_limit):
         return GraspResult("collision_approach", short=short)
-    gap = ex.close_gripper()
+    gap = ex.close_gripper(speed=config.close_speed)
     obj = hand.held_object(ex.data, geom_to_object)
     if gap < hand.spec.gripper.empty_gap or obj < 0:
         return GraspResult("empty_grasp", gap=gap, short=short)
@@ -97,14 +91,15 @@ def return_home(ex, checker, planner, q_observe) -> None:
     ex.move_path(plan.path[1:] if plan.success else [q_observe])
 
 
-def transfer_planner(planner):
-    """The planner for the transfer and the way back: TRANSFER_PLANNER with TRANSFER_SEEDS and
-    TRANSFER_CHECK_BUDGET on ``planner``'s checker, at its resolution (``planner`` itself if it
-    already is that planner)."""
+def transfer_planner(planner, config: LoopConfig = DEFAULT_LOOP):
+    """The planner for the transfer with the held object and the way back (a failed one falls back
+    to a straight joint move): ``config.transfer_planner`` with its seeds and check budget on
+    ``planner``'s checker, at its resolution (``planner`` itself if it already is that planner)."""
     from grare_sim.planning.motion import MotionPlanner
 
-    seeds = tuple(TRANSFER_SEEDS)
-    if (planner.planner, planner.seeds, planner.check_budget) == (TRANSFER_PLANNER, seeds, TRANSFER_CHECK_BUDGET):
+    c = config
+    seeds = tuple(c.transfer_seeds)
+    if (planner.planner, planner.seeds, planner.check_budget) == (c.transfer_planner, seeds, c.transfer_check_budget):
         return planner
-    return MotionPlanner(planner.checker, TRANSFER_PLANNER, time_limit=planner.time_limit,
-                         resolution=planner.resolution, check_budget=TRANSFER_CHECK_BUDGET, seeds=seeds)
+    return MotionPlanner(planner.checker, c.transfer_planner, time_limit=planner.time_limit,
+                         resolution=planner.resolution, check_budget=c.transfer_check_budget, seeds=seeds)

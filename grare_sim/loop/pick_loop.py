@@ -14,20 +14,18 @@ import time
 
 import numpy as np
 
+from grare_sim.loop.config import DEFAULT_LOOP, LoopConfig
 from grare_sim.loop.episode import Episode
 from grare_sim.loop.execution import Hand, grasp_and_lift, retreat, return_home, transfer_planner
-from grare_sim.loop.grasp_motion import APPROACH_CLEARANCE, grasp_poses
+from grare_sim.loop.grasp_motion import grasp_poses
 from grare_sim.loop.placement import descent_line, object_corners, place_config, solve_place
 from grare_sim.loop.records import SCORE_QUANTILES, AttemptRecord, Observation, approach_axis_ok, check_scores
 from grare_sim.planning.executor import Executor, PhysicsError
+from grare_sim.planning.motion import DEFAULT_PLANNER
 from grare_sim.loop.episode import MAX_CYCLES
 from grare_sim.robots import get_robot
 from grare_sim.sim import cell as cellmod
 from grare_sim.types import GraspLabels
-
-MIN_OBJECT_PIXELS = 50  # an object counts as seen in the bin from this many pixels
-MAX_IK_TRIES = 40  # candidates examined per cycle
-MAX_PLAN_TRIES = 6  # candidates sent to the planner per cycle
 
 
 def _episode_attr(name: str):
@@ -47,6 +45,7 @@ class PickLoop:
         on_step: physics callback (e.g. Rerun logging of poses).
         max_cycles: the episode's cycle limit (the paper's 30).
         spec: the robot (default: the scene's, see :func:`grare_sim.sim.scene.build_scene`).
+        config: the loop's parameters (:class:`grare_sim.loop.config.LoopConfig`; default: the paper's).
     """
 
     cycle = _episode_attr("cycle")
@@ -55,12 +54,13 @@ class PickLoop:
     empty_streak = _episode_attr("empty_streak")
     max_cycles = _episode_attr("max_cycles")
 
-    def __init__(self, scene, detector, *, planner: str = "rrtstar", seed: int = 0, depth_noise: bool = True,
-                 label: bool = True, plan_time: float = 0.25, speed_scale: float = 0.6, on_step=None,
-                 max_cycles: int = MAX_CYCLES, spec=None):
+    def __init__(self, scene, detector, *, planner: str = DEFAULT_PLANNER, seed: int = 0, depth_noise: bool = True,
+                 label: bool = True, on_step=None, max_cycles: int = MAX_CYCLES, spec=None,
+                 config: LoopConfig = DEFAULT_LOOP):
         from grare_sim.planning.ik import IKSolver
         from grare_sim.sim.camera import DepthNoise, WristCamera
 
+        self.config = config
         self.spec = get_robot(spec if spec is not None else getattr(scene, "robot", None))
         self.bins = cellmod.cell_geometry(self.spec)
         self.scene = scene
@@ -72,11 +72,11 @@ class PickLoop:
                                   noise=DepthNoise() if depth_noise else None,
                                   workspace=cellmod.grasp_workspace(spec=self.spec))
         self.ik = IKSolver(spec=self.spec)
-        self.executor = Executor(self.model, self.data, speed_scale=speed_scale, on_step=on_step, spec=self.spec)
+        self.executor = Executor(self.model, self.data, speed_scale=config.speed_scale, on_step=on_step, spec=self.spec)
         self.planner_name = planner
-        self.plan_time = plan_time
+        self.plan_time = config.plan_time
         self.label = label
-        self.episode = Episode(max_cycles)
+        self.episode = Episode(max_cycles, config)
         self.hand = Hand(self.model, self.spec)
         self.finger_bodies = self.hand.finger_bodies
         self.finger_of = self.hand.finger_of
@@ -84,7 +84,7 @@ class PickLoop:
         bodies = {self.model.body(n).id for n in self.spec.static_bodies}
         self.static_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in bodies}
         self.executor.watch(self.static_geoms)
-        self.q_place = solve_place(self.ik, self.bins.place_bin, self.spec.observe_q, self.spec.home_q)
+        self.q_place = solve_place(self.ik, self.bins.place_bin, self.spec.observe_q, self.spec.home_q, config)
 
     # --- state --------------------------------------------------------------
     def object_positions(self) -> np.ndarray:
@@ -105,7 +105,7 @@ class PickLoop:
 
     def grasp_poses(self, R: np.ndarray, tcp: np.ndarray):
         """IK for pre-grasp, the straight approach and the lift; None if any fails."""
-        return grasp_poses(self.ik, R, tcp, self.spec.observe_q, self.spec.gripper.pregrasp_offset)
+        return grasp_poses(self.ik, R, tcp, self.spec.observe_q, self.spec.gripper.pregrasp_offset, self.config)
 
     _grasp_poses = grasp_poses
 
@@ -125,7 +125,7 @@ class PickLoop:
         # "objects in the bin" from the observation alone (segments above the tray's floor and walls
         # beyond the depth noise), never the simulator's segmentation or object list
         t = time.perf_counter()
-        visible = observed_objects(frame, min_pixels=MIN_OBJECT_PIXELS)
+        visible = observed_objects(frame, min_pixels=self.config.min_object_pixels)
         timings["bin_check"] = time.perf_counter() - t
         inside = set(self.remaining())  # ground truth: only for the privileged labels below
         from grare_sim.detectors.base import detect_checked
@@ -186,7 +186,7 @@ class PickLoop:
         for slot in order:
             if colliding[slot]:
                 continue
-            if ik_tries >= MAX_IK_TRIES or plan_tries >= MAX_PLAN_TRIES:
+            if ik_tries >= self.config.max_ik_tries or plan_tries >= self.config.max_plan_tries:
                 break
             ik_tries += 1
             tcp, poses, dt, skip = self._poses(cands, int(slot), T_wc, checker)
@@ -235,7 +235,7 @@ class PickLoop:
             return tcp, None, dt, "ik"
         q_pre, line, q_lift_line = poses
         if checker.touches_cell([q_pre] + line + q_lift_line, self.static_geoms, self.finger_bodies,
-                                margin=APPROACH_CLEARANCE):
+                                margin=self.config.approach_clearance):
             return tcp, None, dt, "planning: approach or lift meets the cell"
         return tcp, poses, dt, None
 
@@ -265,7 +265,8 @@ class PickLoop:
         """Grasp and lift, transfer, release; the attempt's outcome."""
         ex = self.executor
         q_observe = self.spec.observe_q
-        g = grasp_and_lift(ex, self.hand, self.scene.geom_to_object, line, lift, width, tcp, path=path)
+        g = grasp_and_lift(ex, self.hand, self.scene.geom_to_object, line, lift, width, tcp, path=path,
+                           config=self.config)
         if g.outcome == "collision_approach":
             retreat(ex, line, q_observe)
             return g.outcome
@@ -277,17 +278,18 @@ class PickLoop:
         if g.outcome == "slip":
             rec.lost_at = "lift"
             ex.open_gripper()
-            return_home(ex, checker, transfer_planner(planner), q_observe)
+            return_home(ex, checker, transfer_planner(planner, self.config), q_observe)
             return "slip"
         checker.sync(self.data)
         checker.attach(int(self.scene.body_ids[obj]))
         corners = object_corners(self.model, self.data, self.scene.body_ids[obj])
         q_place = place_config(self.ik, checker, self.data, self.tcp_site, corners, self.bins.place_bin,
-                               self.q_place)
-        planner = transfer_planner(planner)
+                               self.q_place, self.config)
+        planner = transfer_planner(planner, self.config)
         # to the pre-place pose above the release, then straight down (the descent clear of the bin's
         # walls and the placed objects, the object attached); else to the release pose directly
-        down = descent_line(self.ik, self.data, self.tcp_site, corners, q_place, self.bins.place_bin_wall_top)
+        down = descent_line(self.ik, self.data, self.tcp_site, corners, q_place, self.bins.place_bin_wall_top,
+                            self.config)
         if down is not None and (len(down) < 2 or checker.first_invalid(down, planner.resolution) is not None):
             down = None  # released above the rim already, or the descent is blocked
         plan = planner.plan(ex.q, down[0] if down else q_place)

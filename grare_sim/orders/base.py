@@ -23,9 +23,11 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from grare_sim.detectors.common import DEFAULT_DETECTOR
 from grare_sim.errors import ConfigError, GrareSimError, unknown
 from grare_sim.perception import DEFAULT_MASKS
 from grare_sim.registry import Registry, accepted
+from grare_sim.rerank.fusion import DEFAULT_LAM
 from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame
 
 #: Entry point group scanned for third-party orders.
@@ -109,7 +111,7 @@ def orders_where(test) -> list[str]:
     return out
 
 
-def make_order(name: str, *, seed=0, detector: str = "antipodal", checkpoint=None, lam: float = 1.0,
+def make_order(name: str, *, seed=0, detector: str = DEFAULT_DETECTOR, checkpoint=None, lam: float = DEFAULT_LAM,
                masks: str = DEFAULT_MASKS, **options) -> Order:
     """Build the order ``name``, giving it those of ``seed``, ``detector``, ``checkpoint``, ``lam`` and
     ``masks`` its factory takes (GraRe's ``masks``: ``own``, the default, or ``truth``), plus ``options``.

@@ -11,9 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from grare_sim.detectors.common import DEFAULT_DETECTOR
 from grare_sim.errors import CheckpointError, unknown
 from grare_sim.orders.base import BaseOrder
 from grare_sim.perception import DEFAULT_MASKS
+from grare_sim.rerank.fusion import DEFAULT_LAM
 
 
 class _TimedMasks:
@@ -61,7 +63,7 @@ class GraReOrder(BaseOrder):
     name = "grare"
     model_card = True  # eval --card writes the measured AP beside ``path``
 
-    def __init__(self, checkpoint=None, lam: float = 1.0, detector: str = "antipodal", device: str = "cpu",
+    def __init__(self, checkpoint=None, lam: float = DEFAULT_LAM, detector: str = DEFAULT_DETECTOR, device: str = "cpu",
                  masks: str = DEFAULT_MASKS):
         from grare_sim.perception import MASK_PROVIDERS, make_mask_provider
         from grare_sim.rerank.checkpoint import default_checkpoint, load_checkpoint

@@ -21,6 +21,9 @@ from grare_sim.errors import unknown
 MASK_PROVIDERS = ("own", "truth")
 #: The mask provider used unless ``--masks`` / ``masks=`` says otherwise: the one that sees only the observation.
 DEFAULT_MASKS = "own"
+#: An object counts as seen in the bin from this many pixels of its segment (the loop's
+#: ``LoopConfig.min_object_pixels`` defaults to it).
+MIN_OBJECT_PIXELS = 50
 
 
 def make_mask_provider(name: str, cfg=None):

@@ -19,12 +19,11 @@ import dataclasses
 
 import numpy as np
 
+from grare_sim.perception import MIN_OBJECT_PIXELS
 from grare_sim.perception.segmenter import GeometricSegmenter
 from grare_sim.types import RGBDFrame
 
 #: Segments smaller than this (full-resolution pixels) are not objects: the loop's own
-#: threshold for "an object counts as seen in the bin" (grare_sim.loop.pick_loop.MIN_OBJECT_PIXELS).
-MIN_OBJECT_PIXELS = 50
 
 _DEFAULT: list = []  # one shared segmenter (it caches the camera's ray images)
 

@@ -17,6 +17,7 @@ import numpy as np
 from grare_sim.robots import RobotSpec, get_robot
 
 PLANNERS = ("rrtstar", "rrtconnect")
+DEFAULT_PLANNER = "rrtstar"  # the paper's, for the grasp motion
 SEEDS = (0, 1, 2, 3, 4, 5)  # the paper's planning trace shows seeds 0-5
 RRTSTAR_GOAL_BIAS = 0.2  # OMPL default 0.05: a single tree must hit the exact goal state
 RRTSTAR_RANGE = 0.6  # rad per extension (OMPL default: 20 % of the space's extent)
@@ -207,7 +208,7 @@ class MotionPlanner:
             the dense re-validation of the final path.
     """
 
-    def __init__(self, checker: CollisionChecker, planner: str = "rrtstar", time_limit: float = 0.25,
+    def __init__(self, checker: CollisionChecker, planner: str = DEFAULT_PLANNER, time_limit: float = 0.25,
                  resolution: float = 0.01, check_budget: int = 40000, seeds=SEEDS):
         if planner not in PLANNERS:
             from grare_sim.errors import unknown

@@ -3,7 +3,7 @@
 For sampled candidates of offline frames (the frames ``grare-sim eval`` scores), the frame's
 physics state is restored, the grasp is executed with the closed loop's own IK and controller
 (:class:`grare_sim.loop.PickLoop`'s IK and :func:`grare_sim.loop.grasp_and_lift`: pre-grasp IK,
-pre-shaped jaws, guarded straight approach, close, lift ``LIFT_HEIGHT``) and held ``HOLD_SECONDS``;
+pre-shaped jaws, guarded straight approach, close, lift ``LoopConfig.lift_height``) and held ``HOLD_SECONDS``;
 success = the jaws still hold an object.
 No transfer or release. The robot starts at the pre-grasp pose (placed there, as the frames place
 the arm at the observation pose): the planned transit to it is not part of a grasp's outcome.

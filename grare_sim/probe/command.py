@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 
+from grare_sim.detectors.common import DEFAULT_DETECTOR
 from grare_sim.errors import ConfigError
 from grare_sim.probe.run import read_results, run_probe
 from grare_sim.probe.tables import format_summary, selection, summarise
@@ -17,7 +18,7 @@ def add_parser(sub) -> None:
                    help="comma list of suites (default: the three test splits)")
     p.add_argument("--frames", type=int, default=8, help="frames per suite (default 8), spread evenly over its "
                    "scenes (easy, medium, hard) while fewer than its scenes")
-    p.add_argument("--detector", default="antipodal", help="frozen grasp detector (default antipodal)")
+    p.add_argument("--detector", default=DEFAULT_DETECTOR, help=f"frozen grasp detector (default: {DEFAULT_DETECTOR})")
     p.add_argument("--detector-kwargs", default=None, metavar="K=V[,K=V]",
                    help="the detector's own options, e.g. checkpoint=PATH for gn, sbg, eg")
     p.add_argument("--seed", type=int, default=0, help="base seed of scenes, noise and the sample (default 0)")

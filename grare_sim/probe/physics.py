@@ -73,7 +73,6 @@ class GraspProbe:
             ``gap`` after closing [m] (None if not closed) and ``sim_s`` simulated seconds.
         """
         from grare_sim.loop.execution import grasp_and_lift
-        from grare_sim.loop.grasp_motion import APPROACH_CLEARANCE
         from grare_sim.loop.records import approach_axis_ok
         from grare_sim.planning.executor import PhysicsError
 
@@ -88,7 +87,7 @@ class GraspProbe:
             return dict(out, reason="ik", success=False, sim_s=0.0)
         q_pre, line, lift = poses
         if self.checker.touches_cell([q_pre] + line + lift, loop.static_geoms, loop.finger_bodies,
-                                     margin=APPROACH_CLEARANCE):
+                                     margin=loop.config.approach_clearance):
             return dict(out, reason="approach or lift meets the cell", success=False, sim_s=0.0)
         # the arm placed at the pre-grasp pose (the planned transit is not part of the grasp)
         self.data.qpos[ex.arm_qadr] = q_pre
@@ -98,7 +97,7 @@ class GraspProbe:
             return dict(out, outcome="collision_pregrasp", success=False, sim_s=0.0)
         try:
             # the closed loop's grasp, up to the lift, then a hold
-            g = grasp_and_lift(ex, loop.hand, loop.scene.geom_to_object, line, lift, width, tcp)
+            g = grasp_and_lift(ex, loop.hand, loop.scene.geom_to_object, line, lift, width, tcp, config=loop.config)
             out["short"] = g.short
             if g.outcome != "collision_approach":
                 out["gap"] = float(g.gap)

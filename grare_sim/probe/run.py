@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from grare_sim.detectors.common import DEFAULT_DETECTOR
 from grare_sim.errors import ConfigError
 from grare_sim.probe.physics import HOLD_SECONDS, GraspProbe
 from grare_sim.probe.sample import _label_dict, _ranked, frame_sample, label_class, probe_frames
@@ -153,7 +154,7 @@ def _check_same_config(out: str, records: list, cfg: dict) -> None:
                               f"use another --out or the same options")
 
 
-def run_probe(suites: list, frames: int, *, out: str, detector: str = "antipodal", seed: int = 0, top_k: int = 10,
+def run_probe(suites: list, frames: int, *, out: str, detector: str = DEFAULT_DETECTOR, seed: int = 0, top_k: int = 10,
               per_frame: int = 16, checkpoint: str | None = None, progress: bool = True,
               detector_kwargs: dict | None = None) -> list:
     """Probe ``frames`` frames of each suite, appending to ``out``; returns all records."""

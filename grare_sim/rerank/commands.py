@@ -14,6 +14,7 @@ from __future__ import annotations
 import shlex
 from pathlib import Path
 
+from grare_sim.detectors.common import DEFAULT_DETECTOR
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.labels import LABEL_MODES
 from grare_sim.perception import MASK_PROVIDERS
@@ -50,7 +51,7 @@ LABEL_NOTES = {
 
 def _add_dataset(sub):
     d = sub.add_parser("dataset", help="render, detect and label frames of a suite into training shards")
-    d.add_argument("--detector", default="antipodal", help="frozen grasp detector (default: antipodal)")
+    d.add_argument("--detector", default=DEFAULT_DETECTOR, help=f"frozen grasp detector (default: {DEFAULT_DETECTOR})")
     d.add_argument("--suite", default="train", help="scene suite from envs/*.toml (default: train)")
     d.add_argument("--frames", type=int, required=True, help="frames to generate (scene 1 + f %% N, view f // N)")
     d.add_argument("--out", required=True, help="output directory (shards + manifest.json); reruns resume")

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.perception.masks import MaskParams
+from grare_sim.rerank.fusion import DEFAULT_LAM
 
 #: Format version of :meth:`GraReConfig.to_dict`; bump on incompatible change.
 CONFIG_VERSION = 1
@@ -153,7 +154,7 @@ class GraReConfig:
     w_obj: float = 0.05  # Table model_hparams
     smooth_l1_beta: float = 1.0  # ours (PyTorch default)
     n_object_classes: int = 88  # ours: GraspNet-1Billion has 88 objects
-    lam: float = 1.0  # Table model_hparams: score-fusion weight
+    lam: float = DEFAULT_LAM  # Table model_hparams: score-fusion weight
 
     # --- ablation switches (Table ablation) ------------------------------
     use_candidate: bool = True

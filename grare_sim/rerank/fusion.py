@@ -13,6 +13,9 @@ import numpy as np
 
 from grare_sim.errors import InputError
 
+#: Paper Table model_hparams: the score-fusion weight lambda.
+DEFAULT_LAM = 1.0
+
 
 def zscore(x) -> np.ndarray:
     """Z-score within the set (population std). Constant or empty input -> zeros.
@@ -33,7 +36,7 @@ def zscore(x) -> np.ndarray:
     return (x - x.mean()) / sd
 
 
-def fuse_scores(confidence, quality, lam: float = 1.0) -> np.ndarray:
+def fuse_scores(confidence, quality, lam: float = DEFAULT_LAM) -> np.ndarray:
     """Fused ranking score s_i = (1 - lam) * b~_i + lam * g~_i.
 
     Args:
@@ -60,7 +63,7 @@ def fuse_scores(confidence, quality, lam: float = 1.0) -> np.ndarray:
     return s
 
 
-def rerank_order(confidence, quality, lam: float = 1.0) -> np.ndarray:
+def rerank_order(confidence, quality, lam: float = DEFAULT_LAM) -> np.ndarray:
     """Row indices sorted by descending fused score (tried first = first).
 
     Ties in ``s`` are broken by descending confidence, then by ascending row
@@ -74,7 +77,7 @@ def rerank_order(confidence, quality, lam: float = 1.0) -> np.ndarray:
     return np.lexsort((np.arange(len(b)), -b, -s))
 
 
-def rerank_ranks(confidence, quality, lam: float = 1.0) -> np.ndarray:
+def rerank_ranks(confidence, quality, lam: float = DEFAULT_LAM) -> np.ndarray:
     """(K,) rank of each row under :func:`rerank_order` (0 = tried first)."""
     order = rerank_order(confidence, quality, lam)
     rank = np.empty(len(order), dtype=np.int64)

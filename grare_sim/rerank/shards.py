@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from grare_sim.errors import ConfigError, DataError, GrareSimError
+from grare_sim.perception import DEFAULT_MASKS  # what inference sees: the dataset's masks unless --masks says otherwise
 from grare_sim.rerank.config import GraReConfig
 
 __all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "VAL_FRACTION", "SPLIT_SEED",
@@ -35,8 +36,6 @@ VAL_FRACTION = 0.10
 SPLIT_SEED = 7
 #: Label mode of ``grare-sim dataset`` unless ``--labels`` says otherwise.
 DEFAULT_LABELS = "pad"
-#: Object masks of ``grare-sim dataset`` unless ``--masks`` says otherwise: what inference sees.
-DEFAULT_MASKS = "own"
 
 #: GraReConfig fields that :func:`prepare_frame` uses: a model trained on a
 #: dataset must agree with the dataset on these (the others only act in

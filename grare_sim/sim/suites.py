@@ -30,6 +30,9 @@ import numpy as np
 from grare_sim.errors import ConfigError, unknown
 from grare_sim.paths import SUITES
 
+#: The suite of ``bench`` and the env unless ``--suite`` / ``suite=`` says otherwise (the paper's ten scenes).
+DEFAULT_SUITE = "paper10"
+
 SPLIT_CHOICES = ("seen", "similar", "novel", "mixed", "all")
 MODE_CHOICES = ("pile", "packed", "mixed")
 SOURCE_CHOICES = ("ycb", "proc")
