@@ -454,6 +454,23 @@ def main(argv=None) -> int:
     if args.record_fixtures:
         record_fixtures(py, work, args.record_fixtures)
         return 0
+    if args.from_json:
+        table = json.loads(args.from_json.read_text())["frames"]
+    else:
+        table = check_splits(args, py, work)
+    for r in table:
+        if "grasps" not in r:
+            r["grasps"] = grasp_differences(work, r)
+    if args.reference_seeds:
+        reference_spread(py, work, table, args.reference_seeds, args.seed, args.sdfgen)
+    print_table(table)
+    if args.json:
+        args.json.write_text(json.dumps({"frames": table, "summary": summary(table)}, indent=2))
+    return 0
+
+
+def check_splits(args, py: Path, work: Path) -> list:
+    """Export every picked frame of each split, run the evaluator on both models, one row per frame-order."""
     table = []
     only = None if args.only is None else set(args.only.split(","))
     for split in args.splits.split(","):
@@ -489,10 +506,7 @@ def main(argv=None) -> int:
                               "graspnet_labels_changed_f32": entry["graspnet_labels_changed_f32"],
                               "label_agreement_independent": agree})
         print(f"{split}: {len(ours)} frames in {time.perf_counter() - t:.0f} s", file=sys.stderr)
-    print_table(table)
-    if args.json:
-        args.json.write_text(json.dumps({"frames": table, "summary": summary(table)}, indent=2))
-    return 0
+    return table
 
 
 def rows_index(entry, translation) -> int:

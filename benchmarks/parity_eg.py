@@ -81,7 +81,7 @@ def make_frames(out: str, suite: str, indices, seed: int) -> None:
     os.environ.setdefault("MUJOCO_GL", "egl")
     import mujoco
 
-    from grare_sim.detectors import upstream as U
+    from grare_sim.detectors import upstream_io as IO
 
     from grare_sim.detectors import upstream_io as UI
     from grare_sim.labelled_frames import FrameSource
@@ -97,7 +97,7 @@ def make_frames(out: str, suite: str, indices, seed: int) -> None:
             data.qpos[scene.model.joint(j).qposadr[0]] = qj
         mujoco.mj_forward(scene.model, data)
         frame = src._camera.render(data, rng=np.random.default_rng([seed, i]))
-        cloud = UI.upstream_cloud(frame, U.sampling_rng(0, frame), 20000)
+        cloud = UI.upstream_cloud(frame, IO.sampling_rng(0, frame), 20000)
         clouds[f"{suite}_{i}"] = cloud
         print(f"{suite} scene {i}: {len(cloud)} points, z {cloud[:, 2].min():.3f}..{cloud[:, 2].max():.3f} m")
     src.close()

@@ -62,7 +62,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from grare_sim.detectors import upstream as U  # noqa: E402
+from grare_sim.detectors import upstream_io as IO  # noqa: E402
 
 from grare_sim.detectors import upstream_io as UI  # noqa: E402
 
@@ -299,7 +299,7 @@ def record(kind: str, repo: Path, out_dir: Path, points: list[int], keep: int, s
     # Random weights call every seed an object (or none); shift the objectness logit so that about half
     # of frame 0's seeds are, and both branches of the decode run. The tests apply the same shift.
     with torch.no_grad():
-        ep = net({"point_clouds": torch.from_numpy(UI.upstream_cloud(frames[0][1], U.sampling_rng(0, frames[0][1]),
+        ep = net({"point_clouds": torch.from_numpy(UI.upstream_cloud(frames[0][1], IO.sampling_rng(0, frames[0][1]),
                                                                      points[0]))[None]})
         d = torch.sort(ep["objectness_score"][0, 1] - ep["objectness_score"][0, 0]).values
         # the midpoint of the widest gap among the middle 10 %: no seed sits near the decision boundary,
@@ -313,7 +313,7 @@ def record(kind: str, repo: Path, out_dir: Path, points: list[int], keep: int, s
     meta = {"upstream": {"gn": "graspnet/graspnet-baseline", "sbg": "mahaoxiang822/Scale-Balanced-Grasp"}[kind],
             "weight_seed": seed, "objectness_bias_shift": shift, "keep": keep, "frames": []}
     for i, ((name, frame), n) in enumerate(zip(frames, points)):
-        cloud = UI.upstream_cloud(frame, U.sampling_rng(0, frame), n)
+        cloud = UI.upstream_cloud(frame, IO.sampling_rng(0, frame), n)
         with torch.no_grad():
             ep = net({"point_clouds": torch.from_numpy(cloud)[None]})
             ep["vp_features"] = store["vp_features"]

@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     from grare_sim.detectors.base import make_detector
     from grare_sim.labelled_frames import FrameSource, frame_slots
     from grare_sim.rerank.checkpoint import load_checkpoint
-    from grare_sim.rerank.model import quality_targets
+    from grare_sim.rerank.loss import quality_targets
     from grare_sim.rerank.predict import predict_quality
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -12,6 +12,7 @@ from test_dataset_labels import TwoModeSource
 
 from grare_sim.rerank import commands as C
 from grare_sim.rerank import dataset as D
+from grare_sim.rerank import shards as S
 from conftest import strip_dataset_field
 
 
@@ -23,10 +24,10 @@ def _make(out, frames, masks):
 def test_own_masks_by_default_named_in_shards_manifest_card_and_command(tmp_path):
     out = tmp_path / "own"
     D.generate_dataset("fake", "train", 2, out, workers=1, progress=False, _producer=TwoModeSource)
-    assert json.loads((out / "manifest.json").read_text())["masks"] == D.DEFAULT_MASKS == "own"
-    with np.load(out / D.shard_name("train", 0, 1, 0)) as z:
+    assert json.loads((out / "manifest.json").read_text())["masks"] == S.DEFAULT_MASKS == "own"
+    with np.load(out / S.shard_name("train", 0, 1, 0)) as z:
         assert str(z["mask_source"]) == "own"
-    ds = D.ShardDataset(out)
+    ds = S.ShardDataset(out)
     assert ds.masks == "own" and ds.summary()["masks"] == "own"
     assert "--masks own" in C._dataset_commands(ds.manifest, out)[0]
     assert "RGB-D segmenter" in C.MASK_NOTES[ds.masks]
@@ -35,11 +36,11 @@ def test_own_masks_by_default_named_in_shards_manifest_card_and_command(tmp_path
 def test_the_provider_changes_the_stored_context_and_a_mixed_resume_is_refused(tmp_path):
     _make(tmp_path / "truth", 2, "truth")
     _make(tmp_path / "own", 2, "own")
-    name = D.shard_name("train", 0, 1, 0)
+    name = S.shard_name("train", 0, 1, 0)
     with np.load(tmp_path / "truth" / name) as a, np.load(tmp_path / "own" / name) as b:
         assert str(a["mask_source"]) == "truth" and np.array_equal(a["grasps"], b["grasps"])
         assert not np.array_equal(a["object_points"], b["object_points"])  # another cut, another context
-    with pytest.raises(D.DatasetError) as err:
+    with pytest.raises(S.DatasetError) as err:
         _make(tmp_path / "truth", 4, "own")
     assert "\n" not in str(err.value) and "holds truth object masks, not own" in str(err.value)
     with pytest.raises(Exception, match="valid choices"):
@@ -51,8 +52,8 @@ def test_a_dataset_without_the_field_is_refused_in_one_line(tmp_path):
     _make(out, 2, "truth")
     strip_dataset_field(out, "masks", "mask_source")
     with pytest.raises(ConfigError) as err:
-        D.ShardDataset(out)
+        S.ShardDataset(out)
     assert "\n" not in str(err.value) and "before grare-sim 0.2.0" in str(err.value)
-    with pytest.raises(D.DatasetError) as err:
+    with pytest.raises(S.DatasetError) as err:
         _make(out, 3, "truth")
     assert "\n" not in str(err.value) and "before grare-sim 0.2.0" in str(err.value)

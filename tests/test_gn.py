@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from grare_sim.detectors import upstream as U
+from grare_sim.detectors import upstream_io as IO
+from grare_sim.detectors import upstream_weights as W
 
 from grare_sim.detectors import upstream_weights as UW
 from grare_sim.errors import CheckpointError, DetectorError
@@ -35,7 +36,7 @@ def _parity_state() -> dict:
 
 
 def _parity_net() -> GraspNet:
-    return U.load_into(GraspNet(), _parity_state()).eval()
+    return W.load_into(GraspNet(), _parity_state()).eval()
 
 
 def _slices(ep, keep):
@@ -161,10 +162,10 @@ def test_demo_post_processing_matches_upstream():
     """collision_detector.py + graspnetAPI's nms() / sort_by_score() on frame 0's grasps (recorded in their venv)."""
     rec, post = np.load(FIX / "frame0.npz"), np.load(FIX / "postprocess.npz")
     arr = rec["grasps"].astype(np.float64)
-    mask = U.collision_mask(rec["point_clouds"].astype(np.float64), arr)
+    mask = IO.collision_mask(rec["point_clouds"].astype(np.float64), arr)
     assert np.array_equal(mask, post["collision"]) and 0 < mask.sum() < len(mask)
     for kept_arr, want in ((arr[~mask], post["kept"]), (arr, post["nms_all"])):
-        ours = U.candidates_from_grasp_array(kept_arr, 1024).to_graspnet_array()
+        ours = IO.candidates_from_grasp_array(kept_arr, 1024).to_graspnet_array()
         assert ours.shape == want.shape and len(want) > 0
         want = want.copy()
         want[:, 1] = np.minimum(want[:, 1], 0.085)  # our widths are the 2F-85's

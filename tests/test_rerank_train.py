@@ -17,6 +17,7 @@ import torch
 from grare_sim.errors import CheckpointError, ConfigError
 from grare_sim.labelled_frames import LabelledFrame
 from grare_sim.rerank import dataset as D
+from grare_sim.rerank import shards as S
 from grare_sim.rerank.checkpoint import (
     FORMAT_VERSION, checkpoint_meta, default_checkpoint, load_checkpoint, save_checkpoint, write_model_card,
 )
@@ -107,7 +108,7 @@ def write_synthetic(out_dir, scenes=(1, 2, 3, 4, 5, 6, 7, 8), views=(0,), k=24, 
     for i in scenes:
         for v in views:
             lf = synthetic_frame(i, v, k, seed)
-            D.write_shard(out_dir / D.shard_name(suite, seed, i, v), D.shard_arrays(lf, "fake"))
+            S.write_shard(out_dir / S.shard_name(suite, seed, i, v), D.shard_arrays(lf, "fake"))
     return out_dir
 
 
@@ -130,18 +131,18 @@ def trained(data_dir, tmp_path_factory):
 def test_shard_content_roundtrip(tmp_path):
     lf = synthetic_frame(3, 1)
     arr = D.shard_arrays(lf, "fake")
-    path = tmp_path / D.shard_name("train", 0, 3, 1)
-    D.write_shard(path, arr)
-    assert path.name == "train-s0-i3-v1.npz" and D.shard_ok(path)
+    path = tmp_path / S.shard_name("train", 0, 3, 1)
+    S.write_shard(path, arr)
+    assert path.name == "train-s0-i3-v1.npz" and S.shard_ok(path)
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
     with np.load(path) as z:
-        assert set(D.SHARD_KEYS) <= set(z.files)
+        assert set(S.SHARD_KEYS) <= set(z.files)
         assert str(z["detector"]) == "fake" and int(z["scene_index"]) == 3 and int(z["view"]) == 1
         np.testing.assert_array_equal(z["grasps"], lf.candidates.to_graspnet_array())
         # object class from class_index[object_id], -1 where no object
         oid = lf.labels.object_id
         np.testing.assert_array_equal(z["object_class"], np.where(oid >= 0, lf.class_index[np.maximum(oid, 0)], -1))
-    ds = D.ShardDataset(tmp_path)
+    ds = S.ShardDataset(tmp_path)
     fr = ds.frames[0]
     cfg = GraReConfig()
     # The features rebuilt from the shard equal those built from the frame.
@@ -155,7 +156,7 @@ def test_shard_content_roundtrip(tmp_path):
 def test_scene_split_keeps_scenes_together(tmp_path):
     write_synthetic(tmp_path, scenes=range(1, 21), views=(0, 1, 2), k=6)
     write_synthetic(tmp_path, scenes=range(1, 6), views=(0,), k=6, seed=3)  # same indices, other seed
-    ds = D.ShardDataset(tmp_path)
+    ds = S.ShardDataset(tmp_path)
     assert len(ds) == 65 and len(ds.scenes) == 25
     val_keys = {ds.frames[i].key for i in ds.val_idx}
     train_keys = {ds.frames[i].key for i in ds.train_idx}
@@ -166,27 +167,27 @@ def test_scene_split_keeps_scenes_together(tmp_path):
         assert (i in ds.val_idx) == (f.key in ds.val_scenes)
     assert sorted(ds.val_idx + ds.train_idx) == list(range(len(ds)))
     # deterministic (split seed 7), and another seed gives another split
-    assert D.scene_split(ds.scenes) == ds.val_scenes
-    assert D.scene_split(ds.scenes, seed=8) != ds.val_scenes
-    assert D.scene_split([("train", 1, 0)]) == set()
+    assert S.scene_split(ds.scenes) == ds.val_scenes
+    assert S.scene_split(ds.scenes, seed=8) != ds.val_scenes
+    assert S.scene_split([("train", 1, 0)]) == set()
 
 
 def test_dataset_errors(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
-        D.ShardDataset(tmp_path / "nope")
+        S.ShardDataset(tmp_path / "nope")
     with pytest.raises(ConfigError, match="no shards"):
-        D.ShardDataset(tmp_path)
+        S.ShardDataset(tmp_path)
     write_synthetic(tmp_path, scenes=(1,), k=4)
     (tmp_path / "train-s0-i2-v0.npz").write_bytes(b"garbage")
     with pytest.raises(ConfigError, match="train-s0-i2-v0.npz is unreadable"):
-        D.ShardDataset(tmp_path)
+        S.ShardDataset(tmp_path)
     os.remove(tmp_path / "train-s0-i2-v0.npz")
     with pytest.raises(ConfigError, match="at least 2 scenes"):
         train(tmp_path, tmp_path / "x.pt", cfg=GraReConfig(**TINY), recipe=TINY_RECIPE, progress=False)
     (tmp_path / "manifest.json").write_text(json.dumps({"version": 1, "detector": "fake",
                                                          "feature_config": {"voxel_size_mm": 5.0}}))
     with pytest.raises(ConfigError, match="voxel_size_mm"):
-        D.ShardDataset(tmp_path)
+        S.ShardDataset(tmp_path)
 
 
 def test_generate_resume_skips_and_regenerates(tmp_path, capsys):
@@ -196,12 +197,12 @@ def test_generate_resume_skips_and_regenerates(tmp_path, capsys):
                            progress=False, _producer=FakeSource)
     assert (s["written"], s["skipped"], s["failed"], s["candidates"]) == (6, 0, 0, 48)
     names = sorted(p.name for p in out.glob("*.npz"))
-    assert names == sorted(D.shard_name("train", 0, i, 0) for i in range(1, 7))
+    assert names == sorted(S.shard_name("train", 0, i, 0) for i in range(1, 7))
     man = json.loads((out / "manifest.json").read_text())
-    assert man["detector"] == "fake" and man["version"] == D.DATASET_VERSION
+    assert man["detector"] == "fake" and man["version"] == S.DATASET_VERSION
     assert man["runs"] == [{"suite": "train", "seed": 0, "frames": 6, "detector_kwargs": {"k": 8},
                             "complete": True, "shards": 6}]
-    assert set(man["feature_config"]) == set(D.PREPARE_FIELDS)
+    assert set(man["feature_config"]) == set(S.PREPARE_FIELDS)
     # crash damage: one shard deleted, one truncated, one replaced by garbage; a stale temp file
     os.remove(out / "train-s0-i2-v0.npz")
     p4 = out / "train-s0-i4-v0.npz"
@@ -215,7 +216,7 @@ def test_generate_resume_skips_and_regenerates(tmp_path, capsys):
     assert sorted(FakeSource.calls) == [(2, 0), (4, 0), (5, 0)]
     assert (s["written"], s["skipped"], s["failed"]) == (3, 3, 0)
     assert (out / "train-s0-i1-v0.npz").stat().st_mtime_ns == mtime1  # good shards untouched
-    assert all(D.shard_ok(p) for p in out.glob("*.npz"))
+    assert all(S.shard_ok(p) for p in out.glob("*.npz"))
     line = capsys.readouterr().out.strip().splitlines()[-1]
     assert "6 frames" in line and "3 shards skipped" in line and "24 candidates" in line and " s" in line
     # more frames later: only the new ones are made; 400 train scenes -> views stay 0
@@ -223,16 +224,16 @@ def test_generate_resume_skips_and_regenerates(tmp_path, capsys):
     s = D.generate_dataset("fake", "train", 8, out, workers=1, detector_kwargs={"k": 8}, progress=False,
                            _producer=FakeSource)
     assert sorted(FakeSource.calls) == [(7, 0), (8, 0)] and s["skipped"] == 6
-    assert len(D.ShardDataset(out)) == 8
+    assert len(S.ShardDataset(out)) == 8
     assert not list(out.glob("*.tmp"))  # the stale temp file was removed
     D.generate_dataset("fake", "train", 3, out, workers=1, detector_kwargs={"k": 8}, progress=False,
                        _producer=FakeSource)  # a smaller request keeps the manifest's larger run
     assert json.loads((out / "manifest.json").read_text())["runs"][0]["frames"] == 8
-    with pytest.raises(D.DatasetError, match="detector arguments"):
+    with pytest.raises(S.DatasetError, match="detector arguments"):
         D.generate_dataset("fake", "train", 2, out, workers=1, detector_kwargs={"k": 9}, progress=False,
                            _producer=FakeSource)
     # another detector into the same directory is refused
-    with pytest.raises(D.DatasetError, match="use another --out"):
+    with pytest.raises(S.DatasetError, match="use another --out"):
         D.generate_dataset("other", "train", 2, out, workers=1, progress=False, _producer=FakeSource)
 
 
@@ -264,7 +265,7 @@ def test_generate_with_spawned_workers(tmp_path):
                        progress=False, _producer=FakeSource)
     for name in sorted(p.name for p in (tmp_path / "seq").glob("*.npz")):
         with np.load(tmp_path / "par" / name) as a, np.load(tmp_path / "seq" / name) as b:
-            for key in D.SHARD_KEYS:
+            for key in S.SHARD_KEYS:
                 np.testing.assert_array_equal(a[key], b[key])
 
 
@@ -304,7 +305,7 @@ def test_checkpoint_is_best_epoch(trained, data_dir):
 
     out, cfg, s = trained
     model, _ = load_checkpoint(out)
-    ds = D.ShardDataset(data_dir, cfg)
+    ds = S.ShardDataset(data_dir, cfg)
     feats = collate_features([features_from_inputs(ds.frames[i].inputs, ds.frames[i].cands, cfg)
                               for i in ds.val_idx])
     mu = torch.from_numpy(np.concatenate([ds.frames[i].mu for i in ds.val_idx]))

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from grare_sim.detectors import upstream as U
+from grare_sim.detectors import upstream_weights as W
 
 from grare_sim.detectors import upstream_weights as UW
 from grare_sim.errors import CheckpointError, DetectorError
@@ -55,7 +55,7 @@ def test_module_tree_is_the_official_layout():
 @pytest.mark.parametrize("frame", [0, 1])
 def test_every_stage_matches_upstream(frame):
     rec = np.load(FIX / f"frame{frame}.npz")
-    net = U.load_into(SBG(), _parity_state()).eval()
+    net = W.load_into(SBG(), _parity_state()).eval()
     with torch.no_grad():
         ep = net(torch.from_numpy(rec["point_clouds"])[None])
         grasps = pred_decode(ep)[0].numpy()

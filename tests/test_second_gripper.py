@@ -218,11 +218,30 @@ def test_a_smoke_episode_with_the_wide_gripper(robot, tmp_path):
     from grare_sim.bench.config import BenchConfig
     from grare_sim.bench.run import run_bench
 
+    # the detector plans for the robot's gripper without being told (detector_kwargs empty)
     cfg = BenchConfig(suite="smoke", robot=robot.name, orders=("detector",), scenes=(1,), max_cycles=2,
-                      max_candidates=60, detector_kwargs={"gripper": robot.gripper.name})
+                      max_candidates=60)
     (ep,) = run_bench(cfg, tmp_path, workers=1, progress=False)
     assert ep.get("error") is None and ep["attempts"], ep
     assert all(a["outcome"] != "physics" for a in ep["attempts"])
+
+
+def test_detectors_that_plan_for_a_gripper_get_the_robots(robot):
+    from grare_sim.bench.config import BenchConfig
+    from grare_sim.bench.worker import _WORKER_CACHE, _components, _detector_key
+    from grare_sim.detectors.base import for_robot
+    from grare_sim.gym_env.pick_env import GraRePickEnv
+
+    assert for_robot("antipodal", {}, robot.name)["gripper"] is robot.gripper
+    assert for_robot("antipodal", {"gripper": "robotiq_2f85"}, robot.name) == {"gripper": "robotiq_2f85"}
+    assert for_robot("gn", {"threads": 1}, robot.name) == {"threads": 1}  # no gripper option: widths are checked
+    cfg = BenchConfig(suite="smoke", robot=robot.name, orders=("detector",), max_candidates=60)
+    _components(cfg)
+    assert _WORKER_CACHE[_detector_key(cfg)].gripper is robot.gripper
+    assert _detector_key(cfg) != _detector_key(BenchConfig(suite="smoke", orders=("detector",), max_candidates=60))
+    env = GraRePickEnv(suite="smoke", robot=robot.name, max_candidates=60)
+    assert env.detector.gripper is robot.gripper
+    env.close()
 
 
 def _same_labels(a, b) -> bool:

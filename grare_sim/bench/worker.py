@@ -53,7 +53,7 @@ def _pool_worker_init(parent: int) -> None:
 
 
 def _detector_key(cfg: BenchConfig) -> tuple:
-    return ("detector", cfg.detector, cfg.max_candidates, tuple(sorted(cfg.detector_kwargs.items())))
+    return ("detector", cfg.detector, cfg.max_candidates, cfg.robot, tuple(sorted(cfg.detector_kwargs.items())))
 
 
 def _order_key(cfg: BenchConfig, order: str) -> tuple:
@@ -62,12 +62,13 @@ def _order_key(cfg: BenchConfig, order: str) -> tuple:
 
 def _components(cfg: BenchConfig) -> None:
     """The detector and every order, built once per process."""
-    from grare_sim.detectors.base import make_detector
+    from grare_sim.detectors.base import for_robot, make_detector
     from grare_sim.orders import make_order
 
     key = _detector_key(cfg)
     if key not in _WORKER_CACHE:
-        _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates, **cfg.detector_kwargs)
+        kwargs = for_robot(cfg.detector, cfg.detector_kwargs, cfg.robot)  # the robot's gripper, unless named
+        _WORKER_CACHE[key] = make_detector(cfg.detector, max_candidates=cfg.max_candidates, **kwargs)
     for order in cfg.orders:
         okey = _order_key(cfg, order)
         cached = _WORKER_CACHE.get(okey)

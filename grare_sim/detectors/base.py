@@ -96,6 +96,19 @@ def make_detector(name: str, **kwargs) -> Detector:
     return det
 
 
+def for_robot(name: str, kwargs: dict, robot: RobotSpec | str | None) -> dict:
+    """``kwargs`` with the robot's gripper added where detector ``name`` takes a ``gripper`` option
+    and none is given: a detector that plans for a gripper plans for the one the robot carries."""
+    from ..registry import options
+    from ..robots.spec import get_robot
+
+    if "gripper" in kwargs or not isinstance(name, str) or name not in available_detectors():
+        return dict(kwargs)
+    if "gripper" not in options(_registry().factory(name)):
+        return dict(kwargs)
+    return {**kwargs, "gripper": get_robot(robot).gripper}
+
+
 def parse_detector_kwargs(text: str | None) -> dict:
     """A detector's options from the command line: ``key=value[,key=value]``.
 

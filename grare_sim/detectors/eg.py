@@ -24,8 +24,9 @@ from __future__ import annotations
 import numpy as np
 
 from . import upstream as U
+from . import upstream_weights as W
 
-WEIGHTS = U.PublishedWeights(
+WEIGHTS = W.PublishedWeights(
     detector="eg",
     files={"realsense": "economicgrasp_realsense.tar", "kinect": "economicgrasp_kinect.tar"},
     page="https://github.com/iSEE-Laboratory/EconomicGrasp/releases/tag/v1",
@@ -36,7 +37,7 @@ def load_checkpoint(model, path) -> None:
     """Fill ``model`` (an :class:`EconomicGrasp`) from an official checkpoint file, strictly."""
     from ..nets.economicgrasp import official_rename
 
-    U.load_into(model, U.load_published(path), rename=official_rename, what=f"EconomicGrasp checkpoint {path}")
+    W.load_into(model, W.load_published(path), rename=official_rename, what=f"EconomicGrasp checkpoint {path}")
 
 
 class EGDetector(U.PublishedNetDetector):

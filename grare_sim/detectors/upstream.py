@@ -55,7 +55,6 @@ import numpy as np
 from ..errors import ConfigError, DetectorError
 from ..types import GraspCandidates, RGBDFrame
 from .common import DEFAULT_MAX_CANDIDATES
-# the adapter's names, one import point for the ports, tests and benchmarks (``from . import upstream as U``)
 from .upstream_io import (COLLISION_THRESH, MAX_CANDIDATES_LIMIT, MIN_POINTS, candidates_from_grasp_array,
                           collision_mask, crop_cloud, sample_points, sampling_rng)
 from .upstream_weights import (PublishedWeights, load_into,

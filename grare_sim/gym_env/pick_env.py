@@ -131,7 +131,7 @@ class GraRePickEnv(gym.Env):
                  max_candidates: int = DEFAULT_MAX_CANDIDATES,
                  depth_noise: bool = True, detector_kwargs: dict | None = None, render_mode: str | None = None,
                  privileged_labels: bool = False, robot: str | None = None, loop_config=None):
-        from grare_sim.detectors.base import make_detector
+        from grare_sim.detectors.base import for_robot, make_detector
         from grare_sim.planning.motion import PLANNERS
         from grare_sim.sim.suites import load_suite
 
@@ -168,7 +168,7 @@ class GraRePickEnv(gym.Env):
         if scene_seed is not None:
             scene_seed = whole("scene_seed", scene_seed, 0, SEED_MAX)
         self.detector_name = detector
-        self.detector = make_detector(detector, **(detector_kwargs or {}))
+        self.detector = make_detector(detector, **for_robot(detector, dict(detector_kwargs or {}), self.robot))
         self.scene_index, self.scene_seed = scene_index, scene_seed
         self.planner, self.depth_noise = planner, depth_noise
         self.render_mode = render_mode

@@ -54,14 +54,10 @@ import numpy as np
 from grare_sim.errors import ConfigError, DataError
 from grare_sim.rerank.config import GraReConfig
 from grare_sim.rerank.shards import (DATASET_VERSION, DEFAULT_LABELS, DEFAULT_MASKS, MANIFEST, PREPARE_FIELDS,
-                                     SHARD_KEYS, SHARD_VERSION, SPLIT_SEED, VAL_FRACTION, DatasetError,
-                                     FrameRecord, ShardDataset, _one_line,
-                                     read_manifest, scene_split, shard_name, shard_ok, write_shard)
+                                     SHARD_VERSION, DatasetError, _one_line, read_manifest, shard_name,
+                                     shard_ok, write_shard)
 
-__all__ = ["DATASET_VERSION", "SHARD_VERSION", "SHARD_KEYS", "PREPARE_FIELDS", "VAL_FRACTION", "SPLIT_SEED",
-           "shard_name", "shard_arrays", "write_shard", "shard_ok", "generate_dataset", "FrameRecord",
-           "ShardDataset", "scene_split", "read_manifest", "DatasetError", "DEFAULT_LABELS",
-           "DEFAULT_MASKS"]
+__all__ = ["shard_arrays", "generate_dataset"]
 
 
 # ---------------------------------------------------------------------------

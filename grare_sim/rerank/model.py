@@ -63,10 +63,8 @@ from torch import nn
 
 from grare_sim.errors import CheckpointError
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.loss import grare_loss, loss, permute_targets, quality_targets, targets_from_labels
 
-__all__ = ["GraReModel", "count_parameters", "parameter_report", "quality_targets", "grare_loss", "loss",
-           "targets_from_labels", "permute_targets", "PAPER_PARAMETERS"]
+__all__ = ["GraReModel", "count_parameters", "parameter_report", "PAPER_PARAMETERS"]
 
 #: Trainable parameter counts of the paper (Table model_size) [parameters].
 PAPER_PARAMETERS = {"full": 547_000, "no_candidate": 455_000, "no_local": 306_000, "no_object": 415_000}

@@ -18,7 +18,7 @@ Recipes (:data:`~grare_sim.rerank.recipes.RECIPES`):
 
 * ``paper``: 40 epochs max, early-stop patience 10, batch 2048 candidates.
 * ``fast``: the shipped checkpoints; dataset generation plus training fit in
-  60 minutes on 2 CPU cores (figures in :data:`RECIPES`; see
+  60 minutes on 2 CPU cores (figures in :data:`~grare_sim.rerank.recipes.RECIPES`; see
   ``policies/grare-<detector>.md`` for the measured run). Same optimiser and
   batch, fewer frames / epochs and a shorter early-stop patience.
 
@@ -46,10 +46,10 @@ import numpy as np
 from grare_sim.errors import ConfigError
 from grare_sim.rerank.batching import make_batches
 from grare_sim.rerank.config import GraReConfig
-from grare_sim.rerank.recipes import RECIPES, SEEDS, TrainRecipe, get_recipe
+from grare_sim.rerank.recipes import TrainRecipe, get_recipe
 from grare_sim.rerank.trainer import _Run
 
-__all__ = ["TrainRecipe", "RECIPES", "get_recipe", "train", "make_batches", "SEEDS"]
+__all__ = ["train"]
 
 @dataclass
 class _Track:
