@@ -132,3 +132,11 @@ def test_a_new_golden_reference_with_a_moved_loop_at_the_same_version_is_refused
     monkeypatch.undo()
     doctor.check_versions(ref, moved, dict(environment(), python="0.0"))  # another environment moves layers itself
     doctor.check_versions(same_env, ref["layers"], environment())  # nothing moved
+
+
+def test_the_tables_header_names_what_a_run_changed_from_the_defaults():
+    from grare_sim.metrics.tables import run_settings
+
+    assert run_settings(BenchConfig(suite="smoke").to_dict()) == ""
+    cfg = BenchConfig(suite="smoke", max_cycles=5, loop=LoopConfig(max_ik_tries=12, transfer_seeds=(3,))).to_dict()
+    assert run_settings(json.loads(json.dumps(cfg))) == ", max cycles 5, loop max_ik_tries=12 transfer_seeds=[3]"

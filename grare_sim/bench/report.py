@@ -11,7 +11,7 @@ from grare_sim.version import __version__
 from grare_sim.metrics.closed_loop import cleared, executed, max_consecutive_failures, successes, summarize
 from grare_sim.orders.base import BASELINE
 from grare_sim.loop.episode import EPISODES, PAIRED
-from grare_sim.metrics.tables import format_shared_tables
+from grare_sim.metrics.tables import format_shared_tables, run_settings
 
 DIFFICULTIES = ("easy", "medium", "hard")
 
@@ -150,7 +150,7 @@ def format_tables(summary: dict) -> str:
     head = " / ".join(orders)
     L = [f"grare-sim bench: detector {cfg['detector']}, suite {cfg['suite']}, seed {cfg['seed']}, "
          f"{cfg['episodes_per_scene']} episode(s) per scene, planner {cfg['planner']}, "
-         f"GraRe masks {run_masks(cfg)}; cells are {head}", ""]
+         f"GraRe masks {run_masks(cfg)}{run_settings(cfg)}; cells are {head}", ""]
     L.append(f"{'Detector':<12}{'GSR %':>18}{'CR %':>18}{'MCF':>12}{'LAT s':>16}")
     L.append(f"{cfg['detector']:<12}{_pair(summary, lambda s: s['GSR']):>18}{_pair(summary, lambda s: s['CR']):>18}"
              f"{_pair(summary, lambda s: s['MCF'], '{:d}'):>12}{_pair(summary, lambda s: s['LAT'], '{:.2f}'):>16}")

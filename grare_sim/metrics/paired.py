@@ -200,13 +200,13 @@ def _pct(n: int, d: int) -> str:
 
 def format_paired_tables(summary: dict) -> str:
     """The paired-state run's tables, as text."""
-    from grare_sim.metrics.tables import format_shared_tables
+    from grare_sim.metrics.tables import format_shared_tables, run_settings
 
     cfg, orders = summary["config"], summary["config"]["orders"]
     cost, fb = summary["cost"], summary["followed"]
     L = [f"grare-sim bench --protocol paired-state: detector {cfg['detector']}, suite {cfg['suite']}, seed "
          f"{cfg['seed']}, {cfg['episodes_per_scene']} episode(s) per scene, planner {cfg['planner']}, "
-         f"GraRe masks {cfg.get('masks', 'truth')}; orders {' / '.join(orders)}",
+         f"GraRe masks {cfg.get('masks', 'truth')}{run_settings(cfg)}; orders {' / '.join(orders)}",
          f"Every order decides from the same saved state each cycle; {_n(summary['units'], 'scene-episode')}, "
          f"{cost['observations']} observations, {cost['decisions']} decisions, {cost['executions']} executions "
          f"in physics (orders that picked the same grasp shared one), {cost['wall_seconds']:.0f} s of worker "

@@ -52,3 +52,15 @@ def format_shared_tables(summary: dict) -> list:
                          "(the stopping rule's, not failures)")
             L.append(line)
     return L
+
+
+def run_settings(cfg: dict) -> str:
+    """What a run changed from the defaults that the header does not name otherwise: the cycle limit
+    and the loop's parameters (``--max-cycles``, ``--loop``), as ``, max cycles 5, loop k=v ...``."""
+    from grare_sim.loop.config import DEFAULT_LOOP
+    from grare_sim.loop.episode import MAX_CYCLES
+
+    out = f", max cycles {cfg['max_cycles']}" if cfg.get("max_cycles", MAX_CYCLES) != MAX_CYCLES else ""
+    default = DEFAULT_LOOP.to_dict()
+    changed = [f"{k}={v}" for k, v in (cfg.get("loop") or {}).items() if default.get(k) != v]
+    return out + (f", loop {' '.join(changed)}" if changed else "")
