@@ -67,11 +67,31 @@ class CollisionChecker:
         self.attached: tuple[int, int, np.ndarray] | None = None  # (body id, qpos adr, T_tcp_obj)
         self.tcp = self.model.site(self.spec.tcp_site).id
         self.checks = 0
-        self.allowed: set = set()  # (geom, geom) pairs ignored, e.g. contacts the start state already has
+        self._allowed: set = set()
+        self._allowed_mat: np.ndarray | None = None  # the same pairs as a symmetric geom x geom mask
+        self._held_geom: np.ndarray | None = None  # geoms of the attached body
+        self._quat = np.zeros(4)
+        # no explicit <pair>: a contact here always involves a robot geom (the world's bits never meet)
+        self._robot_in_every_contact = m.npair == 0
         # movable objects: colliding geoms on free bodies (not the robot, not the cell)
         free_body = np.zeros(m.nbody, dtype=bool)
         free_body[m.jnt_bodyid[m.jnt_type == 0]] = True  # mjJNT_FREE
         self.object_geoms = self._world_bits & free_body[m.geom_bodyid]
+
+    @property
+    def allowed(self) -> set:
+        """(geom, geom) pairs ignored, smaller id first (e.g. contacts the start state already has)."""
+        return self._allowed
+
+    @allowed.setter
+    def allowed(self, pairs) -> None:
+        self._allowed = set(pairs)
+        self._allowed_mat = None
+        if self._allowed:
+            mat = np.zeros((self.model.ngeom, self.model.ngeom), dtype=bool)
+            a, b = np.array(sorted(self._allowed)).T
+            mat[a, b] = mat[b, a] = True
+            self._allowed_mat = mat
 
     def sync(self, data) -> None:
         """Copy the scene state (objects, fingers) from the physics data."""
@@ -86,7 +106,8 @@ class CollisionChecker:
         T_w_obj[:3, 3] = self.data.xpos[body_id]
         adr = self.model.jnt_qposadr[self.model.body_jntadr[body_id]]
         self.attached = (body_id, adr, np.linalg.inv(T_w_tcp) @ T_w_obj)
-        held = (self.model.geom_bodyid == body_id) & self._world_bits
+        self._held_geom = self.model.geom_bodyid == body_id
+        held = self._held_geom & self._world_bits
         self.model.geom_contype[held], self.model.geom_conaffinity[held] = 1, 3
 
     def detach(self) -> None:
@@ -94,6 +115,7 @@ class CollisionChecker:
             held = (self.model.geom_bodyid == self.attached[0]) & self._world_bits
             self.model.geom_contype[held], self.model.geom_conaffinity[held] = 2, 1
         self.attached = None
+        self._held_geom = None
 
     def _tcp_pose(self) -> np.ndarray:
         T = np.eye(4)
@@ -102,35 +124,38 @@ class CollisionChecker:
         return T
 
     def valid(self, q: np.ndarray) -> bool:
+        """Whether arm joints ``q`` keep the robot (and the attached object) clear of everything but
+        the ignored pairs; the attached object may touch the gripper."""
         mj, m, d = self._mj, self.model, self.data
         self.checks += 1
         d.qpos[self.arm_qadr] = q
         mj.mj_kinematics(m, d)
-        if self.attached is not None:
-            body, adr, T_tcp_obj = self.attached
+        attached = self.attached
+        if attached is not None:
+            _, adr, T_tcp_obj = attached
             T = self._tcp_pose() @ T_tcp_obj
             d.qpos[adr:adr + 3] = T[:3, 3]
-            quat = np.zeros(4)
-            mj.mju_mat2Quat(quat, T[:3, :3].reshape(-1))
-            d.qpos[adr + 3:adr + 7] = quat
+            mj.mju_mat2Quat(self._quat, T[:3, :3].reshape(-1))
+            d.qpos[adr + 3:adr + 7] = self._quat
             mj.mj_kinematics(m, d)
         mj.mj_collision(m, d)
         n = d.ncon
         if n == 0:
             return True
-        g1, g2 = d.contact.geom1[:n], d.contact.geom2[:n]
-        r1, r2 = self.robot_geoms[g1], self.robot_geoms[g2]
-        involved = r1 | r2
-        if self.allowed:
-            pair_ok = np.array([(min(a, b), max(a, b)) in self.allowed for a, b in zip(g1, g2)])
-            involved = involved & ~pair_ok
-        if self.attached is not None:
-            body = self.attached[0]
-            held = (m.geom_bodyid[g1] == body) | (m.geom_bodyid[g2] == body)
+        if attached is None and self._allowed_mat is None and self._robot_in_every_contact:
+            return False
+        contact = d.contact
+        g1, g2 = contact.geom1[:n], contact.geom2[:n]
+        robot = self.robot_geoms
+        touches_robot = robot[g1] | robot[g2]
+        involved = touches_robot
+        if self._allowed_mat is not None:
+            involved = involved & ~self._allowed_mat[g1, g2]
+        if attached is not None:
+            hg = self._held_geom
+            held = hg[g1] | hg[g2]
             # the held object may touch the gripper, nothing else
-            involved = involved | held
-            grip_hold = held & (r1 | r2)
-            involved = involved & ~grip_hold
+            involved = (involved | held) & ~(held & touches_robot)
         return not bool(involved.any())
 
     def object_contacts(self, q: np.ndarray):
