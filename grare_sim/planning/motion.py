@@ -151,8 +151,8 @@ class CollisionChecker:
         involved = touches_robot
         if self._allowed_mat is not None:
             involved = involved & ~self._allowed_mat[g1, g2]
-        if attached is not None:
-            hg = self._held_geom
+        hg = self._held_geom
+        if hg is not None:  # set with ``attached``
             held = hg[g1] | hg[g2]
             # the held object may touch the gripper, nothing else
             involved = (involved | held) & ~(held & touches_robot)
