@@ -19,9 +19,12 @@ def add_parser(sub, order_names: str) -> None:
     add_lam(e)
     e.add_argument("--lams", default=None, help="also evaluate GraRe at these fusion weights, e.g. 0,0.25,0.5,0.75,1")
     add_masks(e)
-    e.add_argument("--labels", choices=("graspnet", "pad"), default="graspnet",
-                   help="label mode of the oracle, DS@K and top-K: graspnet (the official evaluator's, default) "
-                   "or pad (the 2F-85's pads); AP is always graspnet and AP[pad] pad")
+    from grare_sim.evaluate import DEFAULT_LABELS
+    from grare_sim.labels import LABEL_MODES
+
+    e.add_argument("--labels", choices=LABEL_MODES, default=DEFAULT_LABELS,
+                   help=f"label mode of the oracle, DS@K and top-K (default: {DEFAULT_LABELS}): graspnet (the "
+                   "official evaluator's) or pad (the 2F-85's pads); AP is always graspnet and AP[pad] pad")
     e.add_argument("--noise-variants", type=int, default=None,
                    help="perturbed relabellings per frame behind the AP's noise floor (default 6; 0: none)")
     e.add_argument("--max-candidates", type=int, default=None, help="detector candidate budget")

@@ -11,7 +11,7 @@ from grare_sim.bench.config import BenchConfig
 PKG = Path(__file__).resolve().parents[1] / "grare_sim"
 #: value -> the one module that may write it out as a default
 HOMES = {"antipodal": "detectors/common.py", "paper10": "sim/suites.py", "rrtstar": "planning/motion.py",
-         "own": "perception/__init__.py"}
+         "own": "perception/__init__.py", "graspnet": "evaluate.py", "pad": "rerank/shards.py"}
 
 
 def test_the_bench_flags_default_to_the_bench_config():
