@@ -39,4 +39,4 @@ def make_mask_provider(name: str, cfg=None):
     raise unknown("mask provider", name, MASK_PROVIDERS)
 
 
-__all__ = ["DEFAULT_MASKS", "MASK_PROVIDERS", "make_mask_provider"]
+__all__ = ["DEFAULT_MASKS", "MASK_PROVIDERS", "MIN_OBJECT_PIXELS", "make_mask_provider"]

@@ -27,7 +27,7 @@ from grare_sim.types import RGBDFrame
 
 _DEFAULT: list = []  # one shared segmenter (it caches the camera's ray images)
 
-__all__ = ["MIN_OBJECT_PIXELS", "observed_objects"]
+__all__ = ["observed_objects"]
 
 
 def _with_workspace(frame: RGBDFrame) -> RGBDFrame:
