@@ -62,7 +62,7 @@ _PUBLIC = {
     # the episode loop and the closed-loop protocol
     "PickLoop": "grare_sim.loop.pick_loop", "Episode": "grare_sim.loop.episode",
     "Observation": "grare_sim.loop.records", "AttemptRecord": "grare_sim.loop.records",
-    "MAX_CYCLES": "grare_sim.loop.episode",
+    "MAX_CYCLES": "grare_sim.loop.episode", "LoopConfig": "grare_sim.loop.config",
     "BenchConfig": "grare_sim.bench.config", "run_bench": "grare_sim.bench.run",
     # detectors and ordering policies (registries with entry points)
     "make_detector": "grare_sim.detectors", "available_detectors": "grare_sim.detectors",
