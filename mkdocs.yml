@@ -43,7 +43,6 @@ nav:
       - grare_sim.robots: api/robots.md
       - grare_sim.types: api/types.md
       - grare_sim.sim.suites: api/suites.md
-      - grare_sim.loop.config: api/loop_config.md
       - grare_sim.errors: api/errors.md
 
 hooks:
