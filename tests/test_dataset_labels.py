@@ -13,6 +13,7 @@ from test_rerank_train import synthetic_frame
 from grare_sim.errors import ConfigError
 from grare_sim.rerank import commands as C
 from grare_sim.rerank import dataset as D
+from grare_sim.rerank import shards as S
 from grare_sim.types import GraspLabels
 from conftest import strip_dataset_field
 
@@ -42,11 +43,11 @@ def test_shards_hold_the_chosen_mode_and_the_manifest_names_it(tmp_path):
     D.generate_dataset("fake", "train", 4, out, workers=1, progress=False, _producer=TwoModeSource, labels="graspnet")
     man = json.loads((out / "manifest.json").read_text())
     assert man["labels"] == "graspnet"
-    with np.load(out / D.shard_name("train", 0, 1, 0)) as z:
+    with np.load(out / S.shard_name("train", 0, 1, 0)) as z:
         assert str(z["label_mode"]) == "graspnet"
         finite = np.isfinite(z["mu"])
         assert finite.any() and np.all(z["mu"][finite] == np.float32(1.2))
-    ds = D.ShardDataset(out)
+    ds = S.ShardDataset(out)
     assert ds.labels == "graspnet" and ds.summary()["labels"] == "graspnet"
     # the training targets are graspnet's: the card's data line and reproduce command say so
     assert "--labels graspnet" in C._dataset_commands(ds.manifest, out)[0]
@@ -56,7 +57,7 @@ def test_shards_hold_the_chosen_mode_and_the_manifest_names_it(tmp_path):
 def test_a_resume_with_another_label_mode_is_refused_in_one_line(tmp_path):
     out = tmp_path / "pad"
     D.generate_dataset("fake", "train", 2, out, workers=1, progress=False, _producer=TwoModeSource, labels="pad")
-    with pytest.raises(D.DatasetError) as err:
+    with pytest.raises(S.DatasetError) as err:
         D.generate_dataset("fake", "train", 4, out, workers=1, progress=False, _producer=TwoModeSource,
                            labels="graspnet")
     msg = str(err.value)
@@ -71,9 +72,9 @@ def test_an_old_dataset_without_the_field_is_refused_in_one_line(tmp_path):
     D.generate_dataset("fake", "train", 3, out, workers=1, progress=False, _producer=TwoModeSource, labels="pad")
     strip_dataset_field(out, "labels", "label_mode")
     with pytest.raises(ConfigError) as err:
-        D.ShardDataset(out)
+        S.ShardDataset(out)
     assert "\n" not in str(err.value) and "before grare-sim 0.2.0" in str(err.value)
-    with pytest.raises(D.DatasetError, match="before grare-sim 0.2.0"):
+    with pytest.raises(S.DatasetError, match="before grare-sim 0.2.0"):
         D.generate_dataset("fake", "train", 3, out, workers=1, progress=False, _producer=TwoModeSource, labels="pad")
 
 
@@ -84,11 +85,11 @@ def test_shard_arrays_take_the_requested_mode_and_shards_of_two_modes_do_not_mix
     assert not np.array_equal(pad["mu"], gn["mu"]) and str(gn["label_mode"]) == "graspnet"
     with pytest.raises(ValueError, match="not nope"):
         D.shard_arrays(lf, "fake", labels="nope")
-    D.write_shard(tmp_path / D.shard_name("train", 0, 1, 0), pad)
-    D.write_shard(tmp_path / D.shard_name("train", 0, 2, 0), D.shard_arrays(_two_mode_frame(2, 0), "fake",
+    S.write_shard(tmp_path / S.shard_name("train", 0, 1, 0), pad)
+    S.write_shard(tmp_path / S.shard_name("train", 0, 2, 0), D.shard_arrays(_two_mode_frame(2, 0), "fake",
                                                                              labels="graspnet"))
     with pytest.raises(ConfigError, match="mixes label modes"):
-        D.ShardDataset(tmp_path)
+        S.ShardDataset(tmp_path)
 
 
 def test_unknown_label_mode_names_the_choices(tmp_path):
@@ -100,4 +101,4 @@ def test_unknown_label_mode_names_the_choices(tmp_path):
     args = p.parse_args(["dataset", "--frames", "1", "--out", str(tmp_path), "--labels", "physics"])
     with pytest.raises(ConfigError, match="label mode 'physics'.*graspnet, pad"):
         C.cmd_dataset(args)
-    assert p.parse_args(["dataset", "--frames", "1", "--out", "x"]).labels == D.DEFAULT_LABELS
+    assert p.parse_args(["dataset", "--frames", "1", "--out", "x"]).labels == S.DEFAULT_LABELS
