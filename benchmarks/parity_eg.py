@@ -420,7 +420,7 @@ def latency_cmd(args) -> int:
 
     import torch
 
-    from grare_sim.detectors.upstream import candidates_from_grasp_array
+    from grare_sim.detectors.upstream_io import candidates_from_grasp_array
     from grare_sim.nets import economicgrasp as N
 
     torch.set_num_threads(args.threads)
