@@ -70,7 +70,7 @@ def test_a_write_failing_mid_run_is_one_line_and_the_resume_loses_nothing(run_a,
                                              if json.loads(a)["episode_key"] == first))
     kept = (out / EPISODES_FILE).read_bytes()
     limit = (out / ATTEMPTS_FILE).stat().st_size + 600  # the next episode's attempt line does not fit
-    assert (out / CONFIG_FILE).stat().st_size < limit
+    config = (out / CONFIG_FILE).read_bytes()  # a resume reads the config, never rewrites it (a larger file is fine)
     script = textwrap.dedent(f"""
         import resource, signal, sys
         from grare_sim import cli
@@ -84,7 +84,7 @@ def test_a_write_failing_mid_run_is_one_line_and_the_resume_loses_nothing(run_a,
     assert res.returncode == 2, res.stderr[-3000:]
     assert len(lines) == 1 and lines[0].startswith("grare-sim: error: cannot write "), lines
     assert "nothing recorded before is lost" in lines[0] and "rerun the same command" in lines[0]
-    assert (out / EPISODES_FILE).read_bytes() == kept
+    assert (out / EPISODES_FILE).read_bytes() == kept and (out / CONFIG_FILE).read_bytes() == config
     log = []
     resumed = run_bench(CFG, out, workers=12, progress=False, log=log.append)
     assert any("1 worker process(es), not 12: 1 episode(s) to run" in m for m in log), log
