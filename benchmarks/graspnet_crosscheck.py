@@ -15,7 +15,13 @@ on them in a separate virtual environment, twice:
   spread of our AP under sub-cell grid offsets, re-sampled surfaces and float32 poses).
 
     python benchmarks/graspnet_crosscheck.py --sdfgen /tmp/SDFGen [--frames 8] [--seed 0] [--json out.json] \\
-        [--only test-novel-s001-v0,...]
+        [--only test-novel-s001-v0,...] [--work DIR] [--reference-seeds 8]
+
+For a frame-order outside its floor, the table names the grasps the two models score differently (rank in
+the evaluator's order, both scores, the official AP on ours had that grasp alone been scored as on the
+reference's models), and the range of the reference's AP with its surface re-sampled under
+``--reference-seeds`` other open3d seeds: the spread the reference's own sampling leaves. ``--from-json
+OUT --work DIR`` reprints (and re-measures that) from a finished run's table and export folder.
 
 Install (the venv is built by the script on first use, into ``~/.cache/grare-sim/venv-graspnetapi``;
 ``--venv`` moves it):
@@ -23,6 +29,7 @@ Install (the venv is built by the script on first use, into ``~/.cache/grare-sim
     apt-get install -y libusb-1.0-0          # open3d needs it
     python3 -m venv ~/.cache/grare-sim/venv-graspnetapi
     V=~/.cache/grare-sim/venv-graspnetapi/bin
+    $V/pip install --upgrade pip wheel setuptools  # grasp_nms' build below needs wheel
     $V/pip install -c <(echo numpy==1.23.4) numpy==1.23.4 'scipy<1.12' transforms3d==0.3.1 \\
         open3d==0.18.0 trimesh tqdm Pillow matplotlib scikit-image scikit-learn autolab_core \\
         cvxopt dill h5py ipython Cython 'opencv-python-headless<4.9'
@@ -204,7 +211,8 @@ def ensure_venv(venv: Path) -> Path:
     subprocess.run(pip + ["-c", str(cons), "--no-build-isolation", "grasp_nms==1.0.2"], check=True)
     subprocess.run(pip + ["--no-deps", "graspnetAPI==1.2.11"], check=True)
     if subprocess.run(probe, capture_output=True).returncode != 0:
-        raise SystemExit(f"graspnetAPI does not import in {venv} (open3d needs libusb-1.0-0: apt-get install -y libusb-1.0-0)")
+        raise SystemExit(f"graspnetAPI does not import in {venv} "
+                         "(open3d needs libusb-1.0-0: apt-get install -y libusb-1.0-0)")
     return py
 
 
@@ -341,7 +349,8 @@ def record_fixtures(py: Path, work: Path, out: Path) -> None:
 
     from grare_sim.labels import graspnet as G
 
-    spec = importlib.util.spec_from_file_location("tlg", Path(__file__).parents[1] / "tests" / "test_labels_graspnet.py")
+    test_file = Path(__file__).parents[1] / "tests" / "test_labels_graspnet.py"
+    spec = importlib.util.spec_from_file_location("tlg", test_file)
     tlg = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(tlg)
     (work / "synthetic").mkdir(parents=True, exist_ok=True)
@@ -434,6 +443,10 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write the per-frame table here")
     ap.add_argument("--only", default=None, help="comma-separated frame names (e.g. test-novel-s001-v0): "
                     "check these of the picked frames only (the others' random orders drawn as in a full run)")
+    ap.add_argument("--reference-seeds", type=int, default=8, help="for each frame-order outside its floor: the "
+                    "official AP on the reference's models re-sampled with this many other open3d seeds")
+    ap.add_argument("--from-json", type=Path, default=None, help="instead of exporting and evaluating: the table "
+                    "of an earlier run (its --json; --work must be that run's export folder)")
     args = ap.parse_args(argv)
     if args.runner:
         run_official(Path(args.runner[0]), Path(args.runner[1]), str(args.sdfgen))
@@ -509,6 +522,63 @@ def check_splits(args, py: Path, work: Path) -> list:
     return table
 
 
+def frame_ap(rows) -> float:
+    """eval_scene's AP of one frame from the evaluator's scored grasps (rows: translation, score, graspnet score)."""
+    s = np.array([r[4] for r in sorted(rows, key=lambda r: -r[3])])
+    acc = [[np.sum((s[: k + 1] <= mu) & (s[: k + 1] > 0)) / (k + 1) for mu in MU_LIST] for k in range(TOP_K)]
+    return float(100.0 * np.mean(acc))
+
+
+def grasp_differences(work: Path, row) -> dict:
+    """The grasps the two models score differently in one frame-order: [rank in the evaluator's order, score
+    on our models, score on the reference's, official AP on ours with that one grasp scored as the reference
+    scores it]; and the grasps scored on only one of the two (the assignment to objects moved)."""
+    rows = {}
+    for kind in ("same", "independent"):
+        path = work / f"{row['split']}-{kind}.json"
+        frame = json.loads(path.read_text()).get(row["frame"]) if path.is_file() else None
+        if frame is None:
+            return {}
+        rows[kind] = {tuple(np.round(r[:3], 9)): r for r in frame[row["order"]]["graspnet_score"]}
+    a, b = rows["same"], rows["independent"]
+    ranked = sorted(a, key=lambda k: -a[k][3])
+    differ = []
+    for i, k in enumerate(ranked):
+        if k in b and a[k][4] != b[k][4]:
+            alone = [b[k] if j == k else a[j] for j in ranked]
+            differ.append([i + 1, a[k][4], b[k][4], frame_ap(alone)])
+    return {"differing": differ, "of": len(a), "only_ours": sum(k not in b for k in a),
+            "only_reference": sum(k not in a for k in b)}
+
+
+def reference_spread(py: Path, work: Path, table, n: int, seed: int, sdfgen: Path) -> None:
+    """For each frame-order outside its floor: the official AP on the reference's models with the surface
+    re-sampled by open3d under ``n`` other seeds (SDFGen's SDF is the same), and the spread of the
+    reference's AP over those and its own seed: how much the reference's own sampling moves it."""
+    out = [r for r in table if r["dAP_independent"] > r["floor"] + 1e-9]
+    for split in sorted({r["split"] for r in out}):
+        frames = sorted({r["frame"] for r in out if r["split"] == split})
+        aps: dict = {}
+        for k in range(1, n + 1):
+            folder = work / split / f"reference-seed-{k}"
+            folder.mkdir(parents=True, exist_ok=True)
+            for f in frames:
+                z = dict(np.load(work / split / "independent" / f"{f}.npz"))
+                z["sample_seed"] = np.array(seed + k)
+                np.savez(folder / f"{f}.npz", **z)
+            subprocess.run([str(py), os.path.abspath(__file__), "--runner", str(folder), str(folder / "official.json"),
+                            "--sdfgen", str(sdfgen)], check=True)
+            for f, frame in json.loads((folder / "official.json").read_text()).items():
+                for order, v in frame.items():
+                    aps.setdefault((f, order), []).append(v["AP"])
+        for r in out:
+            if r["split"] == split:
+                r["AP_independent_seeds"] = aps[(r["frame"], r["order"])]
+                v = [r["AP_official_independent"], *r["AP_independent_seeds"]]
+                r["reference_spread"] = float(max(v) - min(v))
+                r["AP_same_within_reference_range"] = bool(min(v) - 1e-9 <= r["AP_official_same"] <= max(v) + 1e-9)
+
+
 def rows_index(entry, translation) -> int:
     """Row of the candidate with this translation (the evaluator returns grasps, not indices)."""
     key = tuple(np.round(translation, 9))
@@ -525,6 +595,8 @@ def summary(table) -> dict:
         rows = [r for r in table if split in ("all", r["split"])]
         det = [r for r in rows if r["order"] == "detector"]
         d = np.array([r["dAP_independent"] for r in rows])
+        worst = max(rows, key=lambda r: r["dAP_independent"])
+        outside = [r for r in rows if r["dAP_independent"] > r["floor"] + 1e-9]
         rule: dict = {}
         for r in det:  # once per frame
             for f, (n, k) in r["rule"].items():
@@ -543,6 +615,13 @@ def summary(table) -> dict:
                       "within_floor": float(np.mean([r["dAP_independent"] <= r["floor"] + 1e-9 for r in rows])),
                       "within_floor_detector": float(np.mean([r["dAP_independent"] <= r["floor"] + 1e-9
                                                               for r in det])),
+                      "within_floor_count": [int(sum(r["dAP_independent"] <= r["floor"] + 1e-9 for r in rows)),
+                                             len(rows)],
+                      "worst": {k: worst[k] for k in ("frame", "order", "dAP_independent", "floor")},
+                      # outside the floor, the official AP on our models inside the reference's own range over
+                      # open3d seeds (--reference-seeds)
+                      "outside_floor_within_reference_range": [
+                          int(sum(r.get("AP_same_within_reference_range", False) for r in outside)), len(outside)],
                       "mean_floor": float(np.mean([r["floor"] for r in rows])),
                       "median_floor": float(np.median([r["floor"] for r in rows]))}
     return out
@@ -560,6 +639,17 @@ def print_table(table) -> None:
         print(f"{r['frame']:<24}{r['difficulty']:<7}{r['order']:<9}{r['candidates']:>6}{r['AP_ours']:>8.2f}"
               f"{r['AP_official_same']:>8.2f}{r['dAP_same']:>7.3f}{r['AP_official_independent']:>8.2f}"
               f"{r['dAP_independent']:>7.2f}{r['floor']:>7.2f}  {'yes' if inside else 'NO ' + ','.join(r['families'])}")
+        if not inside:
+            g = r.get("grasps") or {}
+            moved = "; ".join(f"rank {k} {a:g} -> {b:g} (AP on ours {ap:.2f} with it)"
+                              for k, a, b, ap in g.get("differing", []))
+            print(f"    scored differently: {moved or 'none'}; scored on one model only: ours "
+                  f"{g.get('only_ours', '?')}, reference {g.get('only_reference', '?')}")
+            if "AP_independent_seeds" in r:
+                v = [r["AP_official_independent"], *r["AP_independent_seeds"]]
+                print(f"    reference re-sampled ({len(v)} open3d seeds): AP {min(v):.2f} .. {max(v):.2f} (spread "
+                      f"{r['reference_spread']:.2f}); official AP on ours {r['AP_official_same']:.2f} "
+                      f"{'inside' if r['AP_same_within_reference_range'] else 'OUTSIDE'} that range")
     for split, v in summary(table).items():
         print(f"{split}: {v['frame_orders']} frame-orders; same inputs max |dAP| {v['max_dAP_same']:.3f}; "
               f"independent |dAP| mean {v['mean_dAP_independent']:.2f}, median {v['median_dAP_independent']:.2f}, "
@@ -567,6 +657,11 @@ def print_table(table) -> None:
               f"{v['median_floor']:.2f}; within the floor {100 * v['within_floor']:.0f} % "
               f"(detector order {100 * v['within_floor_detector']:.0f} %); same inputs, strict NMS: max |dAP| "
               f"{v['max_dAP_same_strict_nms']:.3f}")
+        w, (n_in, n_all) = v["worst"], v["within_floor_count"]
+        n_ref, n_out = v["outside_floor_within_reference_range"]
+        print(f"  within the floor {n_in}/{n_all}; worst |dAP| {w['dAP_independent']:.2f} (floor {w['floor']:.2f}, "
+              f"{w['frame']} {w['order']}); outside the floor but the official AP on ours inside the reference's "
+              f"own range over open3d seeds: {n_ref}/{n_out}")
         rule = ", ".join(f"{f} {k}/{n}" for f, (n, k) in v["rule_decided"].items())
         print(f"  labels decided by dex-net's 1e-10 rule (of candidates per family): {rule}; |dAP| rule off "
               f"{v['mean_abs_dAP_rule_off']:.2f}; float32 poses: labels changed graspnet "
