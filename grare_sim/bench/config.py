@@ -139,9 +139,9 @@ def physics_fingerprint(robot: str = DEFAULT_ROBOT) -> str:
     spec = get_robot(robot)
     h = hashlib.sha1(json.dumps([mujoco.__version__, LOOP_VERSION, SETTLE_VERSION]).encode())
     files = sorted((ROOT / "assets" / "cell").glob("*.xml")) + sorted((ROOT / "assets" / "robots").rglob("*.xml"))
-    files += [spec.arm_xml, spec.gripper_xml, spec.cell_xml]
-    for f in files:
-        h.update(Path(f).read_bytes())
+    files += [spec.arm_xml, spec.gripper_xml, spec.cell_xml]  # a registered robot's own models, wherever they are
+    for f in dict.fromkeys(Path(f).resolve() for f in files):  # each file once, in the order above
+        h.update(f.read_bytes())
     values = {k: v for k, v in dataclasses.asdict(spec).items() if not isinstance(v, Path)}
     h.update(json.dumps(values, sort_keys=True, default=str).encode())
     return h.hexdigest()[:12]

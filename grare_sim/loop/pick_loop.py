@@ -74,7 +74,6 @@ class PickLoop:
         self.ik = IKSolver(spec=self.spec)
         self.executor = Executor(self.model, self.data, speed_scale=config.speed_scale, on_step=on_step, spec=self.spec)
         self.planner_name = planner
-        self.plan_time = config.plan_time
         self.label = label
         self.episode = Episode(max_cycles, config)
         self.hand = Hand(self.model, self.spec)
@@ -179,7 +178,7 @@ class PickLoop:
         rec.timings["filter"] = time.perf_counter() - t
 
         checker = CollisionChecker(self.model, self.data, margin=0.01, spec=self.spec)
-        planner = MotionPlanner(checker, self.planner_name, time_limit=self.plan_time)
+        planner = MotionPlanner(checker, self.planner_name, time_limit=self.config.plan_time)
         T_wc = obs.frame.T_world_cam
         t_ik = t_plan = 0.0
         ik_tries = plan_tries = 0
