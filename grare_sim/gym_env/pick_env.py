@@ -298,11 +298,7 @@ class GraRePickEnv(gym.Env):
         obs = self.loop.observe()
         c = obs.candidates
         if len(c) > self.n:
-            keep = np.sort(c.detector_order()[: self.n])
-            obs.candidates = c.subset(keep)
-            if obs.labels is not None:
-                lab = obs.labels
-                obs.labels = type(lab)(lab.mu[keep], lab.collision[keep], lab.empty[keep], lab.object_id[keep])
+            obs.keep(np.sort(c.detector_order()[: self.n]))
         self.order_seconds = 0.0
         return obs
 

@@ -19,6 +19,7 @@ from grare_sim.loop.episode import Episode
 from grare_sim.loop.execution import Hand, grasp_and_lift, retreat, return_home, transfer_planner
 from grare_sim.loop.grasp_motion import grasp_poses
 from grare_sim.loop.placement import descent_line, object_corners, place_config, solve_place
+from grare_sim.loop.truth import LazyLabels
 from grare_sim.loop.records import SCORE_QUANTILES, AttemptRecord, Observation, approach_axis_ok, check_scores
 from grare_sim.planning.executor import Executor, PhysicsError
 from grare_sim.planning.motion import DEFAULT_PLANNER
@@ -131,17 +132,14 @@ class PickLoop:
 
         cands, reasons, seconds = detect_checked(self.detector, frame, gripper=self.spec.gripper)
         timings["detect"] = seconds
-        labels = None
+        labels = truth = None
         if self.label and not len(cands):
             labels = GraspLabels(np.zeros(0), np.zeros(0, bool), np.zeros(0, bool), np.zeros(0, np.int64))
         elif self.label:
-            from grare_sim.labels.labeler import label_grasps
-
-            t = time.perf_counter()
-            labels = label_grasps(cands, frame.T_world_cam, self.scene.geometry(self.data, objects=sorted(inside)),
-                                  gripper=self.spec.gripper)
-            timings["label"] = time.perf_counter() - t
-        return Observation(frame, cands, labels, visible, timings, reasons)
+            # labelled when read: a privileged order reads them all, the record only the executed row
+            truth = LazyLabels(cands, frame.T_world_cam, self.scene.geometry(self.data, objects=sorted(inside)),
+                               self.spec.gripper)
+        return Observation(frame, cands, labels, visible, timings, reasons, truth=truth)
 
     # --- one cycle --------------------------------------------------------
     def attempt(self, obs: Observation, scores: np.ndarray, order_seconds: float = 0.0) -> AttemptRecord:
@@ -245,10 +243,12 @@ class PickLoop:
         rec.executed_slot = slot
         rec.rank_detector = int(cands.detector_rank[slot])
         rec.rank_order = rank
-        if obs.labels is not None:
-            lab = obs.labels
-            rec.label = {"mu": float(lab.mu[slot]), "collision": bool(lab.collision[slot]),
-                         "empty": bool(lab.empty[slot]), "object": int(lab.object_id[slot])}
+        lab = obs.label_row(slot)
+        if lab is not None:
+            rec.label = {"mu": float(lab.mu[0]), "collision": bool(lab.collision[0]),
+                         "empty": bool(lab.empty[0]), "object": int(lab.object_id[0])}
+        if obs.truth is not None:
+            rec.timings["label"] = obs.truth.seconds
         t = time.perf_counter()
         sim0 = self.executor.sim_time
         try:

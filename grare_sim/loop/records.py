@@ -13,14 +13,49 @@ FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "phys
 SCORE_QUANTILES = (0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0)  # of the order's scores per cycle, for the figures
 
 
-@dataclass
 class Observation:
-    frame: RGBDFrame
-    candidates: GraspCandidates
-    labels: GraspLabels | None  # privileged
-    objects_in_bin: list  # segment labels of the objects seen in the grasping tray (observation only)
-    timings: dict
-    detector_reasons: dict = field(default_factory=dict)
+    """One view of the bin: the frame, the detector's candidates and (privileged) their labels.
+
+    ``labels`` is a GraspLabels given outright, or computed from ``truth`` (a
+    :class:`~grare_sim.loop.truth.LazyLabels`) when first read; :meth:`label_row` labels one
+    candidate without labelling the others.
+    """
+
+    def __init__(self, frame: RGBDFrame, candidates: GraspCandidates, labels: GraspLabels | None,
+                 objects_in_bin: list, timings: dict, detector_reasons: dict | None = None, truth=None):
+        self.frame, self.candidates = frame, candidates
+        self._labels = labels
+        self.truth = truth
+        self.objects_in_bin = objects_in_bin  # segment labels of the objects seen in the grasping tray
+        self.timings = timings
+        self.detector_reasons = {} if detector_reasons is None else detector_reasons
+
+    @property
+    def labels(self) -> GraspLabels | None:
+        """Every candidate's privileged label (None when the loop does not label)."""
+        if self._labels is None and self.truth is not None:
+            self._labels = self.truth.all()
+        return self._labels
+
+    @labels.setter
+    def labels(self, value: GraspLabels | None) -> None:
+        self._labels, self.truth = value, None
+
+    def label_row(self, slot: int) -> GraspLabels | None:
+        """Candidate ``slot``'s label as a one-row GraspLabels (None when the loop does not label)."""
+        if self._labels is not None:
+            lab = self._labels
+            return GraspLabels(lab.mu[[slot]], lab.collision[[slot]], lab.empty[[slot]], lab.object_id[[slot]])
+        return self.truth.row(slot) if self.truth is not None else None
+
+    def keep(self, rows: np.ndarray) -> None:
+        """Keep candidates ``rows`` only, their labels alike."""
+        self.candidates = self.candidates.subset(rows)
+        if self._labels is not None:
+            lab = self._labels
+            self._labels = GraspLabels(lab.mu[rows], lab.collision[rows], lab.empty[rows], lab.object_id[rows])
+        elif self.truth is not None:
+            self.truth = self.truth.subset(rows)
 
 
 @dataclass
