@@ -250,6 +250,8 @@ def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
         recs = rd.read()
     finished = recs.keys
     todo = [t for t in tasks_for(cfg, suite.num_scenes) if not set(t.record_keys(cfg.orders)) <= finished]
+    # the largest piles first: the longest episodes do not end the run on one worker alone
+    todo.sort(key=lambda t: -suite.group(t.scene_index).count[1])
     episodes = list(recs.episodes)
     errors = list(recs.errors)
     tasks = len(tasks_for(cfg, suite.num_scenes))
