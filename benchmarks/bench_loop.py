@@ -46,6 +46,8 @@ from grare_sim.sim.scene import build_scene, scene_spec
 from grare_sim.sim.suites import recipe
 
 REPO = Path(__file__).resolve().parents[1]
+COMPUTE_TARGET = 0.35  # s per cycle, median on paper10 (all ten scenes: --scenes 1,2,3,4,5,6,7,8,9,10)
+EXECUTION_TARGET = 40.0  # x real time, median per executed attempt on hard scenes
 STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 # planning done inside execution (transfer and return paths) is in execute_wall; timed apart
@@ -304,8 +306,12 @@ def main():
         loop.close()
     print(f"{len(rows)} cycles on {args.suite} scenes {args.scenes} ({args.detector}, {args.order}, "
           f"{args.planner}); medians per cycle:")
-    for k in ("render", "detect", "order", "filter", "ik", "plan", "compute", "label"):
+    for k in ("render", "detect", "order", "filter", "ik", "plan", "compute"):
         print(f"  {k:<14} {np.median([r[k] for r in rows]) * 1e3:8.1f} ms")
+    labelled = [r["label"] for r in rows if r["label"] > 0]
+    if labelled:
+        print(f"  label          {np.median(labelled) * 1e3:8.1f} ms (privileged, per labelled cycle: the executed "
+              f"candidate, or every candidate for a privileged order)")
     print(f"  plans/cycle    {np.median([r['plans'] for r in rows]):8.1f}   retries/cycle "
           f"{np.mean([r['retries'] for r in rows]):.2f} (mean)")
     exe = [r for r in rows if r["execute_wall"] > 0]
@@ -323,8 +329,13 @@ def main():
             sub = [r for r in exe if r["difficulty"] == diff]
             print(f"    {diff:<12} {np.median([r['execute_sim'] / r['execute_wall'] for r in sub]):.1f}x "
                   f"({len(sub)} attempts)")
-    print("(compute = everything but execution and the privileged labels: target <= 1 s; "
-          "execution target >= 40x real time on hard scenes, median per attempt)")
+    compute = np.median([r["compute"] for r in rows])
+    print(f"compute per cycle (everything but execution and the privileged labels): median {compute * 1e3:.0f} ms, "
+          f"target <= {COMPUTE_TARGET * 1e3:.0f} ms: {'ok' if compute <= COMPUTE_TARGET else 'MISSED'}")
+    hard = [r["execute_sim"] / r["execute_wall"] for r in exe if r["difficulty"] == "hard"]
+    if hard:
+        print(f"execution on hard scenes: median {np.median(hard):.1f}x real time per attempt, target >= "
+              f"{EXECUTION_TARGET:.0f}x: {'ok' if np.median(hard) >= EXECUTION_TARGET else 'MISSED'}")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,8 @@ candidate count on RealSense) and K = 1024 (EG's), for the feature step
 (:func:`grare_sim.rerank.features.build_features`) and the model forward
 (eval mode, ``torch.inference_mode``) separately, and their total.
 
-Targets: total <= 30 ms at K = 165 and <= 150 ms at K = 1024 (2 CPU cores).
+Targets: total <= 20 ms at K = 165 (the paper's RTX 2060 figure is 15.3 ms) and <= 150 ms at K = 1024
+(2 CPU cores).
 
 Usage::
 
@@ -120,7 +121,7 @@ def main(argv=None) -> int:
     if load > 0.5 * (os.cpu_count() or 1):
         print("note: the machine is busy; multi-threaded torch timings suffer most (try --threads 1)")
     frame = synthetic_frame(0)
-    targets = {165: 30.0, 1024: 150.0}
+    targets = {165: 20.0, 1024: 150.0}
     ok = True
     for k, target in targets.items():
         cands = synthetic_candidates(frame, k, seed=1)

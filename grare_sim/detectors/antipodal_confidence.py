@@ -71,7 +71,9 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     npad = np.vstack([normals, np.zeros((1, 3))]).astype(np.float32)
     useeds, inv = np.unique(mi, return_inverse=True)
     nl = npad[nb[useeds]]  # (U, P, 3)
-    ny = np.einsum("hpk,hk->hp", nl[inv], y_f[hv].astype(np.float32))
+    # n . y per neighbour, as three products summed in order (einsum's own sum, without its slow loop)
+    nli, yv = nl[inv], y_f[hv].astype(np.float32)
+    ny = nli[:, :, 0] * yv[:, None, 0] + nli[:, :, 1] * yv[:, None, 1] + nli[:, :, 2] * yv[:, None, 2]
     half_in = (width / 2 - width_margin)[:, None]
     close = (np.abs(Zv) < hf) & (Xv <= tcp[:, None]) & (np.abs(Yv) < width[:, None] / 2)
     n_close = close.sum(1)
@@ -89,8 +91,9 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     cell = np.arange(nh, dtype=np.int32)[:, None] * nz + zb
     ext_r = np.full(nh * nz, -np.inf, np.float32)
     ext_l = np.full(nh * nz, np.inf, np.float32)
-    np.maximum.at(ext_r, cell[close], Yv[close])
-    np.minimum.at(ext_l, cell[close], Yv[close])
+    cell_c, y_c = cell[close], Yv[close]
+    np.maximum.at(ext_r, cell_c, y_c)
+    np.minimum.at(ext_l, cell_c, y_c)
     ext_r2, ext_l2 = ext_r.reshape(nh, nz), ext_l.reshape(nh, nz)
     seen = np.isfinite(ext_r2)
     n_seen = seen.sum(1)
@@ -104,7 +107,7 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     jaws = np.sqrt(np.maximum(s_r, e_r) * np.maximum(s_l, e_l))
     # (c) Occupancy of the pad rectangle (span x pad height, 5 mm cells).
     ny_cells = np.maximum(np.ceil(2 * half_in[:, 0] / 0.005 - 1e-6), 1).astype(np.int32)
-    yc_idx = np.clip(((Yv + half_in) / 0.005).astype(np.int32), 0, ny_cells[:, None] - 1)
+    yc_idx = np.minimum(np.maximum(((Yv + half_in) / 0.005).astype(np.int32), 0), ny_cells[:, None] - 1)
     occ_cell = (np.arange(nh, dtype=np.int64)[:, None] * 64 + yc_idx) * nz + zb
     occupied = np.zeros(nh * 64 * nz, bool)
     occupied[occ_cell[close]] = True
