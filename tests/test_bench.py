@@ -260,3 +260,27 @@ def test_resuming_a_run_with_other_grare_weights_is_refused(tmp_path, monkeypatc
     with pytest.raises(ConfigError, match=r"another configuration \(weights: .*use a new --out") as err:
         run_bench(cfg, out, workers=1, progress=False)
     assert "\n" not in str(err.value)
+
+
+def test_each_scene_is_built_once_before_its_episodes(tmp_path, monkeypatch):
+    calls = []
+    real_prepare, real_episode = bench.prepare_scene, bench.run_episode
+    monkeypatch.setattr(bench, "prepare_scene",
+                        lambda cfg, s, e: calls.append(("prepare", s, e)) or real_prepare(cfg, s, e))
+    monkeypatch.setattr(bench, "run_episode",
+                        lambda cfg, task, out_dir=None: calls.append(("episode", task.key)) or
+                        real_episode(cfg, task, out_dir))
+    run_bench(CFG, tmp_path, workers=1, progress=False)
+    assert calls == [("prepare", 1, 0), ("episode", "detector/s1/e0"), ("episode", "random/s1/e0")]
+    from grare_sim.bench.worker import prepare_scene
+
+    assert prepare_scene(CFG, 1, 0) is False  # built and cached: nothing left to build
+
+
+def test_a_failing_scene_build_is_left_to_its_episodes_to_record(one_worker_run, tmp_path, monkeypatch):
+    def broken(cfg, s, e):
+        raise RuntimeError("injected build failure")
+
+    monkeypatch.setattr(bench, "prepare_scene", broken)
+    eps = run_bench(CFG, tmp_path, workers=1, progress=False)
+    assert _strip(eps) == _strip(one_worker_run[1])

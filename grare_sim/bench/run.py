@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import contextlib
 import os
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from grare_sim.bench.worker import (_WORKER_CACHE, _components, _order_key, _pool_worker_init,
+from grare_sim.bench.worker import (_WORKER_CACHE, _components, _order_key, _pool_worker_init, prepare_scene,
                                     _worker_init, run_episode, scene_seed)
 from grare_sim.errors import ConfigError, StorageError
 from grare_sim.bench.config import BenchConfig
@@ -98,6 +99,34 @@ def _weights(cfg: BenchConfig) -> dict:
         if fp:
             out[order] = str(fp)
     return out
+
+
+def _prepare_task(args):
+    cfg_dict, scene_index, episode = args
+    t = time.perf_counter()
+    try:
+        built = prepare_scene(_config(cfg_dict), scene_index, episode)
+    except Exception:  # the episode meets the same failure and records it
+        built = False
+    return built, time.perf_counter() - t
+
+
+def _prepare_scenes(cfg: BenchConfig, todo: list, pool, progress: bool, log, tqdm) -> None:
+    """Build the scenes of ``todo`` (objects, settled piles) once each, before their episodes: in
+    parallel, with a progress bar, instead of every order's episode building the same scene at once."""
+    scenes = list(dict.fromkeys((t.scene_index, t.episode) for t in todo))
+    args = [(cfg.to_dict(), s, e) for s, e in scenes]
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(args), desc="scenes", unit="scene", disable=not progress, dynamic_ncols=True, leave=False)
+    built = 0
+    for ok, _ in (map(_prepare_task, args) if pool is None else pool.imap_unordered(_prepare_task, args)):
+        built += ok
+        bar.update(1)
+    bar.close()
+    if built:
+        rest = "" if built == len(args) else f" (the other {len(args) - built} came from the cache)"
+        log(f"grare-sim: built {built} of {len(args)} scenes (objects and settled piles) in "
+            f"{time.perf_counter() - t0:.0f} s{rest}")
 
 
 def _run_task(args):
@@ -216,7 +245,8 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
             raise StorageError(f"{why}; nothing was run: free space or use another --out") from None
         rd.lock()
         try:
-            return _run_locked(cfg, rd, suite, pool, progress, log, tqdm)
+            # on a Ray cluster each node has its own cache: scenes are built where their episodes run
+            return _run_locked(cfg, rd, suite, pool, progress, log, tqdm, prepare=backend == "local")
         finally:
             rd.unlock()
 
@@ -233,7 +263,7 @@ def _local_workers(cfg: BenchConfig, rd: RunDir, num_scenes: int, workers: int, 
     return n
 
 
-def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
+def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm, prepare: bool = True) -> list:
     out = rd.path
     h = config_hash(cfg.to_dict())
     recs = rd.read()
@@ -254,6 +284,8 @@ def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm) -> list:
     todo.sort(key=lambda t: -suite.group(t.scene_index).count[1])
     episodes = list(recs.episodes)
     errors = list(recs.errors)
+    if prepare and todo:
+        _prepare_scenes(cfg, todo, pool, progress, log, tqdm)
     tasks = len(tasks_for(cfg, suite.num_scenes))
     bar = tqdm(total=tasks, initial=tasks - len(todo), desc="bench", unit="ep",
                disable=not progress, dynamic_ncols=True)

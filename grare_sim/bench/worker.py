@@ -90,6 +90,19 @@ def _stamp(order):
     return (st.st_mtime_ns, st.st_size) if st else None
 
 
+def prepare_scene(cfg: BenchConfig, scene_index: int, episode: int) -> bool:
+    """Build what the scene-episode's episodes will load: its objects and its settled pile, into the
+    cache. True when something was built (False: everything came from the cache)."""
+    from grare_sim.sim.scene import build_scene, scene_cached
+    from grare_sim.sim.suites import recipe
+
+    r = recipe(cfg.suite, scene_index, scene_seed(cfg.seed, scene_index, episode))
+    if scene_cached(r, robot=cfg.robot):
+        return False
+    build_scene(r, robot=cfg.robot)
+    return True
+
+
 def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None) -> dict:
     """Run one episode in physics and return its record (attempts included)."""
     from grare_sim.loop.pick_loop import PickLoop
@@ -117,8 +130,8 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
     while not loop.done:
         obs = loop.observe()
         t = time.perf_counter()
-        # the loop labels every observation (the records score the executed grasp by them); only a
-        # privileged order (the oracle) is handed the labels
+        # only a privileged order (the oracle) is handed the labels (read, they are computed for every
+        # candidate; the record labels only the executed one)
         scores = policy.score(obs.frame, obs.candidates, obs.labels if policy.privileged else None)
         order_s = time.perf_counter() - t
         if rec_path:

@@ -179,6 +179,16 @@ def build_scene(recipe: SceneRecipe, *, use_cache: bool = True, progress: bool =
                       f"{LAYOUT_REDRAWS} draws; use mode 'pile' or fewer objects")
 
 
+def scene_cached(recipe: SceneRecipe, *, robot: RobotSpec | str | None = None) -> bool:
+    """Whether :func:`build_scene` would load ``recipe``'s settled pile from the cache (its objects
+    are loaded, or built, to tell)."""
+    from grare_sim.sim import objects
+
+    robot = get_robot(robot)
+    assets = [objects.get_object(o) for o in recipe.object_ids]
+    return (cache_dir() / "scenes" / f"{_cache_key(recipe, assets, robot)}.json").is_file()
+
+
 def _build_scene(recipe: SceneRecipe, *, use_cache: bool, progress: bool, robot: RobotSpec) -> Scene:
     from grare_sim.sim import objects
 
