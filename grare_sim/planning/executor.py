@@ -207,9 +207,20 @@ class Executor:
         """
         ctrl, q = self._ctrl_arm, self._q_arm
         qs = np.empty_like(refs)
+        if self.on_step is not None:
+            step = self._step1
+        else:  # _step1 without its callback, its attribute lookups bound once (the loop's per-step cost)
+            mj_step, m, d, dt = self._mj.mj_step, self.model, self.data, self.model.opt.timestep
+
+            def step(k: int) -> None:
+                mj_step(m, d)
+                self.steps += 1
+                self.sim_time += dt
+                if k % STABILITY_CHECK_STEPS == STABILITY_CHECK_STEPS - 1:
+                    self.check_stable()
         for k, ref in enumerate(refs):
             ctrl[:] = ref
-            self._step1(k)
+            step(k)
             qs[k] = q
             if k % every == 0:
                 contacts |= self._contacts()

@@ -66,6 +66,15 @@ class CollisionChecker:
         self.sync(data)
         self.attached: tuple[int, int, np.ndarray] | None = None  # (body id, qpos adr, T_tcp_obj)
         self.tcp = self.model.site(self.spec.tcp_site).id
+        # per-check buffers and views: a check costs tens of microseconds, so allocations count
+        a = self.arm_qadr
+        contiguous = len(a) and np.array_equal(a, np.arange(a[0], a[0] + len(a)))
+        self._q_arm = self.data.qpos[a[0]:a[0] + len(a)] if contiguous else None
+        self._T_tcp = np.eye(4)
+        self._T_obj = np.empty((4, 4))
+        self._R_obj = np.empty((3, 3))
+        self._robot_list = self.robot_geoms.tolist()
+        self._held_list: list | None = None
         self.checks = 0
         self._allowed: set = set()
         self._allowed_mat: np.ndarray | None = None  # the same pairs as a symmetric geom x geom mask
@@ -107,6 +116,7 @@ class CollisionChecker:
         adr = self.model.jnt_qposadr[self.model.body_jntadr[body_id]]
         self.attached = (body_id, adr, np.linalg.inv(T_w_tcp) @ T_w_obj)
         self._held_geom = self.model.geom_bodyid == body_id
+        self._held_list = self._held_geom.tolist()
         held = self._held_geom & self._world_bits
         self.model.geom_contype[held], self.model.geom_conaffinity[held] = 1, 3
 
@@ -116,6 +126,7 @@ class CollisionChecker:
             self.model.geom_contype[held], self.model.geom_conaffinity[held] = 2, 1
         self.attached = None
         self._held_geom = None
+        self._held_list = None
 
     def _tcp_pose(self) -> np.ndarray:
         T = np.eye(4)
@@ -128,14 +139,21 @@ class CollisionChecker:
         the ignored pairs; the attached object may touch the gripper."""
         mj, m, d = self._mj, self.model, self.data
         self.checks += 1
-        d.qpos[self.arm_qadr] = q
+        if self._q_arm is not None:
+            self._q_arm[:] = q
+        else:
+            d.qpos[self.arm_qadr] = q
         mj.mj_kinematics(m, d)
         attached = self.attached
         if attached is not None:
             _, adr, T_tcp_obj = attached
-            T = self._tcp_pose() @ T_tcp_obj
+            T_tcp, T = self._T_tcp, self._T_obj
+            T_tcp[:3, :3] = d.site_xmat[self.tcp].reshape(3, 3)
+            T_tcp[:3, 3] = d.site_xpos[self.tcp]
+            np.matmul(T_tcp, T_tcp_obj, out=T)
             d.qpos[adr:adr + 3] = T[:3, 3]
-            mj.mju_mat2Quat(self._quat, T[:3, :3].reshape(-1))
+            self._R_obj[:] = T[:3, :3]
+            mj.mju_mat2Quat(self._quat, self._R_obj.reshape(-1))
             d.qpos[adr + 3:adr + 7] = self._quat
             mj.mj_kinematics(m, d)
         mj.mj_collision(m, d)
@@ -144,19 +162,19 @@ class CollisionChecker:
             return True
         if attached is None and self._allowed_mat is None and self._robot_in_every_contact:
             return False
+        # a few contacts: a plain loop is quicker than array operations on them
+        robot, held_of, allowed = self._robot_list, self._held_list, self._allowed
         contact = d.contact
-        g1, g2 = contact.geom1[:n], contact.geom2[:n]
-        robot = self.robot_geoms
-        touches_robot = robot[g1] | robot[g2]
-        involved = touches_robot
-        if self._allowed_mat is not None:
-            involved = involved & ~self._allowed_mat[g1, g2]
-        hg = self._held_geom
-        if hg is not None:  # set with ``attached``
-            held = hg[g1] | hg[g2]
-            # the held object may touch the gripper, nothing else
-            involved = (involved | held) & ~(held & touches_robot)
-        return not bool(involved.any())
+        for a, b in zip(contact.geom1[:n].tolist(), contact.geom2[:n].tolist()):
+            touches_robot = robot[a] or robot[b]
+            involved = touches_robot and (a, b) not in allowed and (b, a) not in allowed
+            if held_of is not None:  # set with ``attached``
+                held = held_of[a] or held_of[b]
+                # the held object may touch the gripper, nothing else
+                involved = (involved or held) and not (held and touches_robot)
+            if involved:
+                return False
+        return True
 
     def object_contacts(self, q: np.ndarray):
         """Robot-object geom pairs in contact at ``q``, or None if the robot also meets
