@@ -144,11 +144,19 @@ def fps_batched(points: np.ndarray, n_valid: np.ndarray, k: int) -> np.ndarray:
     dist = np.where(valid, np.float32(np.inf), np.float32(-1.0))
     rows = np.arange(g)
     cur = np.zeros(g, dtype=np.int64)
+    # one contiguous array per coordinate and preallocated buffers: the squared distance is the same
+    # sum (dx^2 + dy^2) + dz^2 an einsum over the coordinates makes, at a fifth of its cost
+    coords = [np.ascontiguousarray(points[..., c]) for c in range(3)]
+    d, tmp = np.empty((g, m), np.float32), np.empty((g, m), np.float32)
     for s in range(k):
         idx[:, s] = cur
-        p = points[rows, cur]
-        d = points - p[:, None, :]
-        d = np.einsum("gmc,gmc->gm", d, d)
+        for c, pc in enumerate(coords):
+            np.subtract(pc, pc[rows, cur][:, None], out=tmp)
+            if c == 0:
+                np.multiply(tmp, tmp, out=d)
+            else:
+                np.multiply(tmp, tmp, out=tmp)
+                np.add(d, tmp, out=d)
         np.minimum(dist, d, out=dist, where=valid)
         cur = np.argmax(dist, axis=1)
     return idx

@@ -203,7 +203,9 @@ def object_patches(object_points: np.ndarray, cfg: GraReConfig,
         + (x * x).sum(-1)[:, None, :]
     d = np.where(first[:, None, :] > 0, d, np.float32(np.inf)).astype(np.float32)
     s_eff = min(s, n)
-    nn = np.argsort(d, axis=2)[:, :, :s_eff]
+    # the s_eff nearest, sorted: a partition first (the other rows need no order)
+    part = np.argpartition(d, s_eff - 1, axis=2)[:, :, :s_eff] if s_eff < n else np.argsort(d, axis=2)
+    nn = np.take_along_axis(part, np.argsort(np.take_along_axis(d, part, 2), axis=2), 2)
     # Sets with fewer than S distinct points: repeat their neighbours cyclically.
     kk = np.minimum(counts, s)[:, None, None]
     nn = np.take_along_axis(nn, np.arange(s)[None, None, :] % kk, 2)
