@@ -9,12 +9,13 @@ from __future__ import annotations
 import numpy as np
 
 from grare_sim.geometry.pointcloud import voxel_grid
-from grare_sim.robots.gripper_boxes import points_in_hand
+from grare_sim.robots.gripper_boxes import coords_in_hand, hand_reach
 from grare_sim.robots.spec import GripperSpec, RobotSpec, get_gripper
 from grare_sim.types import GraspCandidates
 
 VOXEL = 0.004  # m
 TOLERANCE = 0.003  # m of depth noise forgiven at box faces
+_SLACK = 0.001  # m: the reach test is wider than the boxes, so it never decides a point near a face
 
 
 def gripper_collides(points_cam: np.ndarray, cands: GraspCandidates, tol: float = TOLERANCE, chunk: int = 64, *,
@@ -35,9 +36,18 @@ def gripper_collides(points_cam: np.ndarray, cands: GraspCandidates, tol: float 
     # one point (the first) per occupied 4 mm voxel
     _, first, _ = voxel_grid(points_cam, VOXEL)
     pts = points_cam[np.sort(first)]
+    R, t = cands.rotations, cands.translations
+    back, side = hand_reach(g, cands.widths)
     for s in range(0, k, chunk):
         sl = slice(s, min(k, s + chunk))
-        # points in each grasp frame: p_g = R^T (p - t)
-        local = np.matmul(pts[None] - cands.translations[sl, None], cands.rotations[sl])
-        out[sl] = points_in_hand(g, local, cands.depths[sl, None], cands.widths[sl, None], tol).any(axis=1)
+        Rc, tip = R[sl], cands.depths[sl]
+        # grasp-frame coordinates p_g = R^T p - R^T t, one matrix product per axis for the chunk: (N, C)
+        tR = np.einsum("ki,kij->kj", t[sl], Rc)
+        x, y, z = (pts @ Rc[:, :, j].T - tR[:, j] for j in range(3))
+        # the boxes' full test only where a box can be (within reach behind the tips and to the side)
+        near = np.flatnonzero((x < tip + _SLACK) & (x > tip - back - _SLACK) & (np.abs(y) < side[sl] + _SLACK))
+        col = near % x.shape[1]
+        hit = coords_in_hand(g, x.ravel()[near], y.ravel()[near], z.ravel()[near], tip[col],
+                             cands.widths[sl][col], tol)
+        out[s + col[hit]] = True
     return out

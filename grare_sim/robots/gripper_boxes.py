@@ -95,18 +95,33 @@ def points_in_hand(gripper: GripperSpec, local, depths, widths, tol: float) -> n
     """Bool (..., N): grasp-frame points ``local`` (..., N, 3) inside the fingers at the closing width, the
     palm or the camera housing of the gripper at the grasp pose (no approach sweep), each box shrunk by
     ``tol`` (the back of the palm excepted); ``depths`` and ``widths`` broadcast as (..., 1)."""
+    return coords_in_hand(gripper, local[..., 0], local[..., 1], local[..., 2], depths, widths, tol)
+
+
+def coords_in_hand(gripper: GripperSpec, x, y, z, depths, widths, tol: float) -> np.ndarray:
+    """:func:`points_in_hand` on the grasp-frame coordinates given apart (``x``, ``y``, ``z`` and
+    ``depths``, ``widths`` broadcast together)."""
     g = gripper
-    x, y, z = local[..., 0], np.abs(local[..., 1]), np.abs(local[..., 2])
+    y, z_abs = np.abs(y), np.abs(z)
     tip, hw = depths, widths / 2
     finger = ((x > tip - g.finger_length + tol) & (x < tip - tol) & (y > hw + tol)
-              & (y < hw + g.finger_thickness - tol) & (z < g.finger_height / 2 - tol))
+              & (y < hw + g.finger_thickness - tol) & (z_abs < g.finger_height / 2 - tol))
     palm_x1 = tip - g.finger_length
     palm = ((x > palm_x1 - g.palm_length) & (x < palm_x1 - tol) & (y < g.palm_half_y - tol)
-            & (z < g.palm_half_z - tol))
+            & (z_abs < g.palm_half_z - tol))
     cam_x = tip - g.camera_back
     hx, hy, hz = g.camera_half
-    camera = ((np.abs(x - cam_x) < hx - tol) & (y < hy - tol) & (np.abs(local[..., 2] + g.camera_side) < hz - tol))
+    camera = ((np.abs(x - cam_x) < hx - tol) & (y < hy - tol) & (np.abs(z + g.camera_side) < hz - tol))
     return finger | palm | camera
+
+
+def hand_reach(gripper: GripperSpec, widths) -> tuple[float, np.ndarray]:
+    """How far behind the fingertips (along -x) and how far to either side (``|y|``, per width) any
+    box of :func:`points_in_hand` reaches [m]: a point outside lies in no box."""
+    g = gripper
+    back = max(g.finger_length + g.palm_length, g.camera_back + g.camera_half[0])
+    side = np.maximum(np.maximum(np.asarray(widths) / 2 + g.finger_thickness, g.palm_half_y), g.camera_half[1])
+    return back, side
 
 
 def hand_corners(gripper: GripperSpec, p0, a, y, z, tcp, yc, width) -> np.ndarray:
