@@ -284,3 +284,17 @@ def test_a_failing_scene_build_is_left_to_its_episodes_to_record(one_worker_run,
     monkeypatch.setattr(bench, "prepare_scene", broken)
     eps = run_bench(CFG, tmp_path, workers=1, progress=False)
     assert _strip(eps) == _strip(one_worker_run[1])
+
+
+def test_worker_processes_run_one_blas_thread_unless_the_user_set_a_number(monkeypatch):
+    import multiprocessing as mp
+    import os
+
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    with bench._one_blas_thread():
+        with mp.get_context("spawn").Pool(1) as pool:
+            seen = pool.apply(os.environ.get, ("OPENBLAS_NUM_THREADS",))
+    assert seen == "1" and "OPENBLAS_NUM_THREADS" not in os.environ  # the driver's own setting is back
+    monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+    with bench._one_blas_thread():
+        assert os.environ["OPENBLAS_NUM_THREADS"] == "2"

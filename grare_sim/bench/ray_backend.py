@@ -44,6 +44,7 @@ class RayPool:
         self._owns = not ray.is_initialized()
         if self._owns:
             env = {k: os.environ[k] for k in ("GRARE_SIM_CACHE", "MUJOCO_GL") if k in os.environ}
+            env.setdefault("OPENBLAS_NUM_THREADS", os.environ.get("OPENBLAS_NUM_THREADS", "1"))  # one CPU per task
             kw = {"address": address} if address else {"num_cpus": num_cpus}
             try:
                 ray.init(**kw, include_dashboard=False, log_to_driver=False,

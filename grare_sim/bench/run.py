@@ -101,6 +101,20 @@ def _weights(cfg: BenchConfig) -> dict:
     return out
 
 
+@contextlib.contextmanager
+def _one_blas_thread():
+    """Worker processes started inside this block run one BLAS thread each (unless the user set a
+    number): the workers fill the cores already, and two workers' BLAS threads competing for them
+    made the default bench a fifth slower. GEMM results do not depend on the thread count."""
+    keys = [k for k in ("OPENBLAS_NUM_THREADS",) if k not in os.environ]
+    os.environ.update({k: "1" for k in keys})
+    try:
+        yield
+    finally:
+        for k in keys:
+            os.environ.pop(k, None)
+
+
 def _prepare_task(args):
     cfg_dict, scene_index, episode = args
     t = time.perf_counter()
@@ -226,7 +240,9 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")  # fresh interpreters: no GL, OpenMP or OMPL state shared with the driver
-            pool = stack.enter_context(ctx.Pool(workers, initializer=_pool_worker_init, initargs=(os.getpid(),)))
+            with _one_blas_thread():
+                pool = stack.enter_context(ctx.Pool(workers, initializer=_pool_worker_init,
+                                                    initargs=(os.getpid(),)))
         if pool is not None:
             err = pool.apply(_preflight, (cfg.to_dict(),))
             if err:

@@ -68,12 +68,14 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     Yv = Y.reshape(H, P)[hv] - yc[:, None].astype(np.float32)
     Zv = Z.reshape(H, P)[hv]
     # Neighbour normals along each kept hypothesis' closing axis.
-    npad = np.vstack([normals, np.zeros((1, 3))]).astype(np.float32)
-    useeds, inv = np.unique(mi, return_inverse=True)
-    nl = npad[nb[useeds]]  # (U, P, 3)
-    # n . y per neighbour, as three products summed in order (einsum's own sum, without its slow loop)
-    nli, yv = nl[inv], y_f[hv].astype(np.float32)
-    ny = nli[:, :, 0] * yv[:, None, 0] + nli[:, :, 1] * yv[:, None, 1] + nli[:, :, 2] * yv[:, None, 2]
+    ncols = np.ascontiguousarray(np.vstack([normals, np.zeros((1, 3))]).astype(np.float32).T)  # (3, N + 1)
+    nb_h = nb[mi]  # (h, P) neighbour rows of each kept hypothesis' seed
+    # n . y per neighbour, as three products summed in order (einsum's own sum, without its slow loop),
+    # each component gathered on its own into a contiguous (h, P) array
+    yv = y_f[hv].astype(np.float32)
+    ny = ncols[0][nb_h] * yv[:, None, 0]
+    ny += ncols[1][nb_h] * yv[:, None, 1]
+    ny += ncols[2][nb_h] * yv[:, None, 2]
     half_in = (width / 2 - width_margin)[:, None]
     close = (np.abs(Zv) < hf) & (Xv <= tcp[:, None]) & (np.abs(Yv) < width[:, None] / 2)
     n_close = close.sum(1)
@@ -86,12 +88,15 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     # (b) Silhouette at each jaw: the outermost enclosed point per height
     # slice should not move along the closing axis (contact face parallel
     # to the pad); a slanted edge or a corner makes it drift.
+    # (b) and (c) scatter the enclosed points only (extremes and occupancy: no order to keep)
     nz = 4
-    zb = np.clip(((Zv + hf) / (2 * hf) * nz).astype(np.int32), 0, nz - 1)
-    cell = np.arange(nh, dtype=np.int32)[:, None] * nz + zb
+    enclosed = np.flatnonzero(close)
+    row = enclosed // P
+    y_c = Yv.reshape(-1)[enclosed]
+    zb = np.clip(((Zv.reshape(-1)[enclosed] + hf) / (2 * hf) * nz).astype(np.int32), 0, nz - 1)
+    cell_c = row * nz + zb
     ext_r = np.full(nh * nz, -np.inf, np.float32)
     ext_l = np.full(nh * nz, np.inf, np.float32)
-    cell_c, y_c = cell[close], Yv[close]
     np.maximum.at(ext_r, cell_c, y_c)
     np.minimum.at(ext_l, cell_c, y_c)
     ext_r2, ext_l2 = ext_r.reshape(nh, nz), ext_l.reshape(nh, nz)
@@ -107,10 +112,9 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     jaws = np.sqrt(np.maximum(s_r, e_r) * np.maximum(s_l, e_l))
     # (c) Occupancy of the pad rectangle (span x pad height, 5 mm cells).
     ny_cells = np.maximum(np.ceil(2 * half_in[:, 0] / 0.005 - 1e-6), 1).astype(np.int32)
-    yc_idx = np.minimum(np.maximum(((Yv + half_in) / 0.005).astype(np.int32), 0), ny_cells[:, None] - 1)
-    occ_cell = (np.arange(nh, dtype=np.int64)[:, None] * 64 + yc_idx) * nz + zb
+    yc_idx = np.minimum(np.maximum(((y_c + half_in[row, 0]) / 0.005).astype(np.int32), 0), ny_cells[row] - 1)
     occupied = np.zeros(nh * 64 * nz, bool)
-    occupied[occ_cell[close]] = True
+    occupied[(row * 64 + yc_idx) * nz + zb] = True
     occupancy = occupied.reshape(nh, -1).sum(1) / (ny_cells * nz)
     align = np.clip((a_f[hv] @ v - 0.5) / 0.5, 0.0, 1.0)
     mean_y = (Yv * close).sum(1) / np.maximum(n_close, 1)
