@@ -293,7 +293,7 @@ def test_worker_processes_run_one_blas_thread_unless_the_user_set_a_number(monke
     monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
     with bench._one_blas_thread():
         with mp.get_context("spawn").Pool(1) as pool:
-            seen = pool.apply(os.environ.get, ("OPENBLAS_NUM_THREADS",))
+            seen = pool.apply(os.getenv, ("OPENBLAS_NUM_THREADS",))
     assert seen == "1" and "OPENBLAS_NUM_THREADS" not in os.environ  # the driver's own setting is back
     monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
     with bench._one_blas_thread():
