@@ -210,39 +210,40 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
 
     check_detector_kwargs(cfg.detector, cfg.detector_kwargs)  # its message names only the options it may set
     suite = load_suite(cfg.suite)
-    err = _preflight(cfg.to_dict())  # fail now, not in every worker (bad checkpoint, unknown detector)
-    if err:
-        raise ConfigError(err)
-    if not cfg.weights:
-        cfg = replace(cfg, weights=_weights(cfg))  # a resumed run must score with the same weights
-    if cfg.protocol == PAIRED and not cfg.protocol_code:
-        from grare_sim.bench.paired import protocol_code
-
-        cfg = replace(cfg, protocol_code=protocol_code())  # a resumed run must branch and restore as it did
-    if not cfg.suite_sha or not cfg.environment:
-        from grare_sim.environment import environment
-        from grare_sim.sim.suites import suite_sha
-
-        cfg = replace(cfg, suite_sha=cfg.suite_sha or suite_sha(cfg.suite),
-                      environment=cfg.environment or environment())
     rd = RunDir(out)
-    if (out / CONFIG_FILE).is_file() or rd.has_records():
-        rd.check_or_write_config(cfg.to_dict())  # a mismatched run fails before workers start
     if backend == "local":
         workers = _local_workers(cfg, rd, suite.num_scenes, workers, log)
     with contextlib.ExitStack() as stack:
         pool = None
-        if backend == "ray":
-            from grare_sim.bench.ray_backend import RayPool
-
-            pool = stack.enter_context(RayPool(address, num_cpus=workers))
-        elif workers > 1:
+        if backend == "local" and workers > 1:
             import multiprocessing as mp
 
+            # started first, so the workers import and load while the driver checks the configuration
             ctx = mp.get_context("spawn")  # fresh interpreters: no GL, OpenMP or OMPL state shared with the driver
             with _one_blas_thread():
                 pool = stack.enter_context(ctx.Pool(workers, initializer=_pool_worker_init,
                                                     initargs=(os.getpid(),)))
+        err = _preflight(cfg.to_dict())  # fail now, not in every worker (bad checkpoint, unknown detector)
+        if err:
+            raise ConfigError(err)
+        if not cfg.weights:
+            cfg = replace(cfg, weights=_weights(cfg))  # a resumed run must score with the same weights
+        if cfg.protocol == PAIRED and not cfg.protocol_code:
+            from grare_sim.bench.paired import protocol_code
+
+            cfg = replace(cfg, protocol_code=protocol_code())  # a resumed run must branch and restore as it did
+        if not cfg.suite_sha or not cfg.environment:
+            from grare_sim.environment import environment
+            from grare_sim.sim.suites import suite_sha
+
+            cfg = replace(cfg, suite_sha=cfg.suite_sha or suite_sha(cfg.suite),
+                          environment=cfg.environment or environment())
+        if (out / CONFIG_FILE).is_file() or rd.has_records():
+            rd.check_or_write_config(cfg.to_dict())  # a mismatched run fails before any episode runs
+        if backend == "ray":
+            from grare_sim.bench.ray_backend import RayPool
+
+            pool = stack.enter_context(RayPool(address, num_cpus=workers))
         if pool is not None:
             err = pool.apply(_preflight, (cfg.to_dict(),))
             if err:

@@ -29,6 +29,9 @@ from grare_sim.sim import cell as cellmod
 from grare_sim.types import GraspLabels
 
 
+_PLACE_Q: dict = {}  # (robot spec, loop config) -> release configuration, solved once per process
+
+
 def _episode_attr(name: str):
     return property(lambda self: getattr(self.episode, name), lambda self, v: setattr(self.episode, name, v))
 
@@ -84,7 +87,10 @@ class PickLoop:
         bodies = {self.model.body(n).id for n in self.spec.static_bodies}
         self.static_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in bodies}
         self.executor.watch(self.static_geoms)
-        self.q_place = solve_place(self.ik, self.bins.place_bin, self.spec.observe_q, self.spec.home_q, config)
+        key = (self.spec, config)  # the release pose depends on the robot, its cell and the loop alone
+        if key not in _PLACE_Q:
+            _PLACE_Q[key] = solve_place(self.ik, self.bins.place_bin, self.spec.observe_q, self.spec.home_q, config)
+        self.q_place = _PLACE_Q[key].copy()
 
     # --- state --------------------------------------------------------------
     def object_positions(self) -> np.ndarray:
