@@ -226,18 +226,7 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
         err = _preflight(cfg.to_dict())  # fail now, not in every worker (bad checkpoint, unknown detector)
         if err:
             raise ConfigError(err)
-        if not cfg.weights:
-            cfg = replace(cfg, weights=_weights(cfg))  # a resumed run must score with the same weights
-        if cfg.protocol == PAIRED and not cfg.protocol_code:
-            from grare_sim.bench.paired import protocol_code
-
-            cfg = replace(cfg, protocol_code=protocol_code())  # a resumed run must branch and restore as it did
-        if not cfg.suite_sha or not cfg.environment:
-            from grare_sim.environment import environment
-            from grare_sim.sim.suites import suite_sha
-
-            cfg = replace(cfg, suite_sha=cfg.suite_sha or suite_sha(cfg.suite),
-                          environment=cfg.environment or environment())
+        cfg = _pinned(cfg)
         if (out / CONFIG_FILE).is_file() or rd.has_records():
             rd.check_or_write_config(cfg.to_dict())  # a mismatched run fails before any episode runs
         if backend == "ray":
@@ -266,6 +255,24 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
             return _run_locked(cfg, rd, suite, pool, progress, log, tqdm, prepare=backend == "local")
         finally:
             rd.unlock()
+
+
+def _pinned(cfg: BenchConfig) -> BenchConfig:
+    """``cfg`` with what a resumed run must reuse filled in: the orders' weights, the paired-state
+    code, the suite file's hash and the environment."""
+    if not cfg.weights:
+        cfg = replace(cfg, weights=_weights(cfg))  # a resumed run must score with the same weights
+    if cfg.protocol == PAIRED and not cfg.protocol_code:
+        from grare_sim.bench.paired import protocol_code
+
+        cfg = replace(cfg, protocol_code=protocol_code())  # a resumed run must branch and restore as it did
+    if not cfg.suite_sha or not cfg.environment:
+        from grare_sim.environment import environment
+        from grare_sim.sim.suites import suite_sha
+
+        cfg = replace(cfg, suite_sha=cfg.suite_sha or suite_sha(cfg.suite),
+                      environment=cfg.environment or environment())
+    return cfg
 
 
 def _local_workers(cfg: BenchConfig, rd: RunDir, num_scenes: int, workers: int, log) -> int:
