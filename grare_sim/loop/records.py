@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from grare_sim.errors import OrderError
+from grare_sim.loop.truth import label_rows
 from grare_sim.types import GraspCandidates, GraspLabels, RGBDFrame
 
 FAILURES = ("ik", "planning", "empty_grasp", "slip", "collision_approach", "physics")
@@ -44,16 +45,14 @@ class Observation:
     def label_row(self, slot: int) -> GraspLabels | None:
         """Candidate ``slot``'s label as a one-row GraspLabels (None when the loop does not label)."""
         if self._labels is not None:
-            lab = self._labels
-            return GraspLabels(lab.mu[[slot]], lab.collision[[slot]], lab.empty[[slot]], lab.object_id[[slot]])
+            return label_rows(self._labels, [slot])
         return self.truth.row(slot) if self.truth is not None else None
 
     def keep(self, rows: np.ndarray) -> None:
         """Keep candidates ``rows`` only, their labels alike."""
         self.candidates = self.candidates.subset(rows)
         if self._labels is not None:
-            lab = self._labels
-            self._labels = GraspLabels(lab.mu[rows], lab.collision[rows], lab.empty[rows], lab.object_id[rows])
+            self._labels = label_rows(self._labels, rows)
         elif self.truth is not None:
             self.truth = self.truth.subset(rows)
 

@@ -16,7 +16,8 @@ import numpy as np
 from grare_sim.types import GraspCandidates, GraspLabels, SceneGeometry
 
 
-def _rows(labels: GraspLabels, rows) -> GraspLabels:
+def label_rows(labels: GraspLabels, rows) -> GraspLabels:
+    """Rows ``rows`` of ``labels``."""
     return GraspLabels(labels.mu[rows], labels.collision[rows], labels.empty[rows], labels.object_id[rows])
 
 
@@ -55,7 +56,7 @@ class LazyLabels:
         """One candidate's label, as a one-row GraspLabels."""
         slot = int(slot)
         if self._all is not None:
-            return _rows(self._all, [slot])
+            return label_rows(self._all, [slot])
         if slot not in self._one:
             self._one[slot] = self._label(self.candidates.subset(np.array([slot])))
         return self._one[slot]
@@ -65,7 +66,7 @@ class LazyLabels:
         keep = np.asarray(keep, dtype=np.int64)
         out = LazyLabels(self.candidates.subset(keep), self.T_world_cam, self.geometry, self.gripper)
         if self._all is not None:
-            out._all = _rows(self._all, keep)
+            out._all = label_rows(self._all, keep)
         else:
             where = {int(s): i for i, s in enumerate(keep)}
             out._one = {where[s]: lab for s, lab in self._one.items() if s in where}
