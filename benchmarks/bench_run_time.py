@@ -18,7 +18,6 @@ on a shared machine only ratios measured side by side mean anything.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shutil
 import statistics
@@ -45,18 +44,14 @@ def _bench(repo: Path, out: Path, cache: Path, seed: int) -> float:
 
 
 def _records(out: Path) -> list:
+    """The run's episodes as equal runs must share them, without the config hash (another revision's differs)."""
     sys.path.insert(0, str(REPO))
     from grare_sim.bench.run import comparable
+    from grare_sim.rundir import load_run
 
-    eps = {}
-    for line in (out / "episodes.jsonl").read_text().splitlines():
-        e = json.loads(line)
-        eps[e["key"]] = dict(e, attempts=[])
-    for line in (out / "attempts.jsonl").read_text().splitlines():
-        a = json.loads(line)
-        a.pop("run", None)  # the config hash: another revision's differs
-        eps[a["episode_key"]]["attempts"].append(a)
-    return [{k: v for k, v in e.items() if k != "run"} for e in comparable(list(eps.values()))]
+    eps = comparable(load_run(out)[1])
+    return [dict({k: v for k, v in e.items() if k != "run"},
+                 attempts=[{k: v for k, v in a.items() if k != "run"} for a in e["attempts"]]) for e in eps]
 
 
 def main(argv=None) -> int:
