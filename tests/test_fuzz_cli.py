@@ -11,7 +11,7 @@ import json
 import math
 
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, event, example, given, settings
 from hypothesis import strategies as st
 
 import grare_sim  # noqa: F401
@@ -80,6 +80,7 @@ def argvs(draw):
 
 @settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(argv=argvs())
+@example(argv=["bench", "--workers", "3", "--out", "RUN"])  # fewer workers than asked, then a mismatched run
 def test_cli_inputs_pass_validation_or_fail_in_one_line(argv, run_dir, tmp_path_factory, monkeypatch):
     import grare_sim.bench.run as bench
     import grare_sim.evaluate as evaluate

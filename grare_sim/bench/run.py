@@ -211,8 +211,9 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
     check_detector_kwargs(cfg.detector, cfg.detector_kwargs)  # its message names only the options it may set
     suite = load_suite(cfg.suite)
     rd = RunDir(out)
+    note = None
     if backend == "local":
-        workers = _local_workers(cfg, rd, suite.num_scenes, workers, log)
+        workers, note = _local_workers(cfg, rd, suite.num_scenes, workers)
     with contextlib.ExitStack() as stack:
         pool = None
         if backend == "local" and workers > 1:
@@ -249,6 +250,8 @@ def run_bench(cfg: BenchConfig, out: Path, workers: int = 1, progress: bool = Tr
             why = exc if isinstance(exc, StorageError) else \
                 f"cannot write the run directory {out}: {exc.strerror or exc}"
             raise StorageError(f"{why}; nothing was run: free space or use another --out") from None
+        if note:
+            log(note)  # only once the run can start: a command that fails prints its one line alone
         rd.lock()
         try:
             # on a Ray cluster each node has its own cache: scenes are built where their episodes run
@@ -275,16 +278,16 @@ def _pinned(cfg: BenchConfig) -> BenchConfig:
     return cfg
 
 
-def _local_workers(cfg: BenchConfig, rd: RunDir, num_scenes: int, workers: int, log) -> int:
-    """``workers`` bounded by the episodes left to run and the CPU cores: a process more than either
-    only costs its start-up (the records are the same for any number of workers)."""
+def _local_workers(cfg: BenchConfig, rd: RunDir, num_scenes: int, workers: int) -> tuple[int, str | None]:
+    """``workers`` bounded by the episodes left to run and the CPU cores (a process more than either
+    only costs its start-up; the records are the same for any number of workers), and the line that
+    says so where it is fewer."""
     done = rd.read().keys if (rd.path / CONFIG_FILE).is_file() else set()
     left = sum(t.key not in done for t in tasks_for(cfg, num_scenes))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     n = max(1, min(workers, left, cores))
-    if n < workers:
-        log(f"grare-sim: {n} worker process(es), not {workers}: {left} episode(s) to run on {cores} CPU core(s)")
-    return n
+    note = f"grare-sim: {n} worker process(es), not {workers}: {left} episode(s) to run on {cores} CPU core(s)"
+    return n, (note if n < workers else None)
 
 
 def _run_locked(cfg, rd: RunDir, suite, pool, progress, log, tqdm, prepare: bool = True) -> list:
