@@ -11,17 +11,25 @@ candidate count on RealSense) and K = 1024 (EG's), for the feature step
 Targets: total <= 20 ms at K = 165 (the paper's RTX 2060 figure is 15.3 ms) and <= 150 ms at K = 1024
 (2 CPU cores).
 
+``--compare REV`` runs this script and git revision REV's (checked out in a temporary worktree) in
+turn, ``--rounds`` times each, and prints the medians of both and the new / old ratios: on a shared
+machine only ratios measured side by side mean anything.
+
 Usage::
 
     python benchmarks/bench_rerank_latency.py [--repeats 15] [--voxel-mm 8] [--threads 2] [--strict]
+    python benchmarks/bench_rerank_latency.py --compare REV [--rounds 5]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -98,6 +106,43 @@ def _median_ms(fn, repeats: int) -> tuple[float, object]:
     return statistics.median(times), out
 
 
+_LINE = re.compile(r"K=\s*(\d+): features\s+([\d.]+) ms \| forward\s+([\d.]+) ms \| total\s+([\d.]+) ms")
+
+
+def _run_script(repo: Path, args: list) -> dict:
+    """{K: (features, forward, total) ms} printed by ``repo``'s copy of this script."""
+    cmd = [sys.executable, str(repo / "benchmarks" / Path(__file__).name), *args]
+    proc = subprocess.run(cmd, cwd=repo, env=dict(os.environ, PYTHONPATH=str(repo)), capture_output=True,
+                          text=True)
+    if proc.returncode != 0:
+        sys.exit(f"bench_rerank_latency: `{' '.join(cmd)}` failed:\n{proc.stderr[-2000:]}")
+    return {int(m[1]): tuple(float(x) for x in m.groups()[1:]) for m in _LINE.finditer(proc.stdout)}
+
+
+def compare(rev: str, rounds: int, passthrough: list) -> int:
+    """This tree against revision ``rev``, alternating whole runs; medians and new / old ratios."""
+    repo = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory(prefix="grare-latency-") as tmp:
+        old_repo = Path(tmp) / "old"
+        subprocess.run(["git", "-C", str(repo), "worktree", "add", "--detach", "-q", str(old_repo), rev], check=True)
+        try:
+            runs: dict = {"old": [], "new": []}
+            pair = [("old", old_repo), ("new", repo)]
+            for r in range(rounds):
+                for name, tree in pair if r % 2 == 0 else pair[::-1]:
+                    runs[name].append(_run_script(tree, passthrough))
+        finally:
+            subprocess.run(["git", "-C", str(repo), "worktree", "remove", "--force", str(old_repo)], check=False)
+    print(f"{rev} (old) vs this tree (new), {rounds} alternating runs each; medians [ms]")
+    for k in sorted(runs["new"][0]):
+        med = {n: [statistics.median(run[k][i] for run in runs[n]) for i in range(3)] for n in runs}
+        ratio = " ".join(f"{part} {new / old:.2f}" for part, new, old in
+                         zip(("features", "forward", "total"), med["new"], med["old"]))
+        print(f"K={k:5d}: old total {med['old'][2]:7.2f} | new total {med['new'][2]:7.2f} "
+              f"(features {med['new'][0]:.2f}, forward {med['new'][1]:.2f}) | new / old: {ratio}")
+    return 0
+
+
 def main(argv=None) -> int:
     import torch
 
@@ -108,7 +153,14 @@ def main(argv=None) -> int:
     ap.add_argument("--voxel-mm", type=float, default=None, help="override cfg.voxel_size_mm")
     ap.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (default 2)")
     ap.add_argument("--strict", action="store_true", help="exit 1 when a target is missed")
+    ap.add_argument("--compare", metavar="REV", help="also time git revision REV, alternating whole runs")
+    ap.add_argument("--rounds", type=int, default=5, help="runs of each tree with --compare (default 5)")
     args = ap.parse_args(argv)
+    if args.compare:
+        passthrough = ["--repeats", str(args.repeats), "--threads", str(args.threads)]
+        if args.voxel_mm is not None:
+            passthrough += ["--voxel-mm", str(args.voxel_mm)]
+        return compare(args.compare, max(1, args.rounds), passthrough)
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)

@@ -164,15 +164,19 @@ class RGBDFrame:
             (row, col) indices they came from.
         """
         d = self.depth[::stride, ::stride]
-        rows, cols = np.nonzero((d > 0) & (d < max_depth))
-        z = d[rows, cols].astype(np.float64)
-        rows = rows * stride
-        cols = cols * stride
+        ok = (d > 0) & (d < max_depth)
+        rc = np.empty((int(np.count_nonzero(ok)), 2), dtype=np.intp)
+        rows, cols = rc[:, 0], rc[:, 1]
+        rows[:], cols[:] = np.nonzero(ok)
+        pts = np.empty((len(rc), 3))
+        z = pts[:, 2]
+        z[:] = d[ok]  # row-major, as nonzero's order
+        rc *= stride
         fx, fy = self.intrinsics[0, 0], self.intrinsics[1, 1]
         cx, cy = self.intrinsics[0, 2], self.intrinsics[1, 2]
-        x = (cols - cx) * z / fx
-        y = (rows - cy) * z / fy
-        return np.stack([x, y, z], axis=1), np.stack([rows, cols], axis=1)
+        np.divide((cols - cx) * z, fx, out=pts[:, 0])
+        np.divide((rows - cy) * z, fy, out=pts[:, 1])
+        return pts, rc
 
 
 @dataclass

@@ -37,11 +37,16 @@ __all__ = ["voxel_grid", "voxel_centroids", "voxel_down_sample_open3d", "fps_bat
 # Voxel grids
 # ---------------------------------------------------------------------------
 def _cell_keys(cells: np.ndarray) -> tuple[np.ndarray, int]:
-    """Flat cell key per point from (3, N) cell coordinates, and the number of cells of their box."""
-    ijk = np.floor(cells).astype(np.int64)
+    """Flat cell key per point from (3, N) cell coordinates (overwritten: callers pass a
+    temporary), and the number of cells of their box."""
+    ijk = np.floor(cells, out=cells).astype(np.int64)
     ijk -= ijk.min(axis=1, keepdims=True)
     dims = ijk.max(axis=1) + 1
-    return (ijk[0] * dims[1] + ijk[1]) * dims[2] + ijk[2], int(dims[0] * dims[1] * dims[2])
+    key = ijk[0] * dims[1]
+    key += ijk[1]
+    key *= dims[2]
+    key += ijk[2]
+    return key, int(dims[0] * dims[1] * dims[2])
 
 
 def voxel_grid(points: np.ndarray, voxel: float):

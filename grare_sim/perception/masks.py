@@ -130,13 +130,13 @@ class SegmentationMaskProvider:
         masks, index = [], np.full(len(centers_cam), -1, dtype=np.int64)
         if not np.any(winner >= 0):
             return masks, index
-        area = np.bincount((seg.ravel() + 1).astype(np.int64))  # area[id + 1]
         for oid in np.unique(winner[winner >= 0]):
-            a = area[oid + 1] if oid + 1 < len(area) else 0
+            mask = seg == oid
+            a = np.count_nonzero(mask)
             if not (self.cfg.mask_min_area_px <= a <= self.cfg.mask_max_area_frac * seg.size):
                 continue
             index[winner == oid] = len(masks)
-            masks.append(seg == oid)
+            masks.append(mask)
         return masks, index
 
 
