@@ -68,18 +68,23 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     Yv = Y.reshape(H, P)[hv] - yc[:, None].astype(np.float32)
     Zv = Z.reshape(H, P)[hv]
     # Neighbour normals along each kept hypothesis' closing axis.
-    ncols = np.ascontiguousarray(np.vstack([normals, np.zeros((1, 3))]).astype(np.float32).T)  # (3, N + 1)
-    nb_h = nb[mi]  # (h, P) neighbour rows of each kept hypothesis' seed
-    # n . y per neighbour, as three products summed in order (einsum's own sum, without its slow loop),
-    # each component gathered on its own into a contiguous (h, P) array
-    yv = y_f[hv].astype(np.float32)
-    ny = ncols[0][nb_h] * yv[:, None, 0]
-    ny += ncols[1][nb_h] * yv[:, None, 1]
-    ny += ncols[2][nb_h] * yv[:, None, 2]
     half_in = (width / 2 - width_margin)[:, None]
     close = (np.abs(Zv) < hf) & (Xv <= tcp[:, None]) & (np.abs(Yv) < width[:, None] / 2)
     n_close = close.sum(1)
     nh = len(hv)
+    enclosed = np.flatnonzero(close)  # ~10 % of the (h, P) points
+    row = enclosed // P
+    # n . y per enclosed neighbour, as three products summed in order (einsum's own sum, without its
+    # slow loop), each normal component gathered on its own; elsewhere 1, which the jaw masks below
+    # turn into +0 in either sign (only enclosed points are ever counted)
+    ncols = np.ascontiguousarray(np.vstack([normals, np.zeros((1, 3))]).astype(np.float32).T)  # (3, N + 1)
+    nb_e = nb[mi[row], enclosed - row * P]  # neighbour rows of the enclosed points
+    yv = y_f[hv].astype(np.float32)[row]
+    ny_e = ncols[0][nb_e] * yv[:, 0]
+    ny_e += ncols[1][nb_e] * yv[:, 1]
+    ny_e += ncols[2][nb_e] * yv[:, 2]
+    ny = np.ones((nh, P), np.float32)
+    ny.reshape(-1)[enclosed] = ny_e
     # (a) Normals near each jaw facing that jaw (seen where the sides are visible).
     right = close & (Yv > half_in - 0.006)
     left = close & (Yv < -(half_in - 0.006))
@@ -90,8 +95,6 @@ def grasp_confidence(frame: RGBDFrame, X, Y, Z, hv, mi, yc, width, tcp, depth, n
     # to the pad); a slanted edge or a corner makes it drift.
     # (b) and (c) scatter the enclosed points only (extremes and occupancy: no order to keep)
     nz = 4
-    enclosed = np.flatnonzero(close)
-    row = enclosed // P
     y_c = Yv.reshape(-1)[enclosed]
     zb = np.clip(((Zv.reshape(-1)[enclosed] + hf) / (2 * hf) * nz).astype(np.int32), 0, nz - 1)
     cell_c = row * nz + zb

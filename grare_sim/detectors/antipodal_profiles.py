@@ -39,21 +39,22 @@ def closing_profiles(X, Y, Z, gripper: GripperSpec) -> tuple[np.ndarray, np.ndar
     """(H, NBINS) smallest approach coordinate per closing-axis bin of each hypothesis (H = M * O), from the
     (M, O, P) grasp-frame coordinates of its points: of those in the finger-height slab, and in the palm-height
     slab of ``gripper``."""
-    M, n_or = X.shape[:2]
+    M, n_or, P = X.shape
     H = M * n_or
     G = gripper
     hf = G.finger_height / 2
     # Bin index + 1 by truncation (values left of the range truncate to <= 0).
     yb = (Y * np.float32(1.0 / _BIN) + np.float32(_C0 + 1)).astype(np.int32)
-    sel = (yb >= 1) & (yb <= _NBINS) & (np.abs(Z) < G.palm_half_z)
-    hyp = (np.arange(M, dtype=np.int32)[:, None, None] * n_or + np.arange(n_or, dtype=np.int32)[None, :, None])
-    flat = (hyp * _NBINS - 1 + yb)[sel]
-    xs, zs = X[sel], np.abs(Z[sel])
+    sel = np.flatnonzero((yb >= 1) & (yb <= _NBINS) & (np.abs(Z) < G.palm_half_z))
+    # the selected points by index (one nonzero, then gathers); their hypothesis is index // P
+    xs, zs = X.reshape(-1).take(sel), np.abs(Z.reshape(-1).take(sel))
+    hyp = (sel >> (P.bit_length() - 1)) if P & (P - 1) == 0 else sel // P  # a shift where P is a power of 2
+    flat = hyp.astype(np.int32) * np.int32(_NBINS) - np.int32(1) + yb.reshape(-1).take(sel)
     prof_f = np.full(H * _NBINS, np.inf, np.float32)
     prof_p = np.full(H * _NBINS, np.inf, np.float32)
     np.minimum.at(prof_p, flat, xs)
-    fing = zs < hf
-    np.minimum.at(prof_f, flat[fing], xs[fing])
+    fing = np.flatnonzero(zs < hf)
+    np.minimum.at(prof_f, flat.take(fing), xs.take(fing))
     return prof_f.reshape(H, _NBINS), prof_p.reshape(H, _NBINS)
 
 
