@@ -4,7 +4,7 @@ time (real-time factor).
 
     python benchmarks/bench_loop.py [--suite paper10] [--scenes 1,5,9] [--order detector] [--cycles 6]
 
-``--compare REV`` (issue #14) runs every attempt twice from the same start state, once with the
+``--compare REV`` runs every attempt twice from the same start state, once with the
 physics of git revision REV (its cell and robot MJCF, its executor) and once with this tree's,
 alternating which goes first, and prints both real-time factors and their ratio measured in
 the same process (the machine is shared: only ratios measured side by side mean anything):
