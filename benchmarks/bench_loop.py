@@ -160,7 +160,7 @@ def compare_transfer(args, det, pol, scenes):
         state = np.empty(mujoco.mj_stateSize(new.model, STATE))
         while not new.done:
             obs = new.observe()
-            scores = pol.score(obs.frame, obs.candidates, obs.labels if pol.privileged else None)
+            scores = pol.score(obs.frame, obs.candidates, obs.labels_for(pol))
             mujoco.mj_getState(new.model, new.data, state, STATE)
             mujoco.mj_setState(old.model, old.data, state, STATE)
             mujoco.mj_forward(old.model, old.data)
@@ -221,7 +221,7 @@ def compare(args, det, pol, scenes):
         state = np.empty(mujoco.mj_stateSize(new.model, STATE))
         while not new.done:
             obs = new.observe()
-            scores = pol.score(obs.frame, obs.candidates, obs.labels if pol.privileged else None)
+            scores = pol.score(obs.frame, obs.candidates, obs.labels_for(pol))
             mujoco.mj_getState(new.model, new.data, state, STATE)
             mujoco.mj_setState(old.model, old.data, state, STATE)
             mujoco.mj_forward(old.model, old.data)
@@ -294,7 +294,7 @@ def main():
         while not loop.done:
             obs = loop.observe()
             t = time.perf_counter()
-            s = pol.score(obs.frame, obs.candidates, obs.labels if pol.privileged else None)
+            s = pol.score(obs.frame, obs.candidates, obs.labels_for(pol))
             rec = _attempt(loop, obs, s, order_seconds=time.perf_counter() - t)
             tm = rec.timings
             compute = sum(tm.get(k, 0.0) for k in ("render", "detect", "order", "filter", "ik", "plan"))

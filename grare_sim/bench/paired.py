@@ -227,7 +227,7 @@ def run_paired_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None 
         recs, ends = {}, {}
         for o, policy in policies.items():
             t = time.perf_counter()
-            scores = policy.score(obs.frame, obs.candidates, obs.labels if policy.privileged else None)
+            scores = policy.score(obs.frame, obs.candidates, obs.labels_for(policy))
             order_s = time.perf_counter() - t
             rec, ends[o] = loop.decide(o, start, obs, scores, order_s)
             segment_s = getattr(policy, "timings", {}).get("segment")

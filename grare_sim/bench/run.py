@@ -106,13 +106,15 @@ def _one_blas_thread():
     """Worker processes started inside this block run one BLAS thread each (unless the user set a
     number): the workers fill the cores already, and two workers' BLAS threads competing for them
     made the default bench a fifth slower. GEMM results do not depend on the thread count."""
-    keys = [k for k in ("OPENBLAS_NUM_THREADS",) if k not in os.environ]
-    os.environ.update({k: "1" for k in keys})
+    key = "OPENBLAS_NUM_THREADS"
+    ours = key not in os.environ
+    if ours:
+        os.environ[key] = "1"
     try:
         yield
     finally:
-        for k in keys:
-            os.environ.pop(k, None)
+        if ours:
+            os.environ.pop(key, None)
 
 
 def _prepare_task(args):

@@ -132,7 +132,7 @@ def run_episode(cfg: BenchConfig, task: EpisodeTask, out_dir: str | None = None)
         t = time.perf_counter()
         # only a privileged order (the oracle) is handed the labels (read, they are computed for every
         # candidate; the record labels only the executed one)
-        scores = policy.score(obs.frame, obs.candidates, obs.labels if policy.privileged else None)
+        scores = policy.score(obs.frame, obs.candidates, obs.labels_for(policy))
         order_s = time.perf_counter() - t
         if rec_path:
             recorder.log_observation(loop.cycle + 1, obs, {"detector": det_order.score(obs.frame, obs.candidates),

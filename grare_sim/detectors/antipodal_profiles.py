@@ -48,7 +48,7 @@ def closing_profiles(X, Y, Z, gripper: GripperSpec) -> tuple[np.ndarray, np.ndar
     sel = np.flatnonzero((yb >= 1) & (yb <= _NBINS) & (np.abs(Z) < G.palm_half_z))
     # the selected points by index (one nonzero, then gathers); their hypothesis is index // P
     xs, zs = X.reshape(-1).take(sel), np.abs(Z.reshape(-1).take(sel))
-    hyp = (sel >> (P.bit_length() - 1)) if P & (P - 1) == 0 else sel // P  # a shift where P is a power of 2
+    hyp = (sel >> (P.bit_length() - 1)) if P and P & (P - 1) == 0 else sel // P  # a shift for a power of 2
     flat = hyp.astype(np.int32) * np.int32(_NBINS) - np.int32(1) + yb.reshape(-1).take(sel)
     prof_f = np.full(H * _NBINS, np.inf, np.float32)
     prof_p = np.full(H * _NBINS, np.inf, np.float32)

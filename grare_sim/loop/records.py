@@ -42,6 +42,11 @@ class Observation:
     def labels(self, value: GraspLabels | None) -> None:
         self._labels, self.truth = value, None
 
+    def labels_for(self, order) -> GraspLabels | None:
+        """What ``order.score`` is handed: every label for a privileged order (the oracle), else None
+        (reading the labels labels every candidate)."""
+        return self.labels if order.privileged else None
+
     def label_row(self, slot: int) -> GraspLabels | None:
         """Candidate ``slot``'s label as a one-row GraspLabels (None when the loop does not label)."""
         if self._labels is not None:
